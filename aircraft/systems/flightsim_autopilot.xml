@@ -1,0 +1,280 @@
+<?xml version="1.0"?>
+<!--
+  flightsim autopilot: holds the three setpoints of the motion model of
+  Prevost et al. (2008), Fig. 1 - horizontal speed r_s (held as true airspeed),
+  horizontal course over ground r_theta and altitude r_z - by successive loop
+  closure (Beard and McLain 2012, ch. 6):
+
+    speed     throttle = trim + PI(v_sp - v_t)
+    altitude  hdot_cmd = clip(k_h (h_sp - h), -sink, climb)
+              theta_cmd = trim + PI(hdot_cmd - hdot) + turn feed-forward, clipped
+              elevator  = trim - PI(theta_cmd - theta) + k_q q
+    course    phi_cmd  = shaped, rate-limited clip(PI(wrap(chi_sp - chi)), +/-bank)
+              aileron  = trim + k_phi (phi_cmd - phi) + k_p (phidot_cmd - p)
+    yaw       rudder   = trim + k_beta beta - k_r washout(r)
+
+  The system works in JSBSim's own units (ft, ft/s, rad) because it reads
+  JSBSim's properties directly; flightsim.units converts at the Python edge.
+  Every gain and limit is a property under ap/gain/ or ap/limit/, declared here
+  with placeholder values and overwritten at start-up from the airframe's
+  autopilot.toml, so one system file serves every airframe.
+
+  Integrators: the PI components are held (trigger = 1) while their output sits
+  on a limit and the error pushes further (conditional integration), and are
+  zeroed (trigger = -1) while the autopilot is disengaged, e.g. during trim.
+-->
+<system name="flightsim_autopilot">
+
+  <property value="0"> ap/engaged </property>
+  <property value="0"> ap/setpoint/vt-fps </property>
+  <property value="0"> ap/setpoint/course-rad </property>
+  <property value="0"> ap/setpoint/h-sl-ft </property>
+
+  <property value="0"> ap/trim/throttle </property>
+  <property value="0"> ap/trim/elevator </property>
+  <property value="0"> ap/trim/aileron </property>
+  <property value="0"> ap/trim/rudder </property>
+  <property value="0"> ap/trim/theta-rad </property>
+
+  <property value="0"> ap/gain/speed-kp </property>
+  <property value="0"> ap/gain/speed-ki </property>
+  <property value="0"> ap/gain/altitude-kp </property>
+  <property value="0"> ap/limit/climb-fps </property>
+  <property value="0"> ap/limit/sink-fps </property>
+  <property value="0"> ap/gain/climb-kp </property>
+  <property value="0"> ap/gain/climb-ki </property>
+  <property value="0"> ap/gain/turn-pitch-ff </property>
+  <property value="0"> ap/limit/pitch-up-rad </property>
+  <property value="0"> ap/limit/pitch-down-rad </property>
+  <property value="0"> ap/gain/pitch-kp </property>
+  <property value="0"> ap/gain/pitch-ki </property>
+  <property value="0"> ap/gain/pitch-kq </property>
+  <property value="0"> ap/gain/course-kp </property>
+  <property value="0"> ap/gain/course-ki </property>
+  <property value="0"> ap/limit/bank-rad </property>
+  <property value="0"> ap/limit/bank-rate-rps </property>
+  <property value="0"> ap/gain/roll-kp </property>
+  <property value="0"> ap/gain/roll-kd </property>
+  <property value="0"> ap/gain/yaw-kbeta </property>
+  <property value="0"> ap/gain/yaw-kr </property>
+
+  <!-- A PI is held at a limit when the error would push it further, and zeroed
+       while disengaged. -->
+  <channel name="Speed">
+    <fcs_function name="ap/speed-error-fps">
+      <function>
+        <difference> <property> ap/setpoint/vt-fps </property> <property> velocities/vt-fps </property> </difference>
+      </function>
+    </fcs_function>
+    <fcs_function name="ap/speed-hold">
+      <function>
+        <ifthen>
+          <lt> <property> ap/engaged </property> <value> 0.5 </value> </lt>
+          <value> -1 </value>
+          <or>
+            <and> <ge> <property> ap/throttle-cmd </property> <value> 0.999 </value> </ge>
+                  <gt> <property> ap/speed-error-fps </property> <value> 0 </value> </gt> </and>
+            <and> <le> <property> ap/throttle-cmd </property> <value> 0.001 </value> </le>
+                  <lt> <property> ap/speed-error-fps </property> <value> 0 </value> </lt> </and>
+          </or>
+        </ifthen>
+      </function>
+    </fcs_function>
+    <pid name="ap/speed-pi">
+      <input> ap/speed-error-fps </input>
+      <kp> ap/gain/speed-kp </kp>
+      <ki> ap/gain/speed-ki </ki>
+      <trigger> ap/speed-hold </trigger>
+    </pid>
+    <fcs_function name="ap/throttle-cmd">
+      <function>
+        <sum> <property> ap/trim/throttle </property> <property> ap/speed-pi </property> </sum>
+      </function>
+      <clipto> <min> 0.0 </min> <max> 1.0 </max> </clipto>
+    </fcs_function>
+  </channel>
+
+  <channel name="Altitude">
+    <fcs_function name="ap/climb-cmd-fps">
+      <function>
+        <product> <property> ap/gain/altitude-kp </property>
+          <difference> <property> ap/setpoint/h-sl-ft </property> <property> position/h-sl-ft </property> </difference>
+        </product>
+      </function>
+      <clipto> <min> -ap/limit/sink-fps </min> <max> ap/limit/climb-fps </max> </clipto>
+    </fcs_function>
+    <fcs_function name="ap/climb-error-fps">
+      <function>
+        <difference> <property> ap/climb-cmd-fps </property> <property> velocities/h-dot-fps </property> </difference>
+      </function>
+    </fcs_function>
+    <fcs_function name="ap/climb-hold">
+      <function>
+        <ifthen>
+          <lt> <property> ap/engaged </property> <value> 0.5 </value> </lt>
+          <value> -1 </value>
+          <or>
+            <and> <ge> <property> ap/pitch-cmd-rad </property> <property> ap/limit/pitch-up-rad </property> </ge>
+                  <gt> <property> ap/climb-error-fps </property> <value> 0 </value> </gt> </and>
+            <and> <le> <property> ap/pitch-cmd-rad </property> <product> <value> -1 </value> <property> ap/limit/pitch-down-rad </property> </product> </le>
+                  <lt> <property> ap/climb-error-fps </property> <value> 0 </value> </lt> </and>
+          </or>
+        </ifthen>
+      </function>
+    </fcs_function>
+    <pid name="ap/climb-pi">
+      <input> ap/climb-error-fps </input>
+      <kp> ap/gain/climb-kp </kp>
+      <ki> ap/gain/climb-ki </ki>
+      <trigger> ap/climb-hold </trigger>
+    </pid>
+    <!-- In a bank the wing must carry 1/cos(phi) g: feed the extra pitch forward
+         instead of waiting for the climb-rate integrator. -->
+    <fcs_function name="ap/pitch-cmd-rad">
+      <function>
+        <sum>
+          <property> ap/trim/theta-rad </property>
+          <property> ap/climb-pi </property>
+          <product> <property> ap/gain/turn-pitch-ff </property>
+            <difference>
+              <quotient> <value> 1.0 </value> <cos> <property> attitude/phi-rad </property> </cos> </quotient>
+              <value> 1.0 </value>
+            </difference>
+          </product>
+        </sum>
+      </function>
+      <clipto> <min> -ap/limit/pitch-down-rad </min> <max> ap/limit/pitch-up-rad </max> </clipto>
+    </fcs_function>
+    <fcs_function name="ap/pitch-error-rad">
+      <function>
+        <difference> <property> ap/pitch-cmd-rad </property> <property> attitude/theta-rad </property> </difference>
+      </function>
+    </fcs_function>
+    <fcs_function name="ap/pitch-hold">
+      <function>
+        <ifthen> <lt> <property> ap/engaged </property> <value> 0.5 </value> </lt> <value> -1 </value> <value> 0 </value> </ifthen>
+      </function>
+    </fcs_function>
+    <pid name="ap/pitch-pi">
+      <input> ap/pitch-error-rad </input>
+      <kp> ap/gain/pitch-kp </kp>
+      <ki> ap/gain/pitch-ki </ki>
+      <trigger> ap/pitch-hold </trigger>
+    </pid>
+    <fcs_function name="ap/elevator-cmd">
+      <function>
+        <sum>
+          <property> ap/trim/elevator </property>
+          <product> <value> -1 </value> <property> ap/pitch-pi </property> </product>
+          <product> <property> ap/gain/pitch-kq </property> <property> velocities/q-rad_sec </property> </product>
+        </sum>
+      </function>
+      <clipto> <min> -1.0 </min> <max> 1.0 </max> </clipto>
+    </fcs_function>
+  </channel>
+
+  <channel name="Course">
+    <fcs_function name="ap/course-rad">
+      <function>
+        <atan2> <property> velocities/v-east-fps </property> <property> velocities/v-north-fps </property> </atan2>
+      </function>
+    </fcs_function>
+    <!-- Wrapped to (-pi, pi]: a step from 170 to -170 deg turns 20 deg. -->
+    <fcs_function name="ap/course-error-rad">
+      <function>
+        <atan2>
+          <sin> <difference> <property> ap/setpoint/course-rad </property> <property> ap/course-rad </property> </difference> </sin>
+          <cos> <difference> <property> ap/setpoint/course-rad </property> <property> ap/course-rad </property> </difference> </cos>
+        </atan2>
+      </function>
+    </fcs_function>
+    <fcs_function name="ap/course-hold">
+      <function>
+        <ifthen>
+          <lt> <property> ap/engaged </property> <value> 0.5 </value> </lt>
+          <value> -1 </value>
+          <ge> <abs> <property> ap/bank-cmd-raw-rad </property> </abs> <property> ap/limit/bank-rad </property> </ge>
+        </ifthen>
+      </function>
+    </fcs_function>
+    <pid name="ap/course-pi">
+      <input> ap/course-error-rad </input>
+      <kp> ap/gain/course-kp </kp>
+      <ki> ap/gain/course-ki </ki>
+      <trigger> ap/course-hold </trigger>
+    </pid>
+    <fcs_function name="ap/bank-cmd-raw-rad">
+      <function> <property> ap/course-pi </property> </function>
+      <clipto> <min> -ap/limit/bank-rad </min> <max> ap/limit/bank-rad </max> </clipto>
+    </fcs_function>
+    <!-- Bank command shaping: a first-order approach (2 1/s) to the clipped command,
+         rate-limited. Its rate is known exactly and is fed forward to the roll
+         loop, so the roll follows the command without the lag-then-overshoot a
+         derivative on measured roll rate alone gives. -->
+    <fcs_function name="ap/bank-rate-cmd-rps">
+      <function>
+        <product> <value> 2.0 </value>
+          <difference> <property> ap/bank-cmd-raw-rad </property> <property> ap/bank-cmd-rad </property> </difference>
+        </product>
+      </function>
+      <clipto> <min> -ap/limit/bank-rate-rps </min> <max> ap/limit/bank-rate-rps </max> </clipto>
+    </fcs_function>
+    <integrator name="ap/bank-cmd-rad">
+      <input> ap/bank-rate-cmd-rps </input>
+      <c1> 1.0 </c1>
+    </integrator>
+    <fcs_function name="ap/aileron-cmd">
+      <function>
+        <sum>
+          <property> ap/trim/aileron </property>
+          <product> <property> ap/gain/roll-kp </property>
+            <difference> <property> ap/bank-cmd-rad </property> <property> attitude/phi-rad </property> </difference>
+          </product>
+          <product> <property> ap/gain/roll-kd </property>
+            <difference> <property> ap/bank-rate-cmd-rps </property> <property> velocities/p-rad_sec </property> </difference>
+          </product>
+        </sum>
+      </function>
+      <clipto> <min> -1.0 </min> <max> 1.0 </max> </clipto>
+    </fcs_function>
+    <washout_filter name="ap/yaw-rate-washout">
+      <input> velocities/r-rad_sec </input>
+      <c1> 1.0 </c1>
+    </washout_filter>
+    <fcs_function name="ap/rudder-cmd">
+      <function>
+        <sum>
+          <property> ap/trim/rudder </property>
+          <product> <property> ap/gain/yaw-kbeta </property> <property> aero/beta-rad </property> </product>
+          <product> <value> -1 </value> <property> ap/gain/yaw-kr </property> <property> ap/yaw-rate-washout </property> </product>
+        </sum>
+      </function>
+      <clipto> <min> -1.0 </min> <max> 1.0 </max> </clipto>
+    </fcs_function>
+  </channel>
+
+  <!-- Commands reach the airframe's own FCS only while engaged; disengaged, each
+       command property keeps what trim or the user wrote into it. -->
+  <channel name="Engage">
+    <switch name="ap/engage-throttle">
+      <default value="fcs/throttle-cmd-norm"/>
+      <test value="ap/throttle-cmd"> ap/engaged GT 0.5 </test>
+      <output> fcs/throttle-cmd-norm </output>
+    </switch>
+    <switch name="ap/engage-elevator">
+      <default value="fcs/elevator-cmd-norm"/>
+      <test value="ap/elevator-cmd"> ap/engaged GT 0.5 </test>
+      <output> fcs/elevator-cmd-norm </output>
+    </switch>
+    <switch name="ap/engage-aileron">
+      <default value="fcs/aileron-cmd-norm"/>
+      <test value="ap/aileron-cmd"> ap/engaged GT 0.5 </test>
+      <output> fcs/aileron-cmd-norm </output>
+    </switch>
+    <switch name="ap/engage-rudder">
+      <default value="fcs/rudder-cmd-norm"/>
+      <test value="ap/rudder-cmd"> ap/engaged GT 0.5 </test>
+      <output> fcs/rudder-cmd-norm </output>
+    </switch>
+  </channel>
+</system>

@@ -1,0 +1,1 @@
+"""Flight layer: JSBSim aircraft, the autopilot holding the Fig. 1 setpoints, vehicles."""

@@ -1,0 +1,362 @@
+"""One UAV (or any aircraft) flown by JSBSim under the flightsim autopilot.
+
+A :class:`Vehicle` owns its own ``FGFDMExec``: created from an aircraft name, an
+initial NED position, heading and speed, and a seed; trimmed in level flight; then
+stepped at the FDM rate while it holds the setpoints it is given. Its state comes
+back as a :class:`VehicleState` in SI units and the local NED frame.
+
+Local frame: x north, y east, z down, origin on the reference ellipsoid at
+latitude/longitude 0. Geodetic positions are mapped to it by the local
+linearization x = M dlat, y = N cos(lat0) dlon (M, N the WGS-84 radii of
+curvature), exact to millimetres over the tens of kilometres of a mission.
+"""
+
+from __future__ import annotations
+
+import gc
+import math
+import sys
+from dataclasses import dataclass
+
+import jsbsim
+import numpy as np
+from scipy.optimize import least_squares
+
+from flightsim.errors import AircraftError
+from flightsim.flight import aircraft as aircraft_mod
+from flightsim.flight.autopilot import AutopilotGains, Setpoints, load_gains
+from flightsim.units import FT_PER_M, M_PER_FT
+
+# WGS-84 radii of curvature at the frame origin (latitude 0).
+_A = 6378137.0
+_E2 = 6.69437999014e-3
+LAT0_RAD = 0.0
+LON0_RAD = 0.0
+_S2 = math.sin(LAT0_RAD) ** 2
+R_MERIDIAN_M = _A * (1 - _E2) / (1 - _E2 * _S2) ** 1.5
+R_NORMAL_M = _A / math.sqrt(1 - _E2 * _S2)
+
+FLYING = "flying"
+GROUND_CONTACT = "ground_contact"
+NON_FINITE = "non_finite"
+
+# Every property the vehicle reads or writes. JSBSim silently creates a property on
+# write, so a misspelled name here would fly a wrong aircraft without a word: the
+# catalog is checked for all of them at start-up.
+_STATE_PROPS = (
+    "simulation/sim-time-sec",
+    "position/lat-geod-rad", "position/long-gc-rad", "position/h-sl-ft", "position/h-agl-ft",
+    "velocities/v-north-fps", "velocities/v-east-fps", "velocities/v-down-fps",
+    "velocities/vt-fps", "attitude/phi-rad", "attitude/theta-rad", "attitude/psi-rad",
+    "fcs/throttle-cmd-norm", "forces/fbz-gear-lbs", "aero/beta-rad",
+)
+_CONTROL_PROPS = ("fcs/throttle-cmd-norm", "fcs/elevator-cmd-norm", "fcs/aileron-cmd-norm", "fcs/rudder-cmd-norm")
+_AP_PROPS = (
+    "ap/engaged", "ap/setpoint/vt-fps", "ap/setpoint/course-rad", "ap/setpoint/h-sl-ft",
+    "ap/trim/throttle", "ap/trim/elevator", "ap/trim/aileron", "ap/trim/rudder", "ap/trim/theta-rad",
+    "ap/bank-cmd-rad",
+)
+_IC_PROPS = (
+    "ic/lat-geod-rad", "ic/long-gc-rad", "ic/h-sl-ft", "ic/psi-true-rad", "ic/vt-fps",
+    "ic/gamma-rad", "ic/alpha-rad", "ic/beta-rad", "ic/phi-rad", "simulation/randomseed",
+    "accelerations/udot-ft_sec2", "accelerations/vdot-ft_sec2", "accelerations/wdot-ft_sec2",
+    "accelerations/pdot-rad_sec2", "accelerations/qdot-rad_sec2", "accelerations/rdot-rad_sec2",
+)
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleState:
+    """Kinematic state of a vehicle at one instant (SI, local NED).
+
+    Attributes
+    ----------
+    t_s : float
+        Simulation time, s.
+    x_m, y_m, z_m : float
+        Position north, east, down, m.
+    vn_mps, ve_mps, vd_mps : float
+        Inertial velocity north, east, down, m/s.
+    speed_xy_mps : float
+        Horizontal speed over ground s, m/s.
+    heading_rad : float
+        Horizontal heading (course over ground) theta, rad in (-pi, pi].
+    airspeed_mps : float
+        True airspeed, m/s.
+    roll_rad, pitch_rad, yaw_rad : float
+        Euler angles, rad.
+    throttle_norm : float
+        Throttle command, 0..1.
+    """
+
+    t_s: float
+    x_m: float
+    y_m: float
+    z_m: float
+    vn_mps: float
+    ve_mps: float
+    vd_mps: float
+    speed_xy_mps: float
+    heading_rad: float
+    airspeed_mps: float
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    throttle_norm: float
+
+    @property
+    def position_m(self) -> np.ndarray:
+        """Position [x, y, z], shape (3,), m."""
+        return np.array([self.x_m, self.y_m, self.z_m])
+
+
+def ned_to_geodetic(x_m: float, y_m: float) -> tuple[float, float]:
+    """Local north/east offsets (m) to geodetic latitude and longitude (rad)."""
+    return LAT0_RAD + x_m / R_MERIDIAN_M, LON0_RAD + y_m / (R_NORMAL_M * math.cos(LAT0_RAD))
+
+
+def geodetic_to_ned(lat_rad: float, lon_rad: float) -> tuple[float, float]:
+    """Geodetic latitude and longitude (rad) to local north/east offsets (m)."""
+    return (lat_rad - LAT0_RAD) * R_MERIDIAN_M, (lon_rad - LON0_RAD) * R_NORMAL_M * math.cos(LAT0_RAD)
+
+
+class Vehicle:
+    """An aircraft in JSBSim under the flightsim autopilot.
+
+    Parameters
+    ----------
+    aircraft : str
+        A folder of ``aircraft/`` or an aircraft of the installed jsbsim package.
+    position_m : array_like, shape (3,)
+        Initial NED position, m (z negative up).
+    heading_rad : float
+        Initial heading (course), rad.
+    speed_mps : float
+        Initial true airspeed, m/s; the vehicle starts trimmed in level flight.
+    seed : int
+        Seed of JSBSim's random generator (turbulence).
+    rate_hz : float
+        FDM integration rate, Hz.
+    vet : bool
+        Load the aircraft in a throw-away subprocess first (see
+        :func:`flightsim.flight.aircraft.vet`). Only the probe itself skips it.
+
+    Raises
+    ------
+    AircraftError
+        Unknown or broken aircraft, missing property, or no trim at that speed.
+    """
+
+    def __init__(self, aircraft: str, position_m, heading_rad: float, speed_mps: float,
+                 seed: int, rate_hz: float = 120.0, *, vet: bool = True) -> None:
+        if not (math.isfinite(rate_hz) and 20.0 <= rate_hz <= 2000.0):
+            raise AircraftError("vehicle", "rate_hz", f"must be within [20, 2000] Hz, got {rate_hz}")
+        self.source = aircraft_mod.resolve(aircraft)
+        if vet:
+            aircraft_mod.vet(self.source)
+        self.gains: AutopilotGains = load_gains(self.source.gains_path)
+        self.aircraft = aircraft
+        self.rate_hz = float(rate_hz)
+        self._initial = (np.asarray(position_m, dtype=float).copy(), float(heading_rad), float(speed_mps))
+        if self._initial[0].shape != (3,) or not np.all(np.isfinite(self._initial[0])):
+            raise AircraftError("vehicle", "position_m", "must be 3 finite numbers")
+        self._fdm = self._load()
+        self.status = FLYING
+        self.setpoints: Setpoints | None = None
+        self.reset(seed)
+
+    # -- construction -----------------------------------------------------------------
+    def _load(self) -> jsbsim.FGFDMExec:
+        src = self.source
+        jsbsim.FGJSBBase().debug_lvl = 0  # before construction, or JSBSim prints its banner
+        fdm = jsbsim.FGFDMExec(None)
+        fdm.set_debug_level(0)
+        # JSBSim's <output> files go to a private place, never the working directory.
+        fdm.set_output_path(str(aircraft_mod.output_dir()))
+        try:
+            ok = fdm.load_model_with_paths(src.name, str(src.aircraft_path), str(src.engine_path),
+                                           str(src.systems_path))
+        except (jsbsim.BaseError, RuntimeError) as exc:
+            raise AircraftError(str(src.xml_path), None, f"JSBSim could not load it: {exc}") from None
+        if not ok:
+            raise AircraftError(str(src.xml_path), None, "JSBSim could not load it")
+        fdm.disable_output()
+        fdm.set_dt(1.0 / self.rate_hz)
+        pm = fdm.get_property_manager()
+        gain_props = tuple(self.gains.properties())
+        missing = [p for p in _STATE_PROPS + _CONTROL_PROPS + _AP_PROPS + _IC_PROPS + gain_props if not pm.hasNode(p)]
+        if missing:
+            raise AircraftError(str(src.xml_path), missing[0], "property not in JSBSim's catalog after loading "
+                                f"({len(missing)} missing)")
+        self._node = {p: pm.get_node(p) for p in _STATE_PROPS}
+        self._has_engines = fdm.get_propulsion().get_num_engines() > 0
+        return fdm
+
+    def reset(self, seed: int) -> None:
+        """Put the vehicle back at its initial condition, trimmed, integrators zeroed.
+
+        Parameters
+        ----------
+        seed : int
+            Seed for JSBSim's random generator (JSBSim's default seed is the same in
+            every instance, so each vehicle must be given its own).
+        """
+        fdm = self._fdm
+        pos, heading, speed = self._initial
+        fdm["simulation/randomseed"] = int(seed) % 2**31
+        lat, lon = ned_to_geodetic(pos[0], pos[1])
+        fdm["ic/lat-geod-rad"] = lat
+        fdm["ic/long-gc-rad"] = lon
+        fdm["ic/h-sl-ft"] = -pos[2] * FT_PER_M
+        fdm["ic/psi-true-rad"] = heading
+        fdm["ic/vt-fps"] = speed * FT_PER_M
+        fdm["ic/gamma-rad"] = 0.0
+        fdm["ap/engaged"] = 0.0  # zeroes the autopilot integrators while trimming
+        fdm.reset_to_initial_conditions(0)
+        if self._has_engines:
+            self._start_engines()
+        # The reset restores every property the system file declares (gains
+        # included) to its declared value, so the gains are written after it.
+        for name, value in self.gains.properties().items():
+            fdm[name] = value
+        self._trim(speed)
+        for axis in ("throttle", "elevator", "aileron", "rudder"):
+            fdm[f"ap/trim/{axis}"] = fdm[f"fcs/{axis}-cmd-norm"]
+        fdm["ap/trim/theta-rad"] = fdm["attitude/theta-rad"]
+        self.status = FLYING
+        self.set_setpoints(Setpoints(speed, heading, pos[2]))
+        fdm["ap/engaged"] = 1.0
+
+    def _start_engines(self) -> None:
+        """Engines running at the initial condition (piston engines: mixture rich, both magnetos)."""
+        fdm = self._fdm
+        pm = fdm.get_property_manager()
+        for prop, value in (("fcs/mixture-cmd-norm", 1.0), ("propulsion/magneto_cmd", 3.0)):
+            if pm.hasNode(prop):
+                fdm[prop] = value
+        fdm["propulsion/set-running"] = -1
+
+    def _trim(self, speed_mps: float) -> None:
+        """Trim in straight level flight at the initial condition.
+
+        Aircraft with JSBSim engines use JSBSim's full trim (it also brings the
+        engines to steady state). An aircraft without engines (the UAV's motor is an
+        algebraic external force) gives JSBSim's trim no throttle to move, so it is
+        trimmed here: angle of attack, sideslip and the four controls zero the six
+        body accelerations, each evaluation a JSBSim ``run_ic``.
+        """
+        fdm = self._fdm
+        where = f"{self.source.xml_path}"
+        if self._has_engines:
+            try:
+                fdm.run_ic()
+                fdm.do_trim(1)
+            except (jsbsim.TrimFailureError, jsbsim.BaseError, RuntimeError):
+                raise AircraftError(where, None, f"no level trim at {speed_mps:g} m/s") from None
+            return
+        fdm.set_trim_status(True)  # actuators follow their commands at dt = 0
+
+        def residual(x: np.ndarray) -> list[float]:
+            fdm["ic/alpha-rad"], fdm["ic/beta-rad"] = x[0], x[1]
+            for prop, value in zip(_CONTROL_PROPS, x[2:]):
+                fdm[prop] = value
+            fdm.run_ic()
+            return [fdm["accelerations/udot-ft_sec2"] * M_PER_FT, fdm["accelerations/vdot-ft_sec2"] * M_PER_FT,
+                    fdm["accelerations/wdot-ft_sec2"] * M_PER_FT, fdm["accelerations/pdot-rad_sec2"],
+                    fdm["accelerations/qdot-rad_sec2"], fdm["accelerations/rdot-rad_sec2"]]
+
+        try:
+            sol = least_squares(residual, [0.05, 0.0, 0.5, 0.0, 0.0, 0.0],
+                                bounds=([-0.3, -0.3, 0.0, -1.0, -1.0, -1.0], [0.4, 0.3, 1.0, 1.0, 1.0, 1.0]),
+                                x_scale=[0.1, 0.1, 0.3, 0.3, 0.3, 0.3], xtol=1e-12, ftol=1e-12)
+            res = residual(sol.x)
+        finally:
+            fdm.set_trim_status(False)
+        if not np.all(np.isfinite(res)) or max(abs(r) for r in res) > 1e-4:
+            raise AircraftError(where, None, f"no level trim at {speed_mps:g} m/s "
+                                f"(residual {max(abs(r) for r in res):.2g})")
+
+    # -- running ----------------------------------------------------------------------
+    def set_setpoints(self, sp: Setpoints) -> None:
+        """Give the autopilot new setpoints (checked against the airframe's envelope)."""
+        self.gains.envelope.check(sp, f"{self.aircraft} setpoint")
+        fdm = self._fdm
+        fdm["ap/setpoint/vt-fps"] = sp.speed_mps * FT_PER_M
+        fdm["ap/setpoint/course-rad"] = math.atan2(math.sin(sp.heading_rad), math.cos(sp.heading_rad))
+        fdm["ap/setpoint/h-sl-ft"] = -sp.z_m * FT_PER_M
+        self.setpoints = sp
+
+    def advance(self, n_steps: int) -> str:
+        """Integrate ``n_steps`` FDM steps; stop early on ground contact or NaN.
+
+        Returns
+        -------
+        str
+            The vehicle status: ``"flying"``, ``"ground_contact"`` or ``"non_finite"``.
+            Once not flying, further calls do nothing.
+        """
+        if self.status != FLYING:
+            return self.status
+        run = self._fdm.run
+        gear = self._node["forces/fbz-gear-lbs"].get_double_value
+        agl = self._node["position/h-agl-ft"].get_double_value
+        for _ in range(n_steps):
+            run()
+            if gear() != 0.0 or not agl() > 0.0:  # "not >" also catches NaN
+                self.status = NON_FINITE if not math.isfinite(agl()) else GROUND_CONTACT
+                break
+        return self.status
+
+    @property
+    def t_s(self) -> float:
+        return self._node["simulation/sim-time-sec"].get_double_value()
+
+    def state(self) -> VehicleState:
+        """The current state (see :class:`VehicleState`)."""
+        g = {p: n.get_double_value() for p, n in self._node.items()}
+        x, y = geodetic_to_ned(g["position/lat-geod-rad"], g["position/long-gc-rad"])
+        vn, ve = g["velocities/v-north-fps"] * M_PER_FT, g["velocities/v-east-fps"] * M_PER_FT
+        return VehicleState(
+            t_s=g["simulation/sim-time-sec"], x_m=x, y_m=y, z_m=-g["position/h-sl-ft"] * M_PER_FT,
+            vn_mps=vn, ve_mps=ve, vd_mps=g["velocities/v-down-fps"] * M_PER_FT,
+            speed_xy_mps=math.hypot(vn, ve), heading_rad=math.atan2(ve, vn),
+            airspeed_mps=g["velocities/vt-fps"] * M_PER_FT, roll_rad=g["attitude/phi-rad"],
+            pitch_rad=g["attitude/theta-rad"], yaw_rad=g["attitude/psi-rad"],
+            throttle_norm=g["fcs/throttle-cmd-norm"],
+        )
+
+    def __getitem__(self, prop: str) -> float:
+        """Raw JSBSim property read, for diagnostics and tests (JSBSim units)."""
+        return self._fdm[prop]
+
+    def __setitem__(self, prop: str, value: float) -> None:
+        """Raw JSBSim property write (JSBSim units); the property must exist."""
+        if not self._fdm.get_property_manager().hasNode(prop):
+            raise AircraftError(str(self.source.xml_path), prop, "no such property")
+        self._fdm[prop] = value
+
+
+def probe(name: str) -> int:
+    """Subprocess body of :func:`flightsim.flight.aircraft.vet`: load, trim, fly 2 s, destroy."""
+    try:
+        v = Vehicle(name, [0.0, 0.0, -500.0], 0.0, _probe_speed(name), seed=1, vet=False)
+        v.advance(int(2.0 * v.rate_hz))
+        s = v.state()
+        if not all(math.isfinite(getattr(s, f)) for f in VehicleState.__slots__):
+            print("flightsim-probe: non-finite state after 2 s of flight")
+            return 1
+        del v
+        gc.collect()  # a bad model can abort here, which the parent sees as a signal
+    except Exception as exc:  # noqa: BLE001 - the parent process reports it
+        print(f"flightsim-probe: {exc}")
+        return 1
+    print("flightsim-probe: ok")
+    return 0
+
+
+def _probe_speed(name: str) -> float:
+    env = load_gains(aircraft_mod.resolve(name).gains_path).envelope
+    return 0.5 * (env.speed_min_mps + env.speed_max_mps)
+
+
+if __name__ == "__main__":
+    sys.exit(probe(sys.argv[1]))

@@ -1,0 +1,1 @@
+"""File formats: validated TOML inputs, CSV outputs, plots."""
