@@ -19,6 +19,10 @@
   with placeholder values and overwritten at start-up from the airframe's
   autopilot.toml, so one system file serves every airframe.
 
+  Rates: the outer loops (speed, altitude, course) run every 4th FDM step (30 Hz
+  at the default 120 Hz), as on a real autopilot; the inner pitch, roll and yaw
+  loops and the bank-command shaping run at the full FDM rate.
+
   Integrators: the PI components are held (trigger = 1) while their output sits
   on a limit and the error pushes further (conditional integration), and are
   zeroed (trigger = -1) while the autopilot is disengaged, e.g. during trim.
@@ -60,7 +64,7 @@
 
   <!-- A PI is held at a limit when the error would push it further, and zeroed
        while disengaged. -->
-  <channel name="Speed">
+  <channel name="Speed" execrate="4">
     <fcs_function name="ap/speed-error-fps">
       <function>
         <difference> <property> ap/setpoint/vt-fps </property> <property> velocities/vt-fps </property> </difference>
@@ -94,7 +98,7 @@
     </fcs_function>
   </channel>
 
-  <channel name="Altitude">
+  <channel name="Altitude" execrate="4">
     <fcs_function name="ap/climb-cmd-fps">
       <function>
         <product> <property> ap/gain/altitude-kp </property>
@@ -145,12 +149,15 @@
       </function>
       <clipto> <min> -ap/limit/pitch-down-rad </min> <max> ap/limit/pitch-up-rad </max> </clipto>
     </fcs_function>
+  </channel>
+
+  <channel name="Pitch">
     <fcs_function name="ap/pitch-error-rad">
       <function>
         <difference> <property> ap/pitch-cmd-rad </property> <property> attitude/theta-rad </property> </difference>
       </function>
     </fcs_function>
-    <fcs_function name="ap/pitch-hold">
+    <fcs_function name="ap/reset-hold">
       <function>
         <ifthen> <lt> <property> ap/engaged </property> <value> 0.5 </value> </lt> <value> -1 </value> <value> 0 </value> </ifthen>
       </function>
@@ -159,7 +166,7 @@
       <input> ap/pitch-error-rad </input>
       <kp> ap/gain/pitch-kp </kp>
       <ki> ap/gain/pitch-ki </ki>
-      <trigger> ap/pitch-hold </trigger>
+      <trigger> ap/reset-hold </trigger>
     </pid>
     <fcs_function name="ap/elevator-cmd">
       <function>
@@ -173,7 +180,7 @@
     </fcs_function>
   </channel>
 
-  <channel name="Course">
+  <channel name="Course" execrate="4">
     <fcs_function name="ap/course-rad">
       <function>
         <atan2> <property> velocities/v-east-fps </property> <property> velocities/v-north-fps </property> </atan2>
@@ -207,6 +214,9 @@
       <function> <property> ap/course-pi </property> </function>
       <clipto> <min> -ap/limit/bank-rad </min> <max> ap/limit/bank-rad </max> </clipto>
     </fcs_function>
+  </channel>
+
+  <channel name="Roll and yaw">
     <!-- Bank command shaping: a first-order approach (2 1/s) to the clipped command,
          rate-limited. Its rate is known exactly and is fed forward to the roll
          loop, so the roll follows the command without the lag-then-overshoot a
@@ -219,10 +229,12 @@
       </function>
       <clipto> <min> -ap/limit/bank-rate-rps </min> <max> ap/limit/bank-rate-rps </max> </clipto>
     </fcs_function>
-    <integrator name="ap/bank-cmd-rad">
+    <pid name="ap/bank-cmd-rad">  <!-- an integrator that the disengaged autopilot zeroes -->
       <input> ap/bank-rate-cmd-rps </input>
-      <c1> 1.0 </c1>
-    </integrator>
+      <kp> 0.0 </kp>
+      <ki> 1.0 </ki>
+      <trigger> ap/reset-hold </trigger>
+    </pid>
     <fcs_function name="ap/aileron-cmd">
       <function>
         <sum>

@@ -1,0 +1,79 @@
+"""Closed-loop step responses of the autopilot on real JSBSim, for both airframes."""
+
+import math
+
+import numpy as np
+import pytest
+
+from flightsim.flight.autopilot import Setpoints
+from tests.conftest import CRUISE, fly, settle_time
+
+AIRFRAMES = ["uav", "c172p"]
+
+
+def wrap_deg(a):
+    return (a + 180.0) % 360.0 - 180.0
+
+
+@pytest.mark.parametrize("name", AIRFRAMES)
+def test_speed_step(vehicles, name):
+    v = vehicles(name)
+    v0 = CRUISE[name]
+    states = fly(v, Setpoints(v0 + 3.0, 0.0, -400.0), 40.0)
+    t = [s.t_s for s in states]
+    ts = settle_time(t, [s.speed_xy_mps - (v0 + 3.0) for s in states], 0.5)
+    assert ts < 30.0
+
+
+@pytest.mark.parametrize("name", AIRFRAMES)
+def test_heading_step_90(vehicles, name):
+    v = vehicles(name)
+    states = fly(v, Setpoints(CRUISE[name], math.radians(90.0), -400.0), 50.0)
+    t = [s.t_s for s in states]
+    ts = settle_time(t, [wrap_deg(math.degrees(s.heading_rad) - 90.0) for s in states], 2.0)
+    assert ts < 40.0
+    bank_limit = math.degrees(v.gains.bank_max_rad)
+    # A proportional roll loop leaves a steady over-bank of about 1 deg in a held
+    # turn (roll due to yaw rate); 1.5 deg is the allowance, not a loosened bound.
+    assert max(abs(math.degrees(s.roll_rad)) for s in states) <= bank_limit + 1.5
+
+
+@pytest.mark.parametrize("name", AIRFRAMES)
+def test_heading_step_across_180_turns_the_short_way(vehicles, name):
+    v = vehicles(name)
+    fly(v, Setpoints(CRUISE[name], math.radians(170.0), -400.0), 45.0)
+    states = fly(v, Setpoints(CRUISE[name], math.radians(-170.0), -400.0), 40.0)
+    # Short way from 170 to -170 is a right turn through 180: heading never passes 90.
+    hd = [math.degrees(s.heading_rad) for s in states]
+    assert all(abs(h) > 150.0 for h in hd)
+    assert min(math.degrees(s.roll_rad) for s in states) > -3.0  # no left bank
+    assert abs(wrap_deg(hd[-1] + 170.0)) < 2.0
+
+
+@pytest.mark.parametrize("name", AIRFRAMES)
+def test_climb_50m(vehicles, name):
+    v = vehicles(name)
+    states = fly(v, Setpoints(CRUISE[name], 0.0, -450.0), 70.0)
+    t = [s.t_s for s in states]
+    z = np.array([s.z_m for s in states])
+    ts = settle_time(t, z + 450.0, 2.0)
+    overshoot = max(0.0, -(z.min() + 450.0))
+    assert ts < 60.0
+    assert overshoot <= 0.10 * 50.0
+
+
+def test_reset_restores_the_initial_trim(vehicles):
+    v = vehicles("uav")
+    s0 = v.state()
+    fly(v, Setpoints(25.0, 1.0, -420.0), 10.0)
+    v.reset(1)
+    s1 = v.state()
+    assert s1.t_s == 0.0
+    assert s1.x_m == pytest.approx(s0.x_m) and s1.z_m == pytest.approx(s0.z_m)
+    assert s1.airspeed_mps == pytest.approx(s0.airspeed_mps)
+    # integrators zeroed: the same flight again gives the same states
+    a = fly(v, Setpoints(25.0, 1.0, -420.0), 5.0)
+    v.reset(1)
+    b = fly(v, Setpoints(25.0, 1.0, -420.0), 5.0)
+    assert b[-1].x_m == pytest.approx(a[-1].x_m, abs=1e-6)
+    assert b[-1].roll_rad == pytest.approx(a[-1].roll_rad, abs=1e-9)
