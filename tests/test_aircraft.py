@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
+from flightsim.errors import AircraftError
 from flightsim.flight import aircraft
 from flightsim.flight.autopilot import Setpoints
-from flightsim.errors import AircraftError
 from flightsim.flight.vehicle import Vehicle
 from tests.conftest import fly
 

@@ -135,7 +135,7 @@ def test_cli_steptest_writes_csv_and_plot(tmp_path):
     plan = write_plan(tmp_path, duration=20.0, steps="[[step]]\nt_s = 2.0\nspeed_mps = 25.0\n")
     out, png = tmp_path / "o.csv", tmp_path / "o.png"
     proc = subprocess.run([sys.executable, "-m", "flightsim.cli", "steptest", str(plan), "--out", str(out),
-                           "--plot", str(png)], capture_output=True, text=True, cwd=tmp_path)
+                           "--plot", str(png)], check=False, capture_output=True, text=True, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     rows = list(csv.DictReader(out.open()))
     assert len(rows) == 201

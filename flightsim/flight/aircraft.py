@@ -25,7 +25,7 @@ import subprocess
 import sys
 import tempfile
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import jsbsim
@@ -140,7 +140,7 @@ def _check_xml(xml: Path) -> None:
         raise AircraftError(str(xml), "system", f'must include <system file="{AUTOPILOT_SYSTEM}"/>')
 
 
-@lru_cache(maxsize=None)
+@cache
 def _patched_package_aircraft(name: str, pkg_xml: str, gains: str) -> AircraftSource:
     """Copy a jsbsim-package aircraft with the autopilot inserted before its FCS.
 
@@ -184,7 +184,7 @@ def vet(source: AircraftSource, timeout_s: float = 120.0) -> None:
     try:
         proc = subprocess.run(
             [sys.executable, "-m", "flightsim.flight.vehicle", source.name],
-            capture_output=True, text=True, timeout=timeout_s, env=env, cwd=tempfile.gettempdir(),
+            capture_output=True, text=True, timeout=timeout_s, env=env, cwd=tempfile.gettempdir(), check=False,
         )
     except subprocess.TimeoutExpired:
         raise AircraftError(str(source.xml_path), None, f"JSBSim did not load and fly it within {timeout_s:g} s") from None
@@ -200,7 +200,7 @@ def vet(source: AircraftSource, timeout_s: float = 120.0) -> None:
     _VETTED[key] = source.name
 
 
-@lru_cache(maxsize=None)
+@cache
 def output_dir() -> Path:
     """A private folder for any output file an aircraft definition asks JSBSim for."""
     return Path(tempfile.mkdtemp(prefix="flightsim-jsbsim-out-"))

@@ -19,13 +19,14 @@ Plan format (TOML)::
 from __future__ import annotations
 
 import csv
+import itertools
 import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 from flightsim.errors import InputError
-from flightsim.flight.autopilot import Setpoints, load_gains
 from flightsim.flight import aircraft as aircraft_mod
+from flightsim.flight.autopilot import Setpoints, load_gains
 from flightsim.flight.vehicle import FLYING, Vehicle, VehicleState
 from flightsim.io.fields import Table, load_toml
 
@@ -99,7 +100,7 @@ def load_plan(path: str | Path) -> StepPlan:
     top.done()
     if round(sample_s * rate_hz) < 1 or abs(sample_s * rate_hz - round(sample_s * rate_hz)) > 1e-6:
         raise InputError(src, "sample_s", f"must be a whole number of FDM steps (1/{rate_hz:g} s)")
-    if any(b.t_s < a.t_s for a, b in zip(steps, steps[1:])):
+    if any(b.t_s < a.t_s for a, b in itertools.pairwise(steps)):
         raise InputError(src, "step", "steps must be in time order")
     # The envelope check needs the airframe's gains: resolve (not fly) it here, so a
     # plan with a bad setpoint fails before anything is flown.
@@ -143,7 +144,7 @@ def run_steptest(plan: StepPlan, out_csv: str | Path, vehicle: Vehicle | None = 
     if vehicle is not None:
         v.reset(plan.seed)
     steps_per_sample = round(plan.sample_s * plan.rate_hz)
-    n_samples = int(math.floor(plan.duration_s / plan.sample_s + 1e-9))
+    n_samples = math.floor(plan.duration_s / plan.sample_s + 1e-9)
     pending = list(plan.steps)
     sp = plan.initial
     n = 0

@@ -112,13 +112,13 @@ class Table:
             raise self.error(key, f"expected true or false, got {value!r}")
         return value
 
-    def table(self, key: str, *, required: bool = True) -> "Table":
+    def table(self, key: str, *, required: bool = True) -> Table:
         value = self._get(key, {}, required)
         if not isinstance(value, dict):
             raise self.error(key, "expected a table")
         return Table(value, self.source, self.name(key))
 
-    def tables(self, key: str, *, required: bool = False) -> list["Table"]:
+    def tables(self, key: str, *, required: bool = False) -> list[Table]:
         """An array of tables (``[[key]]``)."""
         value = self._get(key, [], required)
         if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
