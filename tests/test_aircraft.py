@@ -58,10 +58,8 @@ def _lift_curve():
 
 def test_uav_climbs_2mps_at_full_power_from_cruise():
     v = Vehicle("uav", [0, 0, -400], 0.0, 22.0, seed=1)
-    # Full throttle, altitude loop commanding a large climb, speed held by pitch is
-    # not this autopilot's structure, so hold cruise airspeed with a steady climb
-    # command and read the climb rate the full-power airframe sustains.
-    v.set_setpoints(Setpoints(22.0, 0.0, -1500.0))
+    # Ask for far more climb than the airframe can give: the speed loop then sits at
+    # full throttle holding cruise airspeed, and the climb rate is what it sustains.
     v["ap/limit/climb-fps"] = 30.0  # let the climb-rate loop ask for more than it can get
     v["ap/limit/pitch-up-rad"] = math.radians(25.0)
     states = fly(v, Setpoints(22.0, 0.0, -1500.0), 40.0)

@@ -21,7 +21,7 @@ from __future__ import annotations
 import csv
 import itertools
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 from flightsim.errors import InputError
@@ -164,7 +164,3 @@ def run_steptest(plan: StepPlan, out_csv: str | Path, vehicle: Vehicle | None = 
     status = "completed" if v.status == FLYING else v.status
     return StepTestResult(status, n, v.t_s)
 
-
-def with_steps(plan: StepPlan, steps: tuple[Step, ...]) -> StepPlan:
-    """A copy of ``plan`` with other steps (for programmatic step tests)."""
-    return replace(plan, steps=steps)
