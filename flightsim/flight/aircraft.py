@@ -181,6 +181,9 @@ def vet(source: AircraftSource, timeout_s: float = 120.0) -> None:
         return
     env = dict(os.environ)
     env[SEARCH_ENV] = os.pathsep.join(str(d) for d in search_dirs())
+    # The probe must import this very package, installed or not (a source checkout on sys.path).
+    pkg_parent = str(Path(__file__).resolve().parents[2])
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (pkg_parent, env.get("PYTHONPATH", "")) if p)
     try:
         proc = subprocess.run(
             [sys.executable, "-m", "flightsim.flight.vehicle", source.name],

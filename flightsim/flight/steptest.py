@@ -81,35 +81,49 @@ def load_plan(path: str | Path) -> StepPlan:
     """Read and validate a step-test plan; every error names the file and field."""
     src = str(path)
     top = Table(load_toml(path), src)
-    name = top.string("aircraft", required=True)
-    rate_hz = top.number("rate_hz", 120.0, min=20.0, max=2000.0)
-    sample_s = top.number("sample_s", 0.1, min=0.0, min_exclusive=True, max=60.0)
-    duration_s = top.number("duration_s", required=True, min=0.0, min_exclusive=True, max=86400.0)
-    seed = top.integer("seed", 1, min=0)
-    ini = top.table("initial")
+    plan = plan_from_table(top)
+    top.done()
+    return plan
+
+
+def plan_from_table(t: Table, *, aircraft: str | None = None, rate_hz: float | None = None,
+                    sample_s: float | None = None, seed: int | None = None) -> StepPlan:
+    """A step-test plan from one TOML table (a plan file, or one test of an identification plan).
+
+    Keyword arguments are defaults inherited from an enclosing file; a field of ``t`` overrides them.
+    Leaves ``t`` open so that the caller can read more keys before :meth:`Table.done`.
+    """
+    src = t.source
+    name = t.string("aircraft", aircraft)
+    rate_hz = t.number("rate_hz", rate_hz if rate_hz is not None else 120.0, min=20.0, max=2000.0)
+    sample_s = t.number("sample_s", sample_s if sample_s is not None else 0.1, min=0.0, min_exclusive=True,
+                        max=60.0)
+    duration_s = t.number("duration_s", required=True, min=0.0, min_exclusive=True, max=86400.0)
+    seed = t.integer("seed", seed if seed is not None else 1, min=0)
+    ini = t.table("initial")
     initial = Setpoints(**_setpoint_fields(ini, required=True))
     ini.done()
     steps = []
-    for t in top.tables("step"):
-        fields = _setpoint_fields(t, required=False)
-        t_s = t.number("t_s", required=True, min=0.0, max=duration_s)
+    for st in t.tables("step"):
+        fields = _setpoint_fields(st, required=False)
+        t_s = st.number("t_s", required=True, min=0.0, max=duration_s)
         if not fields:
-            raise t.error(None, "a step needs at least one of speed_mps, heading_deg, z_m")
-        t.done()
+            raise st.error(None, "a step needs at least one of speed_mps, heading_deg, z_m")
+        st.done()
         steps.append(Step(t_s, **fields))
-    top.done()
     if round(sample_s * rate_hz) < 1 or abs(sample_s * rate_hz - round(sample_s * rate_hz)) > 1e-6:
-        raise InputError(src, "sample_s", f"must be a whole number of FDM steps (1/{rate_hz:g} s)")
+        raise t.error("sample_s", f"must be a whole number of FDM steps (1/{rate_hz:g} s)")
     if any(b.t_s < a.t_s for a, b in itertools.pairwise(steps)):
-        raise InputError(src, "step", "steps must be in time order")
+        raise t.error("step", "steps must be in time order")
     # The envelope check needs the airframe's gains: resolve (not fly) it here, so a
     # plan with a bad setpoint fails before anything is flown.
     envelope = load_gains(aircraft_mod.resolve(name).gains_path).envelope
+    where = f"{src}: {t.prefix}." if t.prefix else f"{src}: "
     sp = initial
-    envelope.check(sp, f"{src}: initial")
+    envelope.check(sp, f"{where}initial")
     for i, step in enumerate(steps):
         sp = step.apply(sp)
-        envelope.check(sp, f"{src}: step[{i}]")
+        envelope.check(sp, f"{where}step[{i}]")
     return StepPlan(src, name, rate_hz, sample_s, duration_s, seed, initial, tuple(steps))
 
 
