@@ -118,17 +118,22 @@ def test_missing_gains_file(tmp_path, monkeypatch):
         aircraft.resolve("nogains")
 
 
-def test_ground_contact_ends_the_run_and_keeps_rows(tmp_path):
-    # Start 20 m up and command the airframe's lowest altitude: the descent
-    # overshoots into the ground and the run stops there.
-    plan = write_plan(tmp_path, duration=60.0, z0=-20.0, steps="[[step]]\nt_s = 0.5\nz_m = -2.0\n")
+def test_ground_contact_ends_the_run_and_keeps_rows(tmp_path, monkeypatch):
+    # A UAV whose tail skid hangs 4 m below the CG, commanded down to 2 m above
+    # the ground: the skid strikes and the run stops there, keeping its rows.
+    text = (aircraft.PROJECT_AIRCRAFT / "uav" / "uav.xml").read_text()
+    text = text.replace("<x> 1.20 </x> <y> 0.0 </y> <z> -0.15 </z>", "<x> 1.20 </x> <y> 0.0 </y> <z> -4.0 </z>", 1)
+    text = text.replace('name="uav"', 'name="lowskid"')
+    monkeypatch.setenv(aircraft.SEARCH_ENV, str(_airframe(tmp_path, "lowskid", text)))
+    plan = write_plan(tmp_path, aircraft="lowskid", duration=60.0, z0=-20.0,
+                      steps="[[step]]\nt_s = 0.5\nz_m = -2.0\n")
     out = tmp_path / "o.csv"
     res = run_steptest(load_plan(plan), out)
     assert res.status == "ground_contact"
     rows = list(csv.DictReader(out.open()))
     assert len(rows) == res.rows > 5
     assert float(rows[-1]["t_s"]) < 60.0
-    assert float(rows[-1]["z_m"]) > -3.0
+    assert -4.5 < float(rows[-1]["z_m"]) < -3.5  # the CG is about 4 m up when the skid touches
 
 
 def test_cli_steptest_writes_csv_and_plot(tmp_path):

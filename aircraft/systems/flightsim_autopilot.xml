@@ -9,7 +9,8 @@
     altitude  hdot_cmd = clip(k_h (h_sp - h), -sink, climb)
               theta_cmd = trim + PI(hdot_cmd - hdot) + turn feed-forward, clipped
               elevator  = trim - PI(theta_cmd - theta) + k_q q
-    course    phi_cmd  = shaped, rate-limited clip(PI(wrap(chi_sp - chi)), +/-bank)
+    course    chidot_cmd = clip(PI(wrap(chi_sp - chi)), +/-turn rate)
+              phi_cmd  = shaped, rate-limited clip(atan(V chidot_cmd / g), +/-bank)
               aileron  = trim + k_phi (phi_cmd - phi) + k_p (phidot_cmd - p)
     yaw       rudder   = trim + k_beta beta - k_r washout(r)
 
@@ -56,6 +57,7 @@
   <property value="0"> ap/gain/course-kp </property>
   <property value="0"> ap/gain/course-ki </property>
   <property value="0"> ap/limit/bank-rad </property>
+  <property value="0"> ap/limit/turn-rate-rps </property>
   <property value="0"> ap/limit/bank-rate-rps </property>
   <property value="0"> ap/gain/roll-kp </property>
   <property value="0"> ap/gain/roll-kd </property>
@@ -195,12 +197,18 @@
         </atan2>
       </function>
     </fcs_function>
+    <!-- Course error -> turn-rate command -> coordinated bank atan(V chidot / g).
+         Commanding the turn rate rather than the bank makes the closed course loop
+         the same at every airspeed, so one linear G(z) holds over the envelope. -->
     <fcs_function name="ap/course-hold">
       <function>
         <ifthen>
           <lt> <property> ap/engaged </property> <value> 0.5 </value> </lt>
           <value> -1 </value>
-          <ge> <abs> <property> ap/bank-cmd-raw-rad </property> </abs> <property> ap/limit/bank-rad </property> </ge>
+          <or>
+            <ge> <abs> <property> ap/turn-rate-cmd-raw-rps </property> </abs> <property> ap/limit/turn-rate-rps </property> </ge>
+            <ge> <abs> <property> ap/bank-cmd-raw-rad </property> </abs> <property> ap/limit/bank-rad </property> </ge>
+          </or>
         </ifthen>
       </function>
     </fcs_function>
@@ -210,8 +218,19 @@
       <ki> ap/gain/course-ki </ki>
       <trigger> ap/course-hold </trigger>
     </pid>
-    <fcs_function name="ap/bank-cmd-raw-rad">
+    <fcs_function name="ap/turn-rate-cmd-raw-rps">
       <function> <property> ap/course-pi </property> </function>
+      <clipto> <min> -ap/limit/turn-rate-rps </min> <max> ap/limit/turn-rate-rps </max> </clipto>
+    </fcs_function>
+    <fcs_function name="ap/bank-cmd-raw-rad">
+      <function>
+        <atan>
+          <quotient>
+            <product> <property> velocities/vt-fps </property> <property> ap/turn-rate-cmd-raw-rps </property> </product>
+            <value> 32.174 </value>
+          </quotient>
+        </atan>
+      </function>
       <clipto> <min> -ap/limit/bank-rad </min> <max> ap/limit/bank-rad </max> </clipto>
     </fcs_function>
   </channel>

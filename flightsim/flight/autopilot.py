@@ -82,8 +82,9 @@ class AutopilotGains:
     pitch_kp_per_rad: float
     pitch_ki_per_rad_s: float
     pitch_kq_s: float
-    course_kp: float
-    course_ki_per_s: float
+    course_kp_per_s: float
+    course_ki_per_s2: float
+    turn_rate_max_rps: float
     bank_max_rad: float
     bank_rate_max_rps: float
     roll_kp_per_rad: float
@@ -107,8 +108,9 @@ class AutopilotGains:
             "ap/gain/pitch-kp": self.pitch_kp_per_rad,
             "ap/gain/pitch-ki": self.pitch_ki_per_rad_s,
             "ap/gain/pitch-kq": self.pitch_kq_s,
-            "ap/gain/course-kp": self.course_kp,
-            "ap/gain/course-ki": self.course_ki_per_s,
+            "ap/gain/course-kp": self.course_kp_per_s,
+            "ap/gain/course-ki": self.course_ki_per_s2,
+            "ap/limit/turn-rate-rps": self.turn_rate_max_rps,
             "ap/limit/bank-rad": self.bank_max_rad,
             "ap/limit/bank-rate-rps": self.bank_rate_max_rps,
             "ap/gain/roll-kp": self.roll_kp_per_rad,
@@ -152,8 +154,9 @@ def load_gains(path: str | Path) -> AutopilotGains:
         pitch_kp_per_rad=alt.number("pitch_kp_per_rad", required=True, **pos),
         pitch_ki_per_rad_s=alt.number("pitch_ki_per_rad_s", required=True, **pos),
         pitch_kq_s=alt.number("pitch_kq_s", required=True, **pos),
-        course_kp=crs.number("kp", required=True, **pos),
-        course_ki_per_s=crs.number("ki_per_s", required=True, **pos),
+        course_kp_per_s=crs.number("kp_per_s", required=True, **pos),
+        course_ki_per_s2=crs.number("ki_per_s2", required=True, **pos),
+        turn_rate_max_rps=math.radians(crs.number("turn_rate_max_dps", required=True, min=0.5, max=90.0)),
         bank_max_rad=math.radians(crs.number("bank_max_deg", required=True, min=1.0, max=60.0)),
         bank_rate_max_rps=math.radians(crs.number("bank_rate_max_dps", required=True, min=1.0, max=180.0)),
         roll_kp_per_rad=crs.number("roll_kp_per_rad", required=True, **pos),
