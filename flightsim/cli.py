@@ -21,6 +21,54 @@ def _steptest(args: argparse.Namespace) -> int:
     return 0 if res.status == "completed" else 1
 
 
+def _identify(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    import control
+    import numpy as np
+
+    from flightsim.identification.data import records_from
+    from flightsim.identification.identify import HOLDOUT, identify
+    from flightsim.identification.model import save_model
+
+    out = Path(args.out)
+    if args.plan:
+        from flightsim.identification.plan import identify_plan, load_identification_plan
+
+        if args.data or args.validate:
+            raise InputError("flightsim identify", "--plan", "give either --plan or data files, not both")
+        plan = load_identification_plan(args.plan)
+        data_dir = Path(args.data_dir) if args.data_dir else out.parent / "data" / plan.name
+        print(f"flying {len(plan.tests)} step tests of {plan.aircraft} ({plan.source})")
+        model, _, est, val = identify_plan(plan, data_dir, relative_to=out.parent, ts_s=args.ts_s)
+    else:
+        if not args.data:
+            raise InputError("flightsim identify", "DATA", "give step-test CSV files, or --plan PLAN.toml")
+        ts_s = args.ts_s or 2.0
+        est = records_from(args.data, ts_s)
+        val = records_from(args.validate or [], ts_s)
+        model, _ = identify(est, val or None, name=args.name or out.stem, airframe=args.airframe or "",
+                                  max_order=args.max_order, max_delay=args.max_delay, relative_to=out.parent)
+    save_model(model, out)
+    print(f"{model.name}: G(z) at ts = {model.ts_s:g} s, {model.n_states} states -> {out}")
+    for ch in model.channels:
+        settle = control.step_info(ch.tf_delayed)["SettlingTime"]
+        poles = ", ".join(f"{p:.3f}" for p in np.sort_complex(ch.poles))
+        print(f"  {ch.name:8s} order {ch.order} delay {ch.delay}  poles [{poles}]  dc gain {ch.dc_gain:.4f}  "
+              f"settling {settle:.0f} s  fit: estimation {ch.fit_estimation_pct:.2f} %, "
+              f"validation {ch.fit_validation_pct:.2f} %")
+    off = model.meta["provenance"]["off_grid_setpoint_changes"]
+    if off:
+        print(f"  note: {off} setpoint change(s) fall between TCU samples (they act as fractional delays)")
+    if args.plot:
+        from flightsim.io.plots import plot_identification
+
+        segs = [(r, 0) for r in val] if val else [(r, round(r.n * (1.0 - HOLDOUT))) for r in est]
+        plot_identification(model, est, segs, args.plot)
+        print(f"  figure -> {args.plot}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="flightsim", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -29,6 +77,22 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", required=True, help="output CSV")
     p.add_argument("--plot", help="also write a figure (PNG)")
     p.set_defaults(func=_steptest)
+    p = sub.add_parser("identify", help="fit the closed-loop G(z) of speed, heading and altitude from step tests",
+                       description="Fit each channel's discrete transfer function (order and delay chosen by "
+                       "validation fit) and write a model file. Without --validate, the last 30 %% of each "
+                       "record is held out for validation.")
+    p.add_argument("data", nargs="*", help="estimation step-test CSVs (flightsim steptest format)")
+    p.add_argument("--validate", nargs="+", metavar="CSV", help="validation step-test CSVs")
+    p.add_argument("--plan", help="identification plan (TOML): fly its step tests in JSBSim first")
+    p.add_argument("--out", required=True, help="model file to write (JSON)")
+    p.add_argument("--ts-s", type=float, help="TCU sample period [s] (default: the plan's, else 2.0)")
+    p.add_argument("--plot", help="also write a figure of measured and simulated outputs (PNG)")
+    p.add_argument("--name", help="model name (default: the plan's, else the output file's stem)")
+    p.add_argument("--airframe", help="airframe the data come from (data files only)")
+    p.add_argument("--max-order", type=int, default=3, choices=(1, 2, 3), help="largest order tried (data files)")
+    p.add_argument("--max-delay", type=int, default=2, choices=(0, 1, 2), help="largest delay tried (data files)")
+    p.add_argument("--data-dir", help="where --plan writes its CSVs (default: data/NAME/ beside --out)")
+    p.set_defaults(func=_identify)
     args = parser.parse_args(argv)
     try:
         return args.func(args)

@@ -24,7 +24,6 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from flightsim.errors import InputError
 from flightsim.flight import aircraft as aircraft_mod
 from flightsim.flight.autopilot import Setpoints, load_gains
 from flightsim.flight.vehicle import FLYING, Vehicle, VehicleState

@@ -1,4 +1,4 @@
-"""Strict reading of TOML tables: every key known, typed, finite and in range.
+"""Strict reading of TOML (and JSON) tables: every key known, typed, finite and in range.
 
 A :class:`Table` wraps one TOML table and records which keys were read, so that
 :meth:`Table.done` can reject any key nobody asked for (a typo) with the file and
@@ -7,6 +7,8 @@ dotted field name in the message.
 
 from __future__ import annotations
 
+import difflib
+import json
 import math
 import tomllib
 from pathlib import Path
@@ -25,6 +27,21 @@ def load_toml(path: str | Path) -> dict[str, Any]:
         raise InputError(str(p), None, "file not found") from None
     except tomllib.TOMLDecodeError as exc:
         raise InputError(str(p), None, f"not valid TOML: {exc}") from None
+
+
+def load_json(path: str | Path) -> dict[str, Any]:
+    """Parse a JSON file whose top level is an object, as :class:`InputError` on failure."""
+    p = Path(path)
+    try:
+        with p.open("rb") as fh:
+            data = json.load(fh)
+    except FileNotFoundError:
+        raise InputError(str(p), None, "file not found") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(str(p), None, f"not valid JSON: {exc}") from None
+    if not isinstance(data, dict):
+        raise InputError(str(p), None, "expected a JSON object at the top level")
+    return data
 
 
 class Table:
@@ -61,7 +78,9 @@ class Table:
         self._read.add(key)
         if key not in self.data:
             if required:
-                raise self.error(key, "missing required field")
+                near = difflib.get_close_matches(key, [str(k) for k in self.data], n=1, cutoff=0.75)
+                hint = f" ({near[0]!r} is there: a typo?)" if near else ""
+                raise self.error(key, f"missing required field{hint}")
             return default
         return self.data[key]
 
@@ -110,6 +129,27 @@ class Table:
         value = self._get(key, default, required or default is None)
         if not isinstance(value, bool):
             raise self.error(key, f"expected true or false, got {value!r}")
+        return value
+
+    def numbers(self, key: str, *, required: bool = True, min_len: int = 1) -> list[float]:
+        """A non-empty list of finite numbers."""
+        value = self._get(key, None, required)
+        if value is None:
+            return []
+        if not isinstance(value, list) or len(value) < min_len:
+            raise self.error(key, f"expected a list of at least {min_len} number(s), got {value!r}")
+        out = []
+        for i, v in enumerate(value):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
+                raise self.error(f"{key}[{i}]", f"expected a finite number, got {v!r}")
+            out.append(float(v))
+        return out
+
+    def mapping(self, key: str, *, required: bool = False) -> dict[str, Any] | None:
+        """A sub-table taken as it is (free-form metadata, not checked further)."""
+        value = self._get(key, None, required)
+        if value is not None and not isinstance(value, dict):
+            raise self.error(key, "expected a table")
         return value
 
     def table(self, key: str, *, required: bool = True) -> Table:
