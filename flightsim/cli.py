@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import replace
 
 from flightsim.errors import InputError
 
@@ -69,6 +70,28 @@ def _identify(args: argparse.Namespace) -> int:
     return 0
 
 
+def _track(args: argparse.Namespace) -> int:
+    from flightsim.estimation.motion import MotionModel
+    from flightsim.estimation.noise import NoiseConfig, load_noise
+    from flightsim.estimation.track import Track
+    from flightsim.identification.model import load_model
+    from flightsim.io.tracks import read_measurements, run_track
+
+    if args.horizon < 1:
+        raise InputError("flightsim track", "--horizon", f"must be >= 1, got {args.horizon}")
+    noise = load_noise(args.noise) if args.noise else NoiseConfig()
+    if args.sigma_m is not None:
+        if not args.sigma_m > 0:
+            raise InputError("flightsim track", "--sigma-m", f"must be > 0, got {args.sigma_m}")
+        noise = replace(noise, measurement_m=args.sigma_m)
+    model = load_model(args.model, ts_s=args.ts_s)
+    samples = read_measurements(args.meas, model.ts_s, noise.measurement_m)
+    res = run_track(samples, Track(MotionModel(model, noise), "track"), args.horizon, args.out)
+    print(f"{args.meas}: {res['measurements']} measurements over {res['samples']} samples of {model.ts_s:g} s, "
+          f"{res['rejected']} rejected, {res['tracks']} track(s) -> {res['rows']} rows in {args.out}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="flightsim", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -93,6 +116,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-delay", type=int, default=2, choices=(0, 1, 2), help="largest delay tried (data files)")
     p.add_argument("--data-dir", help="where --plan writes its CSVs (default: data/NAME/ beside --out)")
     p.set_defaults(func=_identify)
+    p = sub.add_parser("track", help="estimate and predict a recorded object track with the EKF",
+                       description="Run the EKF of the paper's section 2 over a measured track and write, per "
+                       "sample, the estimate and the predicted positions with their standard deviations.")
+    p.add_argument("meas", help="measurements CSV: t_s, x_m, y_m, z_m [, sigma_x_m, sigma_y_m, sigma_z_m]")
+    p.add_argument("--model", required=True, help="the object's model file (identification/NAME.json)")
+    p.add_argument("--horizon", type=int, default=10, help="prediction steps h_p (default 10)")
+    p.add_argument("--out", required=True, help="predictions CSV to write")
+    p.add_argument("--noise", help="noise and gating settings of the object class (TOML)")
+    p.add_argument("--sigma-m", type=float, help="measurement standard deviation for rows without sigma columns")
+    p.add_argument("--ts-s", type=float, default=2.0, help="TCU period for a continuous-time model (default 2)")
+    p.set_defaults(func=_track)
     args = parser.parse_args(argv)
     try:
         return args.func(args)

@@ -1,0 +1,77 @@
+"""Filter consistency on matched data (Bar-Shalom et al. 2001, sec. 5.4).
+
+The truth is drawn from the very model and noises the filter assumes: the initial
+state from the filter's prior, then ``x(k+1) = f[x(k)] + omega^l(k)`` (eqs. 13-14)
+and ``y = C x + nu`` (eq. 15). The normalized estimation error squared (NEES) of
+``x(k|k)`` and the normalized innovation squared (NIS), averaged over runs, must then
+lie in their chi-square bands.
+
+The outputs ``x_y`` equal ``C_G x_G`` exactly in both the truth and the filter (the
+paper's ``omega^nl`` carries ``C_G omega_G`` on them), so ``P`` is singular in those
+directions; the NEES is taken on the independent states ``[x_r, x_G, x_n]``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import chi2
+
+from flightsim.estimation.ekf import Measurement, ObjectEKF
+from flightsim.estimation.motion import MotionModel
+
+
+@dataclass(frozen=True, slots=True)
+class Consistency:
+    """NEES and NIS per run and sample, and their 95 % bands for the run average."""
+
+    nees: np.ndarray  # (runs, steps)
+    nis: np.ndarray  # (runs, steps)
+    nees_dof: int
+    nees_band: tuple[float, float]
+    nis_band: tuple[float, float]
+
+    def summary(self, burn_in: int = 5) -> dict[str, float]:
+        anees, anis = self.nees.mean(axis=0)[burn_in:], self.nis.mean(axis=0)[burn_in:]
+        return {
+            "anees": float(anees.mean()), "nees_lo": self.nees_band[0], "nees_hi": self.nees_band[1],
+            "nees_inside": float(np.mean((anees >= self.nees_band[0]) & (anees <= self.nees_band[1]))),
+            "anis": float(anis.mean()), "nis_lo": self.nis_band[0], "nis_hi": self.nis_band[1],
+            "nis_inside": float(np.mean((anis >= self.nis_band[0]) & (anis <= self.nis_band[1]))),
+        }
+
+
+def matched_monte_carlo(motion: MotionModel, r0: np.ndarray, runs: int = 60, steps: int = 60,
+                        sigma_m: float = 5.0, seed: int = 1000) -> Consistency:
+    """Run ``runs`` seeded truths of ``steps`` samples from steady flight on ``r0`` (3,)."""
+    m = motion
+    R = np.eye(3) * sigma_m**2
+    keep = [i for i in range(m.n) if not (m.i_y.start <= i < m.i_y.stop)]
+    J = np.zeros((m.n, 8))
+    J[m.i_r, 0:3] = np.eye(3)
+    J[m.i_r, 3:6] = np.eye(3)
+    J[m.i_G, 3:6] = m.steady_map()
+    J[m.i_y, 3:6] = np.eye(3)
+    J[m.i_n, 6:8] = np.eye(2)
+    P0 = J @ np.diag([1.0, 0.05, 4.0, 1.0, 0.02, 4.0, sigma_m**2, sigma_m**2]) @ J.T
+    w, U = np.linalg.eigh(P0)
+    nees = np.zeros((runs, steps))
+    nis = np.zeros((runs, steps))
+    x_hat = m.state(r0, r0, np.zeros(2))
+    for run in range(runs):
+        rng = np.random.default_rng(seed + run)
+        x = x_hat + U @ (np.sqrt(np.maximum(w, 0.0)) * rng.standard_normal(m.n))
+        ekf = ObjectEKF(m, x_hat, P0 + np.eye(m.n) * 1e-12)
+        for k in range(steps):
+            z = Measurement(k * m.ts_s, m.S @ x + rng.multivariate_normal(np.zeros(3), R), R)
+            nis[run, k] = ekf.nis(z)
+            ekf.update([z])
+            e = (x - ekf.x_filt)[keep]
+            nees[run, k] = e @ np.linalg.solve(ekf.P_filt[np.ix_(keep, keep)], e)
+            ekf.predict()
+            x = m.f(x) + m.sample_noise(rng, linear=True)
+    dof = len(keep)
+    band = tuple(float(b) for b in chi2.ppf([0.025, 0.975], runs * dof) / runs)
+    band3 = tuple(float(b) for b in chi2.ppf([0.025, 0.975], runs * 3) / runs)
+    return Consistency(nees, nis, dof, band, band3)

@@ -1,0 +1,209 @@
+"""One object's extended Kalman filter (paper section 2.1), on filterpy's core.
+
+Each TCU sample ``k``:
+
+1. **gate** every measurement of the object taken at ``k`` (one per UAV that saw it)
+   on its normalized innovation squared ``NIS = nu^T S^-1 nu`` against the
+   chi-square quantile with 3 degrees of freedom (fault detection, the paper's
+   future work); a rejected one is counted and not used, unless it and the previous
+   sample's rejected one agree with each other (a manoeuvre, not a fault: the gate
+   reopens with the setpoint covariance widened);
+2. **fuse** the accepted ones in one update: stacked measurement, block-diagonal
+   ``R`` of their own covariances (data reconciliation of repeated measurements,
+   also future work there), which is the exact joint update, not a random pick;
+3. **update** with filterpy's :class:`~filterpy.kalman.ExtendedKalmanFilter` (Joseph
+   form covariance update), giving ``x(k|k)``, ``P(k|k)``;
+4. **predict** ``x(k+1|k) = f[x(k|k)]`` (eq. 13) and
+   ``P(k+1|k) = A_k P(k|k) A_k^T + W_l`` (eq. 14), the paper's one-step-ahead output.
+
+A sample with no accepted measurement is a prediction only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+from scipy.stats import chi2
+
+from flightsim.estimation.motion import MotionModel
+
+
+@dataclass(frozen=True, slots=True)
+class Measurement:
+    """A position measurement of one object.
+
+    Attributes
+    ----------
+    t_s : float
+        Sample time [s].
+    position_m : ndarray, shape (3,)
+        NED position [m].
+    cov_m2 : ndarray, shape (3, 3)
+        Its covariance [m^2].
+    source : str
+        Who measured it (a UAV name, a file row).
+    """
+
+    t_s: float
+    position_m: np.ndarray
+    cov_m2: np.ndarray
+    source: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class UpdateReport:
+    """What one sample did: NIS of each measurement, which were rejected, whether the gate reopened."""
+
+    nis: tuple[float, ...]
+    rejected: tuple[bool, ...]
+    reopened: bool = False
+
+    @property
+    def used(self) -> int:
+        return sum(not r for r in self.rejected)
+
+
+def straight_line_nis(a: tuple, b: tuple, c: tuple, accel_mps2: float) -> float:
+    """NIS of the third of three ``(t_s, position_m, cov_m2)`` against the line through the first two.
+
+    The allowance ``accel_mps2`` is a constant acceleration the path may have.
+    """
+    (t0, p0, c0), (t1, p1, c1), (t2, p2, c2) = a, b, c
+    r = (t2 - t1) / (t1 - t0)
+    d = p2 - (p1 + r * (p1 - p0))
+    allowance = 0.5 * accel_mps2 * (t2 - t1) * (t2 - t0)
+    S = c2 + (1 + r) ** 2 * c1 + r**2 * c0 + np.eye(3) * allowance**2
+    return float(d @ np.linalg.solve(S, d))
+
+
+class _FlightsimEKF(ExtendedKalmanFilter):
+    """filterpy's EKF with the state transition (13) instead of ``F x``."""
+
+    def __init__(self, motion: MotionModel) -> None:
+        super().__init__(dim_x=motion.n, dim_z=3)
+        self._motion = motion
+
+    def predict_x(self, u=0) -> None:  # filterpy calls it with the control input u (unused here)
+        self.x = self._motion.f(self.x.reshape(-1)).reshape(-1, 1)
+
+
+class ObjectEKF:
+    """The EKF of one tracked object.
+
+    Parameters
+    ----------
+    motion : MotionModel
+    x0 : ndarray, shape (n,)
+        Prior state at the first sample it will be updated at.
+    P0 : ndarray, shape (n, n)
+        Its covariance.
+    """
+
+    def __init__(self, motion: MotionModel, x0: np.ndarray, P0: np.ndarray) -> None:
+        self.motion = motion
+        self._kf = _FlightsimEKF(motion)
+        self._kf.x = np.asarray(x0, dtype=float).reshape(-1, 1).copy()
+        self._kf.P = np.asarray(P0, dtype=float).copy()
+        self._kf.Q = motion.W_l
+        self._gate = float(chi2.ppf(motion.noise.gate_probability, 3)) if motion.noise.gate_probability < 1 else np.inf
+        self.consecutive_rejections = 0
+        self.rejected_total = 0
+        # Manoeuvre detection (adjustable process noise, Bar-Shalom et al. 2001, sec. 11.2):
+        # a fading sum of NIS above its chi-square quantile switches the setpoint random
+        # walk to a higher level until the innovations are consistent again.
+        n = motion.noise
+        self._fade = n.maneuver_fading
+        self._nis_sum = 0.0
+        # The fading sum of chi-square(3) terms is close to c chi-square(nu) with the same
+        # mean and variance: c = 1 / (1 + a), nu = 3 (1 + a) / (1 - a).
+        a = self._fade
+        self._maneuver_threshold = float(chi2.ppf(n.maneuver_probability, 3.0 * (1 + a) / (1 - a))) / (1 + a)
+        self.maneuvering = False
+        self._suspect: Measurement | None = None  # last sample's rejected measurement
+        self._last_used: tuple[float, np.ndarray, np.ndarray] | None = None  # (t, fused position, cov)
+        self.x_filt = self.x_prior.copy()
+        self.P_filt = self.P_prior.copy()
+
+    @property
+    def x_prior(self) -> np.ndarray:
+        """``x(k|k-1)`` before :meth:`update`, ``x(k+1|k)`` after :meth:`predict`, shape (n,)."""
+        return self._kf.x.reshape(-1)
+
+    @property
+    def P_prior(self) -> np.ndarray:
+        return self._kf.P
+
+    def nis(self, m: Measurement) -> float:
+        """Normalized innovation squared of ``m`` against the current prior."""
+        C = self.motion.C
+        nu = m.position_m - C @ self.x_prior
+        S = C @ self.P_prior @ C.T + m.cov_m2
+        return float(nu @ np.linalg.solve(S, nu))
+
+    def _agrees(self, prev: Measurement, cur: Measurement) -> bool:
+        """Whether the last used, ``prev`` and ``cur`` positions lie on a smooth path.
+
+        Two isolated outliers cannot: with equal offsets from the path, the second
+        difference of (good, outlier, outlier) is at least one offset long.
+        """
+        if self._last_used is None:
+            return False
+        t0, p0, c0 = self._last_used
+        return straight_line_nis((t0, p0, c0), (prev.t_s, prev.position_m, prev.cov_m2),
+                                 (cur.t_s, cur.position_m, cur.cov_m2),
+                                 self.motion.noise.accel_allowance_mps2) <= self._gate
+
+    def update(self, measurements: list[Measurement]) -> UpdateReport:
+        """Gate, fuse and apply this sample's measurements; sets ``x_filt``, ``P_filt`` (``x(k|k)``)."""
+        nis = [self.nis(m) for m in measurements]
+        rejected = [v > self._gate for v in nis]
+        reopened = False
+        if measurements and all(rejected):
+            self.consecutive_rejections += 1
+            best = int(np.argmin(nis))
+            # A faulty sensor's outliers are isolated; a manoeuvre the random walk did not
+            # foresee gives rejected measurements that agree with each other. Two in a row
+            # that agree with the estimated motion between them (within the acceleration
+            # allowance), or too many in a row, reopen the gate.
+            agree = self._suspect is not None and self._agrees(self._suspect, measurements[best])
+            if agree or self.consecutive_rejections > self.motion.noise.gate_open_after:
+                i_r = self.motion.i_r
+                self._kf.P[i_r, i_r] *= self.motion.noise.reopen_inflation
+                rejected[best] = False
+                nis = [self.nis(m) for m in measurements]
+                reopened = True
+                self.consecutive_rejections = 0
+                self._suspect = None
+            else:
+                self._suspect = measurements[best]
+        elif measurements:
+            self.consecutive_rejections = 0
+            self._suspect = None
+        self.rejected_total += sum(rejected)
+        used = [m for m, r in zip(measurements, rejected) if not r]
+        if used:
+            z = np.concatenate([m.position_m for m in used]).reshape(-1, 1)
+            H = np.vstack([self.motion.C] * len(used))
+            R = np.zeros((3 * len(used), 3 * len(used)))
+            for i, m in enumerate(used):
+                R[3 * i:3 * i + 3, 3 * i:3 * i + 3] = m.cov_m2
+            self._kf.update(z, HJacobian=lambda _x, H=H: H, Hx=lambda x, H=H: H @ x, R=R)
+            info = sum(np.linalg.inv(m.cov_m2) for m in used)
+            cov = np.linalg.inv(info)
+            self._last_used = (used[0].t_s, cov @ sum(np.linalg.solve(m.cov_m2, m.position_m) for m in used), cov)
+            self._kf.P = 0.5 * (self._kf.P + self._kf.P.T)
+            used_nis = min(v for v, r in zip(nis, rejected) if not r)
+            self._nis_sum = self._fade * self._nis_sum + used_nis
+            self.maneuvering = self._nis_sum > self._maneuver_threshold
+        self.x_filt = self.x_prior.copy()
+        self.P_filt = self.P_prior.copy()
+        return UpdateReport(tuple(nis), tuple(rejected), reopened)
+
+    def predict(self) -> None:
+        """``x(k+1|k)``, ``P(k+1|k)`` from ``x(k|k)`` (eqs. 13, 14)."""
+        self._kf.F = self.motion.jacobian(self.x_prior)
+        self._kf.Q = self.motion.W_l_maneuver if self.maneuvering else self.motion.W_l
+        self._kf.predict()
+        self._kf.P = 0.5 * (self._kf.P + self._kf.P.T)

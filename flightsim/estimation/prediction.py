@@ -1,0 +1,92 @@
+"""Trajectory prediction and its variance (paper section 2.2, eqs. 16-20).
+
+From the EKF's ``x(k+1|k)``, ``P(k+1|k)``:
+
+* the optimal trajectory (eq. 17) iterates the non-linear ``f`` of eq. (13):
+  ``x(k+tau+1|k) = f[x(k+tau|k)]``, ``n(k+tau|k) = S x(k+tau|k)`` (eq. 16);
+* the variance of the position prediction error (eqs. 19-20) is computed by the
+  recursion ``P_(tau+1) = A_(k+tau) P_tau A_(k+tau)^T + W_nl``, ``sigma^2 = S P_tau S^T``,
+  with ``A_(k+tau)`` the Jacobian along the predicted trajectory. Unrolled, this is
+  exactly eq. (20) with ``M_(j,tau) = A_(k+tau) ... A_(k+tau-j+1)``, but costs
+  O(h_p) products instead of O(h_p^2) (:func:`variance_eq20` is the literal sum,
+  kept for the test that shows both agree).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from flightsim.estimation.motion import MotionModel
+
+
+@dataclass(frozen=True, slots=True)
+class Prediction:
+    """Predicted positions of one object over the horizon.
+
+    Attributes
+    ----------
+    t0_s : float
+        Time ``k`` the prediction is made at [s]; row ``i`` is for ``t0_s + (i+1) ts``.
+    position_m : ndarray, shape (h_p, 3)
+        ``n(k+1|k) .. n(k+h_p|k)`` (eq. 17) [m].
+    cov_m2 : ndarray, shape (h_p, 3, 3)
+        ``sigma^2(k+1|k) .. sigma^2(k+h_p|k)`` (eq. 20) [m^2].
+    states : ndarray, shape (h_p, n)
+        The full predicted states (setpoints, outputs, position).
+    """
+
+    t0_s: float
+    position_m: np.ndarray
+    cov_m2: np.ndarray
+    states: np.ndarray
+
+
+def predict_trajectory(motion: MotionModel, x1: np.ndarray, P1: np.ndarray, h_p: int, t0_s: float = 0.0
+                       ) -> Prediction:
+    """Eqs. (17) and (20) from ``x(k+1|k)`` (shape (n,)) and ``P(k+1|k)`` (shape (n, n))."""
+    if h_p < 1:
+        raise ValueError("h_p must be >= 1")
+    S, W = motion.S, motion.W_nl
+    xs = np.empty((h_p, motion.n))
+    cov = np.empty((h_p, 3, 3))
+    x, P = np.asarray(x1, dtype=float).copy(), np.asarray(P1, dtype=float).copy()
+    for i in range(h_p):
+        xs[i] = x
+        cov[i] = S @ P @ S.T
+        if i + 1 < h_p:
+            A = motion.jacobian(x)
+            P = A @ P @ A.T + W
+            x = motion.f(x)
+    return Prediction(t0_s, xs @ S.T, cov, xs)
+
+
+def variance_eq20(motion: MotionModel, x1: np.ndarray, P1: np.ndarray, h_p: int) -> np.ndarray:
+    """Eq. (20) as printed: sums of ``S M P M^T S^T`` and ``S M W M^T S^T``; shape (h_p, 3, 3).
+
+    O(h_p^2) matrix products; for tests only (use :func:`predict_trajectory`).
+    """
+    S, W = motion.S, motion.W_nl
+    xs = [np.asarray(x1, dtype=float)]
+    for _ in range(h_p - 1):
+        xs.append(motion.f(xs[-1]))
+    A = [motion.jacobian(x) for x in xs]  # A[tau] = A_(k+tau), tau = 1 .. h_p-1 used
+
+    def M(j: int, tau: int) -> np.ndarray:
+        # M_(j,tau) = A_(k+tau) A_(k+tau-1) ... A_(k+tau-j+1); A_(k+t) is the Jacobian at x(k+t|k) = xs[t-1]
+        out = np.eye(motion.n)
+        for t in range(tau - j + 1, tau + 1):
+            out = A[t - 1] @ out
+        return out
+
+    out = np.empty((h_p, 3, 3))
+    out[0] = S @ P1 @ S.T
+    for tau in range(1, h_p):
+        m = M(tau, tau)
+        acc = S @ m @ P1 @ m.T @ S.T
+        for j in range(1, tau):
+            mj = M(j, tau)
+            acc += S @ mj @ W @ mj.T @ S.T
+        out[tau] = acc + S @ W @ S.T
+    return out

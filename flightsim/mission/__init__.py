@@ -1,0 +1,1 @@
+"""Mission: moving objects, sensors, communication and the coupled fleet loop."""
