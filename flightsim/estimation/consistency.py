@@ -48,12 +48,7 @@ def matched_monte_carlo(motion: MotionModel, r0: np.ndarray, runs: int = 60, ste
     m = motion
     R = np.eye(3) * sigma_m**2
     keep = [i for i in range(m.n) if not (m.i_y.start <= i < m.i_y.stop)]
-    J = np.zeros((m.n, 8))
-    J[m.i_r, 0:3] = np.eye(3)
-    J[m.i_r, 3:6] = np.eye(3)
-    J[m.i_G, 3:6] = m.steady_map()
-    J[m.i_y, 3:6] = np.eye(3)
-    J[m.i_n, 6:8] = np.eye(2)
+    J = m.initial_map()
     P0 = J @ np.diag([1.0, 0.05, 4.0, 1.0, 0.02, 4.0, sigma_m**2, sigma_m**2]) @ J.T
     w, U = np.linalg.eigh(P0)
     nees = np.zeros((runs, steps))

@@ -175,6 +175,20 @@ class MotionModel:
         dc = np.array([ch.dc_gain for ch in self.model.channels])
         return self.model.steady_state(np.asarray(y, dtype=float) / dc)
 
+    def initial_map(self) -> np.ndarray:
+        """Map from ``[dr (3), y (3), x_n (2)]`` to a steady state, shape (n, 8).
+
+        ``x_r = y + dr``, ``x_G`` the steady state holding ``y``, ``x_y = y``: a covariance of
+        these eight unknowns maps to a state covariance with the constraint ``x_y = C_G x_G``.
+        """
+        J = np.zeros((self.n, 8))
+        J[self.i_r, 0:3] = np.eye(3)
+        J[self.i_r, 3:6] = np.eye(3)
+        J[self.i_G, 3:6] = self.steady_map()
+        J[self.i_y, 3:6] = np.eye(3)
+        J[self.i_n, 6:8] = np.eye(2)
+        return J
+
     def steady_map(self) -> np.ndarray:
         """d x_G / d y at steady state, shape (n_G, 3)."""
         dc = np.array([ch.dc_gain for ch in self.model.channels])

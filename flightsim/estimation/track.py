@@ -104,13 +104,7 @@ class Track:
         heading = float(math.atan2(v[1], v[0]))
         y = np.array([speed, heading, pos[2]])
         x = m.state(y, y, pos[:2])
-        # Linear map from the initial unknowns p = [dr (3), y (3), n (2)] to the state.
-        J = np.zeros((m.n, 8))
-        J[m.i_r, 0:3] = np.eye(3)
-        J[m.i_r, 3:6] = np.eye(3)
-        J[m.i_G, 3:6] = m.steady_map()
-        J[m.i_y, 3:6] = np.eye(3)
-        J[m.i_n, 6:8] = np.eye(2)
+        J = m.initial_map()
         # Covariance of speed and heading from the position difference (first order),
         # plus the speed change a manoeuvre could hide in the triple.
         cv = (c0[:2, :2] + cov[:2, :2]) / dt**2 + np.eye(2) * (self.motion.noise.accel_allowance_mps2 * dt / 2) ** 2

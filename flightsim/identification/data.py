@@ -25,9 +25,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from flightsim.errors import InputError
+from flightsim.io.csvdata import finite_columns, read_csv
 
 #: Input and output columns of a step-test CSV, per channel (speed, heading, altitude).
 INPUT_COLUMNS = ("r_speed_mps", "r_heading_deg", "r_z_m")
@@ -87,25 +87,10 @@ def read_steptest_csv(path: str | Path, ts_s: float) -> Record:
         increasing, a sample period the CSV cannot supply, or fewer than two samples.
     """
     src = str(path)
-    p = Path(path)
-    if not p.is_file():
-        raise InputError(src, None, "file not found")
-    raw = p.read_bytes()
-    try:
-        d = pd.read_csv(p)
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-        raise InputError(src, None, f"not a readable CSV: {exc}") from None
     need = ("t_s",) + INPUT_COLUMNS + OUTPUT_COLUMNS
-    missing = [c for c in need if c not in d.columns]
-    if missing:
-        raise InputError(src, missing[0], f"missing column (a step-test CSV needs {', '.join(need)})")
-    cols = {}
-    for c in need:
-        v = pd.to_numeric(d[c], errors="coerce").to_numpy(dtype=float)
-        bad = np.flatnonzero(~np.isfinite(v))
-        if bad.size:
-            raise InputError(src, c, f"non-numeric or non-finite value on data row {bad[0] + 1}")
-        cols[c] = v
+    d = read_csv(path, need, "a step-test CSV")
+    raw = Path(path).read_bytes()
+    cols = finite_columns(d, need, src)
     t = cols["t_s"]
     if t.size < 2:
         raise InputError(src, None, "fewer than two rows")

@@ -22,11 +22,11 @@ import math
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from flightsim.errors import InputError
 from flightsim.estimation.ekf import Measurement
 from flightsim.estimation.track import Estimate, Track
+from flightsim.io.csvdata import finite_columns, read_csv
 
 MEAS_COLUMNS = ("t_s", "x_m", "y_m", "z_m")
 SIGMA_COLUMNS = ("sigma_x_m", "sigma_y_m", "sigma_z_m")
@@ -44,29 +44,16 @@ def read_measurements(path: str | Path, ts_s: float, default_sigma_m: float) -> 
         backwards, or a time off the ``ts_s`` grid of the first row.
     """
     src = str(path)
-    if not Path(path).is_file():
-        raise InputError(src, None, "file not found")
-    try:
-        d = pd.read_csv(path)
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-        raise InputError(src, None, f"not a readable CSV: {exc}") from None
-    for c in MEAS_COLUMNS:
-        if c not in d.columns:
-            raise InputError(src, c, f"missing column (a track CSV needs {', '.join(MEAS_COLUMNS)})")
+    d = read_csv(path, MEAS_COLUMNS, "a track CSV")
     has_sigma = [c in d.columns for c in SIGMA_COLUMNS]
     if any(has_sigma) and not all(has_sigma):
         missing = SIGMA_COLUMNS[has_sigma.index(False)]
         raise InputError(src, missing, "give all three sigma columns or none")
     cols = MEAS_COLUMNS + (SIGMA_COLUMNS if all(has_sigma) else ())
-    v = {}
-    for c in cols:
-        a = pd.to_numeric(d[c], errors="coerce").to_numpy(dtype=float)
-        bad = np.flatnonzero(~np.isfinite(a))
-        if bad.size:
-            raise InputError(src, c, f"non-numeric or non-finite value on data row {bad[0] + 1}")
-        if c in SIGMA_COLUMNS and np.any(a <= 0):
-            raise InputError(src, c, f"must be > 0 (data row {int(np.flatnonzero(a <= 0)[0]) + 1})")
-        v[c] = a
+    v = finite_columns(d, cols, src)
+    for c in SIGMA_COLUMNS if all(has_sigma) else ():
+        if np.any(v[c] <= 0):
+            raise InputError(src, c, f"must be > 0 (data row {int(np.flatnonzero(v[c] <= 0)[0]) + 1})")
     t = v["t_s"]
     if t.size == 0:
         raise InputError(src, None, "no rows")
