@@ -49,8 +49,8 @@ def bench(name: str, repeat: int) -> None:
     ekf = ObjectEKF(m, x0, P0)
 
     t = time.perf_counter()
-    for z in zs:
-        ekf.update([Measurement(0.0, z, R)])
+    for k, z in enumerate(zs):
+        ekf.update([Measurement(k * 2.0, z, R)])
         ekf.predict()
     t_upd = (time.perf_counter() - t) / repeat
 

@@ -151,6 +151,8 @@ class ObjectEKF:
         if self._last_used is None:
             return False
         t0, p0, c0 = self._last_used
+        if not t0 < prev.t_s < cur.t_s:
+            return False
         return straight_line_nis((t0, p0, c0), (prev.t_s, prev.position_m, prev.cov_m2),
                                  (cur.t_s, cur.position_m, cur.cov_m2),
                                  self.motion.noise.accel_allowance_mps2) <= self._gate
