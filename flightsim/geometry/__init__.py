@@ -1,0 +1,1 @@
+"""Geometry: ellipsoids for object shapes, safety regions, sensor and communication ranges."""

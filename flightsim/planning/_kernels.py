@@ -1,0 +1,152 @@
+"""Compiled inner loops of :class:`~flightsim.planning.problem.PlanningProblem` (numba).
+
+The planner evaluates the cost, its gradient and the constraints a few hundred times
+per TCU sample on arrays of a few dozen elements, where numpy's per-call overhead is
+most of the time; these loops do the same arithmetic as the numpy code they replace
+(the tests compare them with finite differences and with the CasADi formulation).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def evaluate(R, y_free, phi2, p0, dist, ts, r_prev, lam3, target, has_target, eps, O, Minv, coef):
+    """Trajectory, cost terms and gradient.
+
+    Returns ``(y, P, Jx, Jy, Jz, dr, j_r, j_tgt, j_obt, g)`` with shapes (h_p+1, 3), (h_p, 3),
+    (h_p, n) x 3, (n,), scalars, (n,).
+    """
+    n = R.shape[0]
+    h_c = n // 3
+    hp1 = y_free.shape[0]
+    h_p = hp1 - 1
+    y = np.empty((hp1, 3))
+    for t in range(hp1):
+        for c in range(3):
+            acc = y_free[t, c]
+            row = 3 * t + c
+            for k in range(n):
+                acc += phi2[row, k] * R[k]
+            y[t, c] = acc
+    P = np.empty((h_p, 3))
+    Jx = np.zeros((h_p, n))
+    Jy = np.zeros((h_p, n))
+    Jz = np.empty((h_p, n))
+    ax, ay = p0[0], p0[1]
+    cx = np.zeros(n)
+    cy = np.zeros(n)
+    for t in range(h_p):
+        s, th = y[t, 0], y[t, 1]
+        c, sn = math.cos(th), math.sin(th)
+        vx, vy = s * c, s * sn
+        ax += ts * vx
+        ay += ts * vy
+        P[t, 0] = ax + dist[t, 0]
+        P[t, 1] = ay + dist[t, 1]
+        P[t, 2] = y[t + 1, 2] + dist[t, 2]
+        rs, rth = 3 * t, 3 * t + 1
+        for k in range(n):
+            cx[k] += ts * (c * phi2[rs, k] - vy * phi2[rth, k])
+            cy[k] += ts * (sn * phi2[rs, k] + vx * phi2[rth, k])
+            Jx[t, k] = cx[k]
+            Jy[t, k] = cy[k]
+            Jz[t, k] = phi2[3 * (t + 1) + 2, k]
+    dr = np.empty(n)
+    g = np.zeros(n)
+    j_r = 0.0
+    for i in range(h_c):
+        for c in range(3):
+            prev = r_prev[c] if i == 0 else R[3 * (i - 1) + c]
+            d = R[3 * i + c] - prev
+            dr[3 * i + c] = d
+            j_r += lam3[c] * d * d
+            g[3 * i + c] += 2.0 * lam3[c] * d
+            if i > 0:
+                g[3 * (i - 1) + c] -= 2.0 * lam3[c] * d
+    gP = np.zeros((h_p, 3))
+    j_tgt = 0.0
+    if has_target:
+        for t in range(h_p):
+            dx = P[t, 0] - target[t, 0]
+            dy = P[t, 1] - target[t, 1]
+            dz = P[t, 2] - target[t, 2]
+            nrm = math.sqrt(dx * dx + dy * dy + dz * dz + eps * eps)
+            j_tgt += nrm
+            gP[t, 0] += dx / nrm
+            gP[t, 1] += dy / nrm
+            gP[t, 2] += dz / nrm
+    j_obt = 0.0
+    for o in range(O.shape[0]):
+        for t in range(h_p):
+            x0 = P[t, 0] - O[o, t, 0]
+            x1 = P[t, 1] - O[o, t, 1]
+            x2 = P[t, 2] - O[o, t, 2]
+            m = Minv[o, t]
+            m0 = m[0, 0] * x0 + m[0, 1] * x1 + m[0, 2] * x2
+            m1 = m[1, 0] * x0 + m[1, 1] * x1 + m[1, 2] * x2
+            m2 = m[2, 0] * x0 + m[2, 1] * x1 + m[2, 2] * x2
+            V = coef[o, t] * math.exp(-0.5 * (x0 * m0 + x1 * m1 + x2 * m2))
+            j_obt += V
+            gP[t, 0] -= V * m0
+            gP[t, 1] -= V * m1
+            gP[t, 2] -= V * m2
+    for t in range(h_p):
+        for k in range(n):
+            g[k] += Jx[t, k] * gP[t, 0] + Jy[t, k] * gP[t, 1] + Jz[t, k] * gP[t, 2]
+    return y, P, Jx, Jy, Jz, dr, j_r, j_tgt, j_obt, g
+
+
+@njit(cache=True)
+def constraints(y, P, Jx, Jy, Jz, dr, dr_lo, dr_hi, has_sensor, sc, sQ, speed, slo, shi, ts, phi2, jac):
+    """Eqs. 32, 34 and (if ``speed``) 35 as ``g >= 0`` with their Jacobian, scaled as in the numpy code."""
+    n = dr.shape[0]
+    h_p = P.shape[0]
+    m = 2 * n + (h_p if has_sensor else 0) + (2 * h_p if speed else 0)
+    g = np.empty(m)
+    J = np.zeros((m, n)) if jac else np.zeros((0, n))
+    for k in range(n):
+        c = k % 3
+        span = max(dr_hi[c] - dr_lo[c], 1e-12)
+        g[k] = (dr_hi[c] - dr[k]) / span
+        g[n + k] = (dr[k] - dr_lo[c]) / span
+        if jac:
+            J[k, k] = -1.0 / span
+            J[n + k, k] = 1.0 / span
+            if k >= 3:
+                J[k, k - 3] = 1.0 / span
+                J[n + k, k - 3] = -1.0 / span
+    row = 2 * n
+    if has_sensor:
+        for t in range(h_p):
+            e0 = P[t, 0] - sc[0]
+            e1 = P[t, 1] - sc[1]
+            e2 = P[t, 2] - sc[2]
+            q0 = e0 * sQ[0, 0] + e1 * sQ[1, 0] + e2 * sQ[2, 0]
+            q1 = e0 * sQ[0, 1] + e1 * sQ[1, 1] + e2 * sQ[2, 1]
+            q2 = e0 * sQ[0, 2] + e1 * sQ[1, 2] + e2 * sQ[2, 2]
+            g[row] = 1.0 - (e0 * q0 + e1 * q1 + e2 * q2)
+            if jac:
+                for k in range(n):
+                    J[row, k] = -2.0 * (q0 * Jx[t, k] + q1 * Jy[t, k] + q2 * Jz[t, k])
+            row += 1
+    if speed:
+        ref = shi * shi
+        for t in range(h_p):
+            s = y[t + 1, 0]
+            zdot = (y[t + 1, 2] - y[t, 2]) / ts
+            S2 = s * s + zdot * zdot
+            g[row] = (S2 - slo * slo) / ref
+            g[row + h_p] = (shi * shi - S2) / ref
+            if jac:
+                rs, rz1, rz0 = 3 * (t + 1), 3 * (t + 1) + 2, 3 * t + 2
+                for k in range(n):
+                    d = (2.0 * s * phi2[rs, k] + 2.0 * zdot * (phi2[rz1, k] - phi2[rz0, k]) / ts) / ref
+                    J[row, k] = d
+                    J[row + h_p, k] = -d
+            row += 1
+    return g, J
