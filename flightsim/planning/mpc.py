@@ -138,7 +138,13 @@ class Planner:
                 r = np.tile(problem.r_prev, problem.h_c).reshape(problem.h_c, 3)
                 r[:, 1] = bearing
                 out.append(clip_plan(problem, r.reshape(-1)))
-        return out
+        # Starts within a few degrees and metres of an earlier one end in the same minimum.
+        unique = []
+        for R in out:
+            d = [np.abs(R - U).reshape(-1, 3).max(axis=0) for U in unique]
+            if not any(x[0] < 0.5 and x[1] < math.radians(5.0) and x[2] < 2.0 for x in d):
+                unique.append(R)
+        return unique
 
     def _solve_from(self, problem: PlanningProblem, R0: np.ndarray, max_iter: int, speed: bool = True):
         """SLSQP from ``R0`` in preconditioned variables ``R = R0 + T u``.
