@@ -92,6 +92,42 @@ def _track(args: argparse.Namespace) -> int:
     return 0
 
 
+DEFAULT_SCENARIO = "scenarios/paper-case-2.toml"
+
+
+def _scenario_path(arg: str | None) -> str:
+
+    from flightsim.io.scenario import PROJECT_ROOT
+
+    if arg:
+        return arg
+    return str(PROJECT_ROOT / DEFAULT_SCENARIO)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from flightsim.io.scenario import load_scenario
+    from flightsim.mission.runner import Mission
+
+    sc = load_scenario(_scenario_path(args.scenario))
+    print(f"{sc.name}: {len(sc.uavs)} UAVs, {len(sc.obstacles)} obstacles, cooperation "
+          f"{'on' if sc.cooperation else 'off'}, up to {sc.duration_s:g} s -> {args.out}")
+    summary = Mission(sc).run(args.out, progress=not args.quiet)
+    times = ", ".join(f"{k} {v['intercept_time_s']}" for k, v in summary["uavs"].items())
+    print(f"{summary['status']}: mission time {summary['mission_time_s']} s, collisions {summary['collisions']}, "
+          f"intercepts: {times}; planner p95 {summary['planner']['solve_ms_p95']} ms, "
+          f"fallbacks {summary['planner']['fallbacks']}; wall {summary['wall_time_s']} s")
+    return {"completed": 0, "timeout": 0, "interrupted": 130, "failed": 1}[summary["status"]]
+
+
+def _validate(args: argparse.Namespace) -> int:
+    from flightsim.io.scenario import load_scenario
+
+    sc = load_scenario(args.scenario)
+    print(f"{args.scenario}: ok ({sc.name}: {len(sc.uavs)} UAVs, {len(sc.targets)} target, "
+          f"{len(sc.obstacles)} obstacles, {sc.duration_s:g} s)")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="flightsim", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -127,6 +163,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sigma-m", type=float, help="measurement standard deviation for rows without sigma columns")
     p.add_argument("--ts-s", type=float, default=2.0, help="TCU period for a continuous-time model (default 2)")
     p.set_defaults(func=_track)
+    p = sub.add_parser("run", help="fly a mission scenario (default: the paper's case 2)",
+                       description="Run a cooperative mission with JSBSim UAVs and write trajectories.csv, "
+                       "events.csv, summary.json and a copy of the scenario to --out.")
+    p.add_argument("scenario", nargs="?", help=f"scenario file (TOML; default {DEFAULT_SCENARIO})")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_run)
+    p = sub.add_parser("validate", help="check a scenario file without running it")
+    p.add_argument("scenario", help="scenario file (TOML)")
+    p.set_defaults(func=_validate)
     args = parser.parse_args(argv)
     try:
         return args.func(args)

@@ -11,7 +11,6 @@ even when the channels are the same.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import control
@@ -48,6 +47,7 @@ class ModelObject:
         self._A = [np.asarray(s.A) for s in self._sys]
         self._B = [np.asarray(s.B)[:, 0] for s in self._sys]
         self._C = [np.asarray(s.C)[0] for s in self._sys]
+        self._pow_cache: dict[int, list] = {}
         self._p0 = np.asarray(position_m, dtype=float).copy()
         self._r0 = np.asarray(setpoints, dtype=float).copy()
         self.reset()
@@ -61,24 +61,51 @@ class ModelObject:
         self._xy = self._p0[:2].copy()
 
     def _outputs(self) -> np.ndarray:
-        return np.array([float(C @ x) for C, x in zip(self._C, self._x)])
+        return np.array([C @ x for C, x in zip(self._C, self._x)])
 
     def set_setpoints(self, setpoints) -> None:
         self.r = np.asarray(setpoints, dtype=float).copy()
 
+    def _powers(self, n: int):
+        """Per channel: ``C A^k`` (n+1, nx), ``C sum_(j<k) A^j B`` (n+1,), ``A^n`` and ``sum_(j<n) A^j B``."""
+        hit = self._pow_cache.get(n)
+        if hit is not None:
+            return hit
+        out = []
+        for A, B, C in zip(self._A, self._B, self._C):
+            nx = A.shape[0]
+            CA = np.empty((n + 1, nx))
+            CS = np.empty(n + 1)
+            Ak, Sk = np.eye(nx), np.zeros(nx)
+            for k in range(n + 1):
+                CA[k] = C @ Ak
+                CS[k] = C @ Sk
+                if k < n:
+                    Sk = A @ Sk + B
+                    Ak = A @ Ak
+            out.append((CA, CS, Ak, Sk))
+        self._pow_cache[n] = out
+        return out
+
     def advance(self, duration_s: float) -> ObjectState:
-        """Fly ``duration_s`` (a whole number of ``dt_s``) on the current setpoints."""
+        """Fly ``duration_s`` (a whole number of ``dt_s``) on the current setpoints.
+
+        All the internal steps of the interval are computed at once (the setpoints are
+        constant over it), so a long interval costs little more than one step.
+        """
         n = round(duration_s / self.dt_s)
         if n < 0 or abs(n * self.dt_s - duration_s) > 1e-9 * max(1.0, duration_s):
             raise ValueError(f"duration {duration_s} s is not a whole number of {self.dt_s} s steps")
-        y = self._outputs()
-        for _ in range(n):
-            self._x = [A @ x + B * r for A, B, x, r in zip(self._A, self._B, self._x, self.r)]
-            y1 = self._outputs()
-            v0 = y[0] * np.array([math.cos(y[1]), math.sin(y[1])])
-            v1 = y1[0] * np.array([math.cos(y1[1]), math.sin(y1[1])])
-            self._xy = self._xy + 0.5 * self.dt_s * (v0 + v1)
-            y = y1
+        if n == 0:
+            return self.state()
+        ys = []
+        for (CA, CS, An, Sn), i in zip(self._powers(n), range(3)):
+            x, r = self._x[i], self.r[i]
+            ys.append(CA @ x + CS * r)
+            self._x[i] = An @ x + Sn * r
+        s, th = ys[0], ys[1]
+        v = np.column_stack([s * np.cos(th), s * np.sin(th)])
+        self._xy = self._xy + 0.5 * self.dt_s * np.sum(v[:-1] + v[1:], axis=0)
         self.t_s += n * self.dt_s
         return self.state()
 

@@ -3,9 +3,9 @@
 Each sample:
 
 1. **starts**: the previous plan shifted by one sample (warm start), the current
-   setpoints held, and, when obstacles are known (their potential is not convex),
-   headings turned left and right of the current one and one pointing at the
-   predicted target; every start is clipped into eqs. 32-33;
+   setpoints held, and, when an obstacle's potential is felt along the warm path (it
+   is not convex), headings turned left and right of the current one and one pointing
+   at the predicted target; every start is clipped into eqs. 32-33;
 2. each start is run a few iterations of SciPy's SLSQP with the exact gradients of
    the problem, preconditioned by a Gauss-Newton Hessian (:meth:`Planner._solve_from`);
    the most promising are then solved to convergence;
@@ -51,6 +51,9 @@ class PlannerConfig:
         Iterations every start gets before the best are finished (0: finish all).
     finish_best : int
         How many screened starts must converge (feasible) before the others are skipped.
+    near_share : float
+        The extra starts are used only when the obstacle potential is at least this share
+        of the cost along the warm start's path.
     """
 
     max_iter: int = 100
@@ -59,6 +62,7 @@ class PlannerConfig:
     turn_deg: float = 45.0
     screen_iter: int = 3
     finish_best: int = 1
+    near_share: float = 1e-4
 
 
 @dataclass(frozen=True, slots=True)
@@ -124,7 +128,10 @@ class Planner:
 
     def starts(self, problem: PlanningProblem, warm: np.ndarray) -> list[np.ndarray]:
         out = [clip_plan(problem, warm), clip_plan(problem, np.tile(problem.r_prev, problem.h_c))]
-        if self.config.extra_starts and problem.obstacles:
+        # Far from every obstacle along the warm path the potential is flat there: the problem is
+        # locally the smooth no-obstacle one and the extra starts would all end where warm does.
+        near = bool(problem.obstacles) and problem.terms(out[0])["j_obt"] > self.config.near_share * problem.cost(out[0])
+        if self.config.extra_starts and near:
             d = math.radians(self.config.turn_deg)
             for sign in (1.0, -1.0):
                 r = np.tile(problem.r_prev, problem.h_c).reshape(problem.h_c, 3)
@@ -146,7 +153,15 @@ class Planner:
                 unique.append(R)
         return unique
 
-    def _solve_from(self, problem: PlanningProblem, R0: np.ndarray, max_iter: int, speed: bool = True):
+    @staticmethod
+    def _preconditioner(problem: PlanningProblem, R: np.ndarray) -> tuple[np.ndarray, float]:
+        f0 = max(1.0, abs(problem.cost(R)))
+        w, U = np.linalg.eigh(problem.gauss_newton_hessian(R) / f0)
+        w = np.maximum(w, 1e-3 * max(float(w.max()), 1e-12))
+        return U / np.sqrt(w), f0
+
+    def _solve_from(self, problem: PlanningProblem, R0: np.ndarray, max_iter: int, speed: bool = True,
+                    precond: tuple[np.ndarray, float] | None = None):
         """SLSQP from ``R0`` in preconditioned variables ``R = R0 + T u``.
 
         ``T`` whitens a Gauss-Newton Hessian of the cost at ``R0`` (eigenvalues floored at
@@ -155,11 +170,7 @@ class Planner:
         (eq. 33) become linear constraints in ``u``; only those reachable within the
         increment limits of eq. 32 are kept, the others cannot bind.
         """
-        f0 = max(1.0, abs(problem.cost(R0)))
-        H = problem.gauss_newton_hessian(R0) / f0
-        w, U = np.linalg.eigh(H)
-        w = np.maximum(w, 1e-3 * max(float(w.max()), 1e-12))
-        T = U / np.sqrt(w)
+        T, f0 = precond if precond is not None else self._preconditioner(problem, R0)
         lo, hi = problem.bounds()
         steps = np.repeat(np.arange(1, problem.h_c + 1), 3)
         r_prev = np.tile(problem.r_prev, problem.h_c)
@@ -203,9 +214,12 @@ class Planner:
         best, msgs, n_ok = None, [], 0
         if len(starts) > 2 and cfg.screen_iter > 0:
             screened = []
+            # One preconditioner (at the warm start) serves every screening run: only the
+            # ranking matters there, and the finishing run computes its own.
+            pre = self._preconditioner(problem, starts[0])
             for R0 in starts:
                 # Screening leaves out the speed bounds (eq. 35), rarely active: a smaller QP.
-                R, viol, ok, msg = self._solve_from(problem, R0, cfg.screen_iter, speed=False)
+                R, viol, ok, msg = self._solve_from(problem, R0, cfg.screen_iter, speed=False, precond=pre)
                 screened.append((viol > 1e-3, problem.cost(R), R))
             screened.sort(key=lambda t: (t[0], t[1]))
             candidates, wanted = [R for _, _, R in screened], cfg.finish_best

@@ -1,0 +1,61 @@
+"""Cost of the whole mission pipeline: the paper's case 2 against bare JSBSim stepping.
+
+* mission: ``flightsim run scenarios/paper-case-2.toml`` in-process (JSBSim UAVs under
+  the autopilot, truth objects, sensing, links, two TCUs with their EKFs and planners,
+  contact checks, CSV logging), timed from the first sample to the summary;
+* bare: the same airframe without the autopilot, one plain ``FGFDMExec`` per UAV,
+  ``run()`` called for the same simulated time at the same rate (as in ``flight.py``).
+
+Prints both wall times and ``mission ratio R`` (target R <= 2.0).
+
+    python benchmarks/mission.py [--repeat 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+# benchmarks/ is not a package: reuse the flight benchmark's bare baseline from beside this file.
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from flight import bare_fdms
+
+from flightsim.io.scenario import PROJECT_ROOT, load_scenario
+from flightsim.mission.runner import Mission
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    sc = load_scenario(PROJECT_ROOT / "scenarios/paper-case-2.toml")
+    mission_s, bare_s, sim_s = [], [], 0.0
+    for _ in range(args.repeat):
+        m = Mission(sc)
+        with tempfile.TemporaryDirectory() as d:
+            t0 = time.perf_counter()
+            summary = m.run(d, progress=False)
+            mission_s.append(time.perf_counter() - t0)
+        sim_s = summary["sim_time_s"]
+        fdms = bare_fdms([a.vehicle for a in m.uavs])
+        n = round(sim_s * sc.fdm_rate_hz)
+        t0 = time.perf_counter()
+        for f in fdms:
+            run = f.run
+            for _ in range(n):
+                run()
+        bare_s.append(time.perf_counter() - t0)
+    mb, bb = min(mission_s), min(bare_s)
+    print(f"paper-case-2: {summary['status']}, {sim_s:g} s simulated at {sc.fdm_rate_hz:g} Hz, "
+          f"{len(sc.uavs)} UAVs, best of {args.repeat}")
+    print(f"whole mission     {mb * 1e3:8.1f} ms")
+    print(f"bare run() calls  {bb * 1e3:8.1f} ms")
+    print(f"mission ratio {mb / bb:.2f}")
+
+
+if __name__ == "__main__":
+    main()
