@@ -257,3 +257,43 @@ def test_paper_scenarios_validate():
         ob = sc.obstacles[0]
         assert [round(math.degrees(s.heading_rad)) for s in ob.schedule] == [-110, -70]
         assert ob.schedule[1].t_s == 80.0 and ob.shape.semi_axes_m[0] == 300.0
+
+
+def test_an_obstacle_flown_by_jsbsim(tmp_path):
+    ob = OBSTACLE.format(x=2000.0).replace('truth = "identification/obstacle-truth.json"', 'truth = "jsbsim:c172p"')
+    ob = ob.replace("speed_mps = 0.5", "speed_mps = 45.0").replace("heading_deg = 90.0", "heading_deg = 180.0")
+    p = scenario(tmp_path, target_x=3000.0, obstacle=ob, duration=6.0)
+    summary = Mission(load_scenario(p)).run(tmp_path / "run", progress=False)
+    assert summary["status"] == "timeout"
+    rows = [r for r in csv.DictReader((tmp_path / "run" / "trajectories.csv").open()) if r["id"] == "rock"]
+    assert float(rows[-1]["x_m"]) == pytest.approx(2000.0 - 45.0 * 6.0, abs=15.0)  # flown south at 45 m/s
+    # and its schedule must fit the airframe: 0.5 m/s is below the c172p's envelope
+    slow = OBSTACLE.format(x=2000.0).replace('truth = "identification/obstacle-truth.json"', 'truth = "jsbsim:c172p"')
+    with pytest.raises(InputError, match=r"obstacle\[0\]\.setpoint\[0\]: speed_mps"):
+        load_scenario(scenario(tmp_path, name="slow.toml", obstacle=slow))
+
+
+def test_a_vehicle_failure_ends_the_run_as_failed_and_keeps_its_rows(tmp_path, monkeypatch):
+    from flightsim.flight import aircraft
+
+    # A UAV whose tail skid hangs 9 m below its CG, 12 m up, sent down to a target at 4 m.
+    d = tmp_path / "aircraft" / "lowskid"
+    d.mkdir(parents=True)
+    text = (aircraft.PROJECT_AIRCRAFT / "uav" / "uav.xml").read_text()
+    text = text.replace("<x> 1.20 </x> <y> 0.0 </y> <z> -0.15 </z>", "<x> 1.20 </x> <y> 0.0 </y> <z> -9.0 </z>", 1)
+    (d / "lowskid.xml").write_text(text.replace('name="uav"', 'name="lowskid"'))
+    (d / "autopilot.toml").write_text((aircraft.PROJECT_AIRCRAFT / "uav" / "autopilot.toml").read_text())
+    monkeypatch.setenv(aircraft.SEARCH_ENV, str(tmp_path / "aircraft"))
+    s = BASE.format(duration=60.0, target_x=600.0, obstacle="", planner="")
+    s = s.replace('aircraft = "uav"', 'aircraft = "lowskid"').replace("position_m = [0.0, 0.0, -400.0]",
+                                                                       "position_m = [0.0, 0.0, -12.0]")
+    s = s.replace("position_m = [600.0, 0.0, -400.0]", "position_m = [600.0, 0.0, -4.0]").replace(
+        "z_m = -400.0", "z_m = -4.0")
+    p = tmp_path / "low.toml"
+    p.write_text(s)
+    summary = Mission(load_scenario(p)).run(tmp_path / "run", progress=False)
+    assert summary["status"] == "failed"
+    ev = events(tmp_path / "run")
+    assert ev[-1]["event"] == "vehicle_failure" and ev[-1]["id"] == "uav1" and ev[-1]["other_id"] == "ground_contact"
+    rows = list(csv.DictReader((tmp_path / "run" / "trajectories.csv").open()))
+    assert rows and float(rows[-1]["t_s"]) < 60.0

@@ -17,7 +17,7 @@ import numpy as np
 from flightsim.errors import InputError
 from flightsim.estimation.noise import NoiseConfig, noise_from_table
 from flightsim.flight import aircraft as aircraft_mod
-from flightsim.flight.autopilot import load_gains
+from flightsim.flight.autopilot import Setpoints, load_gains
 from flightsim.geometry.ellipsoid import Ellipsoid
 from flightsim.identification.model import load_model
 from flightsim.io.fields import Table, load_toml
@@ -127,10 +127,11 @@ def _object(t: Table, kind: str, base: Path, ts_s: float) -> ObjectSpec:
     model = _resolve(t, "model", base)
     _check_model(t, "model", model, ts_s)
     truth_raw = t.string("truth", str(model))
+    envelope = None
     if truth_raw.startswith(JSBSIM_PREFIX):
         name = truth_raw[len(JSBSIM_PREFIX):]
         try:
-            aircraft_mod.resolve(name)
+            envelope = load_gains(aircraft_mod.resolve(name).gains_path).envelope
         except InputError as exc:
             raise t.error("truth", str(exc)) from None
         truth = truth_raw
@@ -154,6 +155,9 @@ def _object(t: Table, kind: str, base: Path, ts_s: float) -> ObjectSpec:
         s.done()
     if not sched:
         raise t.error("setpoint", "needs at least one [[...setpoint]] (from t_s = 0)")
+    if envelope is not None:  # an object flown by JSBSim must stay inside its autopilot's envelope
+        for i, c in enumerate(sched):
+            envelope.check(Setpoints(c.speed_mps, c.heading_rad, c.z_m), f"{t.source}: {t.name('setpoint')}[{i}]")
     if sched[0].t_s != 0.0:
         raise t.error("setpoint[0].t_s", "the first setpoint must be at t_s = 0")
     if any(b.t_s <= a.t_s for a, b in itertools.pairwise(sched)):

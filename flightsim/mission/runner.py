@@ -61,7 +61,7 @@ def _wrap_deg(a_rad: float) -> float:
 class TruthObject:
     """A target or obstacle as it really moves: its truth model or a JSBSim aircraft, on its schedule."""
 
-    def __init__(self, spec: ObjectSpec, fdm_rate_hz: float, ts_s: float) -> None:
+    def __init__(self, spec: ObjectSpec, fdm_rate_hz: float, ts_s: float, seed: int = 0) -> None:
         self.spec = spec
         self.id, self.kind = spec.id, spec.kind
         self.dt_s = 1.0 / fdm_rate_hz
@@ -71,7 +71,7 @@ class TruthObject:
         self.model: ModelObject | None = None
         if spec.truth.startswith(JSBSIM_PREFIX):
             self.vehicle = Vehicle(spec.truth[len(JSBSIM_PREFIX):], spec.position_m, first.heading_rad, first.speed_mps,
-                                   rate_hz=fdm_rate_hz)
+                                   seed=seed, rate_hz=fdm_rate_hz)
             self.vehicle.set_setpoints(Setpoints(*r0))
         else:
             m = load_model(spec.truth, ts_s=ts_s)
@@ -144,7 +144,7 @@ class Mission:
         noise_default = NoiseConfig(measurement_m=float(np.mean(sc.sigma_m)))
         self.classes = {o.id: MotionModel(load_model(o.model, ts_s=sc.ts_s), o.noise or noise_default)
                         for o in sc.targets + sc.obstacles}
-        self.objects = [TruthObject(o, sc.fdm_rate_hz, sc.ts_s) for o in sc.targets + sc.obstacles]
+        self.objects = [TruthObject(o, sc.fdm_rate_hz, sc.ts_s, sc.seed) for o in sc.targets + sc.obstacles]
         self.target = self.objects[0]
         self.uavs = []
         for u in sc.uavs:
