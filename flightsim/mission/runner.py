@@ -245,6 +245,8 @@ class Mission:
             r_a = a.spec.safety.radii[1]
             v_a = math.sqrt(s.vn_mps**2 + s.ve_mps**2 + s.vd_mps**2)
             for o, (pos, v_o, _) in zip(self.objects, ost):
+                if o.kind == "target" and a.intercept_s is not None:
+                    continue  # intercepted once is enough: flying around it later needs no fine steps
                 d = pos - s.position_m
                 gap = math.sqrt(float(d @ d)) - r_a - o.radii[1]
                 # speeds can grow within the interval: allow 10 m/s more for each
