@@ -112,11 +112,59 @@ def _run(args: argparse.Namespace) -> int:
     print(f"{sc.name}: {len(sc.uavs)} UAVs, {len(sc.obstacles)} obstacles, cooperation "
           f"{'on' if sc.cooperation else 'off'}, up to {sc.duration_s:g} s -> {args.out}")
     summary = Mission(sc).run(args.out, progress=not args.quiet)
+    if not args.no_plots:
+        from flightsim.io.mission_plots import plot_run
+
+        print("figures: " + ", ".join(str(p) for p in plot_run(args.out)))
     times = ", ".join(f"{k} {v['intercept_time_s']}" for k, v in summary["uavs"].items())
     print(f"{summary['status']}: mission time {summary['mission_time_s']} s, collisions {summary['collisions']}, "
           f"intercepts: {times}; planner p95 {summary['planner']['solve_ms_p95']} ms, "
           f"fallbacks {summary['planner']['fallbacks']}; wall {summary['wall_time_s']} s")
     return {"completed": 0, "timeout": 0, "interrupted": 130, "failed": 1}[summary["status"]]
+
+
+def _plot(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from flightsim.io.mission_plots import plot_run
+
+    if not (Path(args.run_dir) / "summary.json").is_file():
+        raise InputError(args.run_dir, None, "not a run folder (no summary.json)")
+    print("figures: " + ", ".join(str(p) for p in plot_run(args.run_dir)))
+    return 0
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from flightsim.io.compare import plot_overlay, run_rows, table, write_csv
+
+    rows = [r for d in args.run_dirs for r in run_rows(d)]
+    print(table(rows))
+    if args.csv:
+        write_csv(rows, args.csv)
+        print(f"-> {args.csv}")
+    if args.plot:
+        plot_overlay(args.run_dirs, args.plot)
+        print(f"-> {args.plot}")
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from flightsim.io.export import write_acmi, write_kml
+
+    d = Path(args.run_dir)
+    if not (d / "summary.json").is_file():
+        raise InputError(args.run_dir, None, "not a run folder (no summary.json)")
+    origin = tuple(args.origin) if args.origin else None
+    out = Path(args.out) if args.out else d / ("replay.acmi" if args.format == "acmi" else "paths.kml")
+    if args.format == "acmi":
+        n = write_acmi(d, out, origin)
+        print(f"{n} frames -> {out}")
+    else:
+        write_kml(d, out, origin)
+        print(f"-> {out}")
+    return 0
 
 
 def _validate(args: argparse.Namespace) -> int:
@@ -169,7 +217,23 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("scenario", nargs="?", help=f"scenario file (TOML; default {DEFAULT_SCENARIO})")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--no-plots", action="store_true", help="skip the figures (plan.png, view3d.png, time.png)")
     p.set_defaults(func=_run)
+    p = sub.add_parser("plot", help="draw a run's figures: plan view, 3-D view, time plots")
+    p.add_argument("run_dir", help="a folder written by flightsim run")
+    p.set_defaults(func=_plot)
+    p = sub.add_parser("compare", help="tabulate and overlay several runs")
+    p.add_argument("run_dirs", nargs="+", help="folders written by flightsim run")
+    p.add_argument("--csv", help="also write the table as CSV")
+    p.add_argument("--plot", help="also write an overlay of the plan views (PNG)")
+    p.set_defaults(func=_compare)
+    p = sub.add_parser("export", help="export a run for 3-D replay (Tacview ACMI) or a map (KML)")
+    p.add_argument("run_dir", help="a folder written by flightsim run")
+    p.add_argument("--format", choices=("acmi", "kml"), default="acmi")
+    p.add_argument("--out", help="file to write (default: replay.acmi or paths.kml in the run folder)")
+    p.add_argument("--origin", nargs=3, type=float, metavar=("LAT_DEG", "LON_DEG", "ALT_M"),
+                   help="geodetic origin of the NED frame (default: the scenario's)")
+    p.set_defaults(func=_export)
     p = sub.add_parser("validate", help="check a scenario file without running it")
     p.add_argument("scenario", help="scenario file (TOML)")
     p.set_defaults(func=_validate)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +23,9 @@ from flightsim.identification.model import load_model
 from flightsim.io.fields import Table, load_toml
 
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
+#: Geodetic origin of the NED frame for exports: Universite Laval, Quebec City (where the paper was
+#: written), latitude and longitude [deg], altitude above the WGS-84 ellipsoid [m].
+DEFAULT_ORIGIN = (46.7817, -71.2747, 0.0)
 JSBSIM_PREFIX = "jsbsim:"
 
 
@@ -92,7 +95,7 @@ class Scenario:
     uavs: tuple[UAVSpec, ...]
     targets: tuple[ObjectSpec, ...]
     obstacles: tuple[ObjectSpec, ...]
-    extra: dict = field(default_factory=dict)
+    origin: tuple[float, float, float] = DEFAULT_ORIGIN
 
 
 def _resolve(t: Table, key: str, base: Path) -> Path:
@@ -236,6 +239,11 @@ def load_scenario(path: str | Path) -> Scenario:
     if abs(ts_s / log_dt_s - round(ts_s / log_dt_s)) > 1e-6:
         raise top.error("log_dt_s", f"must divide ts_s ({ts_s:g} s)")
     cooperation = top.boolean("cooperation", True)
+    org = top.table("origin", required=False)
+    origin = (org.number("lat_deg", DEFAULT_ORIGIN[0], min=-90.0, max=90.0),
+              org.number("lon_deg", DEFAULT_ORIGIN[1], min=-180.0, max=180.0),
+              org.number("alt_m", DEFAULT_ORIGIN[2], min=-500.0, max=10000.0))
+    org.done()
     meas = top.table("measurement", required=False)
     sigma = _vec3(meas, "sigma_m", positive=True, default=[5.0, 5.0, 5.0])
     meas.done()
@@ -261,4 +269,4 @@ def load_scenario(path: str | Path) -> Scenario:
                 raise InputError(src, f"{group}[{i}].id", f"duplicate id {it.id!r}")
             seen.add(it.id)
     return Scenario(src, Path(path).read_text(), name, seed, duration_s, ts_s, fdm_rate_hz, log_dt_s, cooperation,
-                    sigma, planner, uavs, targets, obstacles)
+                    sigma, planner, uavs, targets, obstacles, origin)

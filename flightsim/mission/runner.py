@@ -43,6 +43,7 @@ from flightsim.flight.vehicle import FLYING, Vehicle
 from flightsim.geometry.ellipsoid import clearance, intersects
 from flightsim.identification.model import load_model
 from flightsim.io.scenario import JSBSIM_PREFIX, ObjectSpec, Scenario, UAVSpec
+from flightsim.io.tracks import PRED_COLUMNS, estimate_rows
 from flightsim.mission import sensing
 from flightsim.mission.objects import ModelObject
 from flightsim.planning.mpc import OPTIMAL
@@ -51,6 +52,9 @@ from flightsim.planning.tcu import TCU, ObjectReport, TCUConfig
 TRAJ_COLUMNS = ("t_s", "id", "kind", "x_m", "y_m", "z_m", "speed_xy_mps", "heading_deg", "r_speed_mps",
                 "r_heading_deg", "r_z_m", "airspeed_mps", "roll_deg")
 EVENT_COLUMNS = ("t_s", "event", "id", "other_id")
+PREDICTION_COLUMNS = ("uav_id", "object_id") + PRED_COLUMNS
+MEASUREMENT_COLUMNS = ("uav_id", "object_id", "t_s", "x_m", "y_m", "z_m", "sigma_x_m", "sigma_y_m", "sigma_z_m",
+                       "source")
 
 
 def _wrap_deg(a_rad: float) -> float:
@@ -156,6 +160,7 @@ class Mission:
         self.links: set[tuple[str, str]] = set()
         self.t_s = 0.0
         self.collisions = 0
+        self._log: dict | None = None
 
     # --- one TCU sample ----------------------------------------------------------
 
@@ -198,6 +203,16 @@ class Mission:
         for a, s in zip(self.uavs, ust):
             reports = [ObjectReport(oid, oid, tuple(ms), shapes[oid]) for oid, ms in known[a.spec.id].items()]
             rec = a.tcu.step(t, self._measure(s.position_m), target_report, reports)
+            if self._log is not None:
+                for rep in [target_report, *reports]:
+                    for m in rep.measurements:
+                        sd = np.sqrt(np.diag(m.cov_m2))
+                        self._log["meas"].writerow([a.spec.id, rep.object_id, f"{m.t_s:.3f}",
+                                                    *(f"{v:.6f}" for v in m.position_m), *(f"{v:.6f}" for v in sd),
+                                                    m.source])
+                for oid, (tr, est) in sorted(a.tcu.estimates.items()):
+                    for row in estimate_rows(tr, est):
+                        self._log["pred"].writerow([a.spec.id, oid, *row])
             a.solve_ms.append(rec.plan.solve_s * 1e3)
             if rec.plan.status != OPTIMAL:
                 a.fallbacks += 1
@@ -311,10 +326,15 @@ class Mission:
         steps_log = round(sc.log_dt_s * sc.fdm_rate_hz)
         n_samples = math.ceil(sc.duration_s / sc.ts_s - 1e-9)
         mission_time = None
-        with open(out / "trajectories.csv", "w", newline="") as ft, open(out / "events.csv", "w", newline="") as fe:
+        with open(out / "trajectories.csv", "w", newline="") as ft, open(out / "events.csv", "w", newline="") as fe, \
+                open(out / "predictions.csv", "w", newline="") as fp, open(out / "measurements.csv", "w",
+                                                                              newline="") as fm:
             wt, we = csv.writer(ft), csv.writer(fe)
             wt.writerow(TRAJ_COLUMNS)
             we.writerow(EVENT_COLUMNS)
+            self._log = {"pred": csv.writer(fp), "meas": csv.writer(fm)}
+            self._log["pred"].writerow(PREDICTION_COLUMNS)
+            self._log["meas"].writerow(MEASUREMENT_COLUMNS)
 
             def ev(t_s, event, oid, other):
                 we.writerow([f"{t_s:.3f}", event, oid, other])
@@ -331,6 +351,8 @@ class Mission:
                             status = "failed"
                             break
                     ft.flush()
+                    fp.flush()
+                    fm.flush()
                     if status == "failed":
                         break
                     if progress:
@@ -366,7 +388,8 @@ class Mission:
             except metadata.PackageNotFoundError:
                 versions[pkg] = "unknown"
         return {
-            "scenario": self.sc.name, "seed": self.sc.seed, "status": status,
+            "scenario": self.sc.name, "scenario_file": Path(self.sc.source).name, "seed": self.sc.seed,
+            "status": status, "ts_s": self.sc.ts_s, "h_p": self.uavs[0].tcu.config.h_p if self.uavs else None,
             "mission_time_s": mission_time, "collisions": self.collisions,
             "uavs": {a.spec.id: {"intercept_time_s": None if a.intercept_s is None else round(a.intercept_s, 3),
                                  "min_clearance_m": {k: round(v, 3) for k, v in sorted(a.min_clearance.items())},

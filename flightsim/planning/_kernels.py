@@ -150,3 +150,21 @@ def constraints(y, P, Jx, Jy, Jz, dr, dr_lo, dr_hi, has_sensor, sc, sQ, speed, s
                     J[row + h_p, k] = -d
             row += 1
     return g, J
+
+
+_WARM = False
+
+
+def warm_up() -> None:
+    """Compile (or load from the cache) both kernels now, so that no solve pays for it."""
+    global _WARM
+    if _WARM:
+        return
+    n, hp = 3, 1
+    z = np.zeros
+    y, P, Jx, Jy, Jz, dr, *_ = evaluate(z(n), z((hp + 1, 3)), z((3 * (hp + 1), n)), z(3), z((hp, 3)), 1.0, z(3),
+                                        np.ones(3), z((hp, 3)), True, 1.0, z((1, hp, 3)), np.ones((1, hp, 3, 3)),
+                                        np.ones((1, hp)))
+    constraints(y, P, Jx, Jy, Jz, dr, -np.ones(3), np.ones(3), True, z(3), np.eye(3), True, 1.0, 2.0, 1.0,
+                z((3 * (hp + 1), n)), True)
+    _WARM = True

@@ -44,6 +44,7 @@ from flightsim.estimation.prediction import Prediction
 from flightsim.estimation.track import Track
 from flightsim.geometry.ellipsoid import Ellipsoid, minkowski_outer
 from flightsim.identification.model import ObjectModel
+from flightsim.planning import _kernels
 from flightsim.planning.mpc import Planner, PlannerConfig, PlanResult
 from flightsim.planning.problem import ObstacleTerm, PlanningProblem
 from flightsim.planning.uav_model import DisturbanceEstimate, DisturbanceObserver, InternalModel
@@ -120,6 +121,7 @@ class TCU:
         self.observer = DisturbanceObserver(uav_model.ts_s, self.config.disturbance_rate_noise_mps,
                                             self.config.position_noise_m)
         self.planner = Planner(self.config.planner)
+        _kernels.warm_up()
         self.ts_s = uav_model.ts_s
         self.reset()
 
@@ -128,6 +130,8 @@ class TCU:
         self.observer.reset()
         self.tracks: dict[str, Track] = {}
         self.prev_plan: np.ndarray | None = None
+        #: This sample's (track, estimate) per object, for logs (cleared each sample).
+        self.estimates: dict = {}
 
     def _track(self, rep: ObjectReport, t_s: float) -> Prediction | None:
         tr = self.tracks.get(rep.object_id)
@@ -138,12 +142,15 @@ class TCU:
         est = tr.step(t_s, list(rep.measurements), self.config.h_p)
         if tr.dropped:
             del self.tracks[rep.object_id]
+        if est is not None:
+            self.estimates[rep.object_id] = (tr, est)
         return None if est is None else est.prediction
 
     def problem(self, t_s: float, uav_position_m, target: ObjectReport | None,
                 obstacles: list[ObjectReport]) -> tuple[PlanningProblem, dict, np.ndarray | None, DisturbanceEstimate]:
         """Update the estimators with this sample's information and build the planning problem."""
         c = self.config
+        self.estimates = {}
         dist = self.observer.step(np.asarray(uav_position_m, dtype=float) - self.internal.position_m)
         target_pred = self._track(target, t_s) if target is not None else None
         reported = {o.object_id for o in obstacles}
