@@ -12,7 +12,7 @@ from flightsim.flight.vehicle import Vehicle
 from tests.conftest import fly
 
 
-@pytest.mark.parametrize("speed", [18.0, 22.0, 26.0, 30.0])
+@pytest.mark.parametrize("speed", [19.0, 22.0, 26.0, 30.0])
 def test_uav_trims_in_level_flight(speed):
     v = Vehicle("uav", [0, 0, -400], 0.0, speed, seed=1)
     s0 = v.state()

@@ -175,7 +175,7 @@ def test_interception_is_caught_between_samples(tmp_path):
     t = summary["uavs"]["uav1"]["intercept_time_s"]
     assert 8.0 < t < 20.0
     k = t * 120.0
-    assert abs(k - round(k)) < 1e-6  # on the FDM grid,
+    assert abs(k - round(k)) <= 0.0005 * 120.0 + 1e-9  # on the FDM grid (the summary rounds to 1 ms),
     assert abs(t / 2.0 - round(t / 2.0)) > 1e-3 and abs(t / 0.1 - round(t / 0.1)) > 1e-3  # not on the TCU or log grid
     assert [e["event"] for e in events(out)] == ["intercept"]
 
