@@ -188,6 +188,8 @@ def plot_time(run_dir, png) -> dict:
             ax[5].plot(g.t_s, s, color=_color(sc, uid), ls="-" if oid == tgt.id else ":", label=f"{uid}: {oid}")
             out["sigma"][(uid, oid)] = (g.t_s.to_numpy(), s.to_numpy())
         ax[5].set_ylabel(f"predicted horizontal sigma\n{hp} steps ahead [m]")
+        ax[5].set_title("UAVs that share the same measurements have the same tracks: their lines overlap",
+                        fontsize=8, loc="left")
     ax[5].set_xlabel("time [s]")
     for a in ax:
         a.grid(alpha=0.3)
