@@ -17,6 +17,7 @@ from flightsim.estimation.noise import NoiseConfig
 from flightsim.estimation.prediction import predict_trajectory, variance_eq20
 from flightsim.estimation.track import Track
 from flightsim.identification.model import load_model
+from flightsim.mission.objects import ModelObject
 
 ROOT = Path(__file__).resolve().parents[1]
 TS = 2.0
@@ -243,3 +244,25 @@ def test_noise_file_is_validated(tmp_path):
     p.write_text("[noise]\nmeasurement_m = -1.0\n")
     with pytest.raises(InputError, match=r"noise\.measurement_m: must be > 0"):
         load_noise(p)
+
+
+def test_a_reported_course_is_fused_with_a_wrapping_residual(tmp_path):
+    """An object flying due south reports courses of +179 and -179 deg: the residual must wrap."""
+    obj = ModelObject(paper_case.TRUE_OBSTACLE, [0.0, 0.0, -400.0], [V_OBS, math.pi, -400.0])
+    rng = np.random.default_rng(0)
+    p = tmp_path / "south.csv"
+    with open(p, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["t_s", "x_m", "y_m", "z_m", "heading_deg", "sigma_heading_deg"])
+        for k in range(30):
+            pos = obj.state().position_m + rng.normal(0, SIGMA_M, 3)
+            course = 180.0 + rng.normal(0, 1.0)
+            w.writerow([k * TS, *pos, (course + 180.0) % 360.0 - 180.0, 1.0])  # logged in (-180, 180]
+            obj.advance(TS)
+    out = tmp_path / "o.csv"
+    assert main(["track", str(p), "--model", str(ROOT / "identification/obstacle.json"), "--horizon", "3",
+                 "--out", str(out), "--sigma-m", str(SIGMA_M)]) == 0
+    rows = [r for r in csv.DictReader(out.open()) if r["tau"] == "0"]
+    hd = np.array([float(r["heading_deg"]) for r in rows])
+    assert np.all(np.abs((hd - 180.0 + 180.0) % 360.0 - 180.0) < 3.0)  # within 3 deg of due south throughout
+    assert all(r["rejected"] == "0" for r in rows) and max(float(r["nis"]) for r in rows if r["nis"]) < 25.0

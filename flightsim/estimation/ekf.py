@@ -32,7 +32,7 @@ from flightsim.estimation.motion import MotionModel
 
 @dataclass(frozen=True, slots=True)
 class Measurement:
-    """A position measurement of one object.
+    """A position measurement of one object, optionally with its course.
 
     Attributes
     ----------
@@ -44,12 +44,24 @@ class Measurement:
         Its covariance [m^2].
     source : str
         Who measured it (a UAV name, a file row).
+    heading_rad : float, optional
+        Course over ground, when the report carries one (a cooperative object's
+        broadcast, say); it measures the output ``theta`` of eq. 5, and its residual is
+        wrapped to (-pi, pi].
+    heading_sigma_rad : float
+        Standard deviation of ``heading_rad``.
     """
 
     t_s: float
     position_m: np.ndarray
     cov_m2: np.ndarray
     source: str = ""
+    heading_rad: float | None = None
+    heading_sigma_rad: float = 0.05
+
+
+def _wrap(a):
+    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
 
 
 @dataclass(frozen=True, slots=True)
@@ -135,11 +147,33 @@ class ObjectEKF:
     def P_prior(self) -> np.ndarray:
         return self._kf.P
 
+    def _rows(self, m: Measurement) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``z``, ``H``, ``R`` and the angle mask of one measurement (eq. 15, plus the course if given)."""
+        if m.heading_rad is None:
+            return m.position_m, self.motion.C, m.cov_m2, np.zeros(3, bool)
+        h = np.zeros((1, self.motion.n))
+        h[0, self.motion.i_theta] = 1.0
+        R = np.zeros((4, 4))
+        R[:3, :3] = m.cov_m2
+        R[3, 3] = m.heading_sigma_rad**2
+        return (np.append(m.position_m, m.heading_rad), np.vstack([self.motion.C, h]), R,
+                np.array([False, False, False, True]))
+
+    @staticmethod
+    def _residual(z, hx, mask):
+        nu = np.asarray(z, dtype=float) - np.asarray(hx, dtype=float)
+        nu[mask] = _wrap(nu[mask])
+        return nu
+
+    def _gate_for(self, dof: int) -> float:
+        p = self.motion.noise.gate_probability
+        return float(chi2.ppf(p, dof)) if p < 1 else np.inf
+
     def nis(self, m: Measurement) -> float:
-        """Normalized innovation squared of ``m`` against the current prior."""
-        C = self.motion.C
-        nu = m.position_m - C @ self.x_prior
-        S = C @ self.P_prior @ C.T + m.cov_m2
+        """Normalized innovation squared of ``m`` against the current prior (course residual wrapped)."""
+        z, H, R, mask = self._rows(m)
+        nu = self._residual(z, H @ self.x_prior, mask)
+        S = H @ self.P_prior @ H.T + R
         return float(nu @ np.linalg.solve(S, nu))
 
     def _agrees(self, prev: Measurement, cur: Measurement) -> bool:
@@ -160,7 +194,8 @@ class ObjectEKF:
     def update(self, measurements: list[Measurement]) -> UpdateReport:
         """Gate, fuse and apply this sample's measurements; sets ``x_filt``, ``P_filt`` (``x(k|k)``)."""
         nis = [self.nis(m) for m in measurements]
-        rejected = [v > self._gate for v in nis]
+        dofs = [3 if m.heading_rad is None else 4 for m in measurements]
+        rejected = [v > self._gate_for(k) for v, k in zip(nis, dofs)]
         reopened = False
         if measurements and all(rejected):
             self.consecutive_rejections += 1
@@ -186,17 +221,25 @@ class ObjectEKF:
         self.rejected_total += sum(rejected)
         used = [m for m, r in zip(measurements, rejected) if not r]
         if used:
-            z = np.concatenate([m.position_m for m in used]).reshape(-1, 1)
-            H = np.vstack([self.motion.C] * len(used))
-            R = np.zeros((3 * len(used), 3 * len(used)))
-            for i, m in enumerate(used):
-                R[3 * i:3 * i + 3, 3 * i:3 * i + 3] = m.cov_m2
-            self._kf.update(z, HJacobian=lambda _x, H=H: H, Hx=lambda x, H=H: H @ x, R=R)
+            rows = [self._rows(m) for m in used]
+            z = np.concatenate([r[0] for r in rows]).reshape(-1, 1)
+            H = np.vstack([r[1] for r in rows])
+            mask = np.concatenate([r[3] for r in rows])
+            R = np.zeros((len(mask), len(mask)))
+            i = 0
+            for r in rows:
+                k = len(r[0])
+                R[i:i + k, i:i + k] = r[2]
+                i += k
+            self._kf.update(z, HJacobian=lambda _x, H=H: H, Hx=lambda x, H=H: H @ x, R=R,
+                            residual=lambda a, b, mask=mask: self._residual(a.reshape(-1), b.reshape(-1),
+                                                                            mask).reshape(-1, 1))
             info = sum(np.linalg.inv(m.cov_m2) for m in used)
             cov = np.linalg.inv(info)
             self._last_used = (used[0].t_s, cov @ sum(np.linalg.solve(m.cov_m2, m.position_m) for m in used), cov)
             self._kf.P = 0.5 * (self._kf.P + self._kf.P.T)
-            used_nis = min(v for v, r in zip(nis, rejected) if not r)
+            # in 3-degree-of-freedom units, so that course-carrying reports weigh alike
+            used_nis = min(v * 3.0 / k for v, k, r in zip(nis, dofs, rejected) if not r)
             self._nis_sum = self._fade * self._nis_sum + used_nis
             self.maneuvering = self._nis_sum > self._maneuver_threshold
         self.x_filt = self.x_prior.copy()

@@ -1,7 +1,8 @@
 """Recorded tracks in, estimates and predictions out (``flightsim track``).
 
 Input CSV: ``t_s, x_m, y_m, z_m`` and optionally ``sigma_x_m, sigma_y_m, sigma_z_m``
-(per-row standard deviations; otherwise the class's ``measurement_m``). Times are
+(per-row standard deviations; otherwise the class's ``measurement_m``), and optionally
+``heading_deg, sigma_heading_deg`` (a reported course over ground; its residual wraps). Times are
 TCU samples (``t_0 + k ts``); a sample may be missing (a prediction step), and
 several rows with the same ``t_s`` are several measurements of that sample, fused.
 
@@ -30,6 +31,7 @@ from flightsim.io.csvdata import finite_columns, read_csv
 
 MEAS_COLUMNS = ("t_s", "x_m", "y_m", "z_m")
 SIGMA_COLUMNS = ("sigma_x_m", "sigma_y_m", "sigma_z_m")
+HEADING_COLUMNS = ("heading_deg", "sigma_heading_deg")
 PRED_COLUMNS = ("t_s", "tau", "x_m", "y_m", "z_m", "sigma_x_m", "sigma_y_m", "sigma_z_m", "r_speed_mps",
                 "r_heading_deg", "r_z_m", "speed_mps", "heading_deg", "nis", "rejected")
 
@@ -49,8 +51,13 @@ def read_measurements(path: str | Path, ts_s: float, default_sigma_m: float) -> 
     if any(has_sigma) and not all(has_sigma):
         missing = SIGMA_COLUMNS[has_sigma.index(False)]
         raise InputError(src, missing, "give all three sigma columns or none")
-    cols = MEAS_COLUMNS + (SIGMA_COLUMNS if all(has_sigma) else ())
+    has_heading = [c in d.columns for c in HEADING_COLUMNS]
+    if any(has_heading) and not all(has_heading):
+        raise InputError(src, HEADING_COLUMNS[has_heading.index(False)], "give heading_deg with sigma_heading_deg")
+    cols = MEAS_COLUMNS + (SIGMA_COLUMNS if all(has_sigma) else ()) + (HEADING_COLUMNS if all(has_heading) else ())
     v = finite_columns(d, cols, src)
+    if all(has_heading) and np.any(v["sigma_heading_deg"] <= 0):
+        raise InputError(src, "sigma_heading_deg", "must be > 0")
     for c in SIGMA_COLUMNS if all(has_sigma) else ():
         if np.any(v[c] <= 0):
             raise InputError(src, c, f"must be > 0 (data row {int(np.flatnonzero(v[c] <= 0)[0]) + 1})")
@@ -70,8 +77,10 @@ def read_measurements(path: str | Path, ts_s: float, default_sigma_m: float) -> 
     samples: list[list[Measurement]] = [[] for _ in range(int(k[-1]) + 1)]
     for i in range(t.size):
         sig = ([v[c][i] for c in SIGMA_COLUMNS] if all(has_sigma) else [default_sigma_m] * 3)
+        heading = ({"heading_rad": math.radians(v["heading_deg"][i]),
+                    "heading_sigma_rad": math.radians(v["sigma_heading_deg"][i])} if all(has_heading) else {})
         samples[k[i]].append(Measurement(float(t[0] + k[i] * ts_s), np.array([v["x_m"][i], v["y_m"][i], v["z_m"][i]]),
-                                         np.diag(np.square(sig)), f"{src}:{i + 1}"))
+                                         np.diag(np.square(sig)), f"{src}:{i + 1}", **heading))
     return samples
 
 
