@@ -119,7 +119,8 @@ class ObjectEKF:
         self._kf.x = np.asarray(x0, dtype=float).reshape(-1, 1).copy()
         self._kf.P = np.asarray(P0, dtype=float).copy()
         self._kf.Q = motion.W_l
-        self._gate = float(chi2.ppf(motion.noise.gate_probability, 3)) if motion.noise.gate_probability < 1 else np.inf
+        self._gates: dict[int, float] = {}
+        self._gate = self._gate_for(3)
         self.consecutive_rejections = 0
         self.rejected_total = 0
         # Manoeuvre detection (adjustable process noise, Bar-Shalom et al. 2001, sec. 11.2):
@@ -166,8 +167,11 @@ class ObjectEKF:
         return nu
 
     def _gate_for(self, dof: int) -> float:
-        p = self.motion.noise.gate_probability
-        return float(chi2.ppf(p, dof)) if p < 1 else np.inf
+        g = self._gates.get(dof)
+        if g is None:  # chi2.ppf is slow: once per degree of freedom
+            p = self.motion.noise.gate_probability
+            g = self._gates[dof] = float(chi2.ppf(p, dof)) if p < 1 else np.inf
+        return g
 
     def nis(self, m: Measurement) -> float:
         """Normalized innovation squared of ``m`` against the current prior (course residual wrapped)."""
