@@ -161,6 +161,16 @@ class Mission:
         self.t_s = 0.0
         self.collisions = 0
         self._log: dict | None = None
+        self._snap = None
+
+    # --- states, read once per instant ---------------------------------------------
+
+    def _states(self):
+        """UAV states and object (position, speed, heading) now; cached until time moves on."""
+        snap = self._snap
+        if snap is None or snap[0] != self.t_s:
+            snap = self._snap = (self.t_s, [a.vehicle.state() for a in self.uavs], [o.state() for o in self.objects])
+        return snap[1], snap[2]
 
     # --- one TCU sample ----------------------------------------------------------
 
@@ -170,8 +180,8 @@ class Mission:
     def _sample(self, ev) -> None:
         sc, t = self.sc, self.t_s
         R = np.diag(np.square(self.sc.sigma_m))
-        ust = [a.vehicle.state() for a in self.uavs]
-        obs_state = {o.id: o.state() for o in self.objects[1:]}
+        ust, ost_all = self._states()
+        obs_state = {o.id: st for o, st in zip(self.objects[1:], ost_all[1:])}
         # Own detections and their measurements (Fig. 4).
         own: dict[str, dict[str, Measurement]] = {}
         for a, s in zip(self.uavs, ust):
@@ -227,10 +237,10 @@ class Mission:
 
     # --- between samples -----------------------------------------------------------
 
-    def _contacts(self, ev, t_s: float, states=None) -> None:
+    def _contacts(self, ev, t_s: float) -> None:
         """Interception and collision at this instant; min clearances and peak bank."""
-        ust = states or [a.vehicle.state() for a in self.uavs]
-        ost = [o.state()[0] for o in self.objects]
+        ust, ost_full = self._states()
+        ost = [st[0] for st in ost_full]
         for a, s in zip(self.uavs, ust):
             Qa = a.safety_Q if a.safety_Q is not None else a.spec.safety.shape(yaw_offset_rad=s.heading_rad)
             ra = a.spec.safety.radii
@@ -254,9 +264,8 @@ class Mission:
 
     def _may_touch(self, horizon_s: float) -> bool:
         """Whether any UAV could reach any object's ellipsoid within ``horizon_s``."""
-        ost = [o.state() for o in self.objects]
-        for a in self.uavs:
-            s = a.vehicle.state()
+        ust, ost = self._states()
+        for a, s in zip(self.uavs, ust):
             r_a = a.spec.safety.radii[1]
             v_a = math.sqrt(s.vn_mps**2 + s.ve_mps**2 + s.vd_mps**2)
             for o, (pos, v_o, _) in zip(self.objects, ost):
@@ -302,14 +311,13 @@ class Mission:
     def _rows(self) -> list[list[str]]:
         rows = []
         t = f"{self.t_s:.3f}"
-        for a in self.uavs:
-            s = a.vehicle.state()
+        ust, ost = self._states()
+        for a, s in zip(self.uavs, ust):
             r = a.setpoints
             rows.append([t, a.spec.id, "uav", *(f"{v:.3f}" for v in s.position_m), f"{s.speed_xy_mps:.3f}",
                          f"{math.degrees(s.heading_rad):.3f}", f"{r[0]:.3f}", f"{_wrap_deg(r[1]):.3f}", f"{r[2]:.3f}",
                          f"{s.airspeed_mps:.3f}", f"{math.degrees(s.roll_rad):.3f}"])
-        for o in self.objects:
-            pos, spd, hd = o.state()
+        for o, (pos, spd, hd) in zip(self.objects, ost):
             rows.append([t, o.id, o.kind, *(f"{v:.3f}" for v in pos), f"{spd:.3f}", f"{_wrap_deg(hd):.3f}",
                          "", "", "", "", ""])
         return rows
