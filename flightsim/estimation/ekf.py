@@ -77,6 +77,14 @@ class UpdateReport:
         return sum(not r for r in self.rejected)
 
 
+def fuse(measurements: list[Measurement]) -> tuple[np.ndarray, np.ndarray]:
+    """Information-weighted mean of several position measurements and its covariance."""
+    info = sum(np.linalg.inv(m.cov_m2) for m in measurements)
+    cov = np.linalg.inv(info)
+    pos = cov @ sum(np.linalg.solve(m.cov_m2, m.position_m) for m in measurements)
+    return pos, cov
+
+
 def straight_line_nis(a: tuple, b: tuple, c: tuple, accel_mps2: float) -> float:
     """NIS of the third of three ``(t_s, position_m, cov_m2)`` against the line through the first two.
 
@@ -238,9 +246,7 @@ class ObjectEKF:
             self._kf.update(z, HJacobian=lambda _x, H=H: H, Hx=lambda x, H=H: H @ x, R=R,
                             residual=lambda a, b, mask=mask: self._residual(a.reshape(-1), b.reshape(-1),
                                                                             mask).reshape(-1, 1))
-            info = sum(np.linalg.inv(m.cov_m2) for m in used)
-            cov = np.linalg.inv(info)
-            self._last_used = (used[0].t_s, cov @ sum(np.linalg.solve(m.cov_m2, m.position_m) for m in used), cov)
+            self._last_used = (used[0].t_s, *fuse(used))
             self._kf.P = 0.5 * (self._kf.P + self._kf.P.T)
             # in 3-degree-of-freedom units, so that course-carrying reports weigh alike
             used_nis = min(v * 3.0 / k for v, k, r in zip(nis, dofs, rejected) if not r)

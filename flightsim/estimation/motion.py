@@ -68,6 +68,7 @@ class MotionModel:
         A[self.i_y, self.i_G] = self._CA
         A[self.i_n, self.i_n] = np.eye(2)
         self._A0 = A
+        self._G_in = self._noise_input()  # loop disturbance w (3,) -> omega_G (n_G,)
         self.W_nl, self.W_l = self._covariances()
         # While a manoeuvre is detected the setpoints walk faster (see ObjectEKF).
         self.W_l_maneuver = self.W_l.copy()
@@ -82,7 +83,7 @@ class MotionModel:
         c = self.noise
         Wr = np.diag([c.setpoint_speed_mps, c.setpoint_heading_rad, c.setpoint_z_m]) ** 2
         Ww = np.diag([c.loop_speed_mps, c.loop_heading_rad, c.loop_z_m]) ** 2
-        G_in = self._noise_input()
+        G_in = self._G_in
         WG = G_in @ Ww @ G_in.T
         L = np.zeros((self.n, 3 + self.n_G))
         L[self.i_r, :3] = np.eye(3)
@@ -143,7 +144,7 @@ class MotionModel:
         c = self.noise
         wr = rng.standard_normal(3) * [c.setpoint_speed_mps, c.setpoint_heading_rad, c.setpoint_z_m]
         w = rng.standard_normal(3) * [c.loop_speed_mps, c.loop_heading_rad, c.loop_z_m]
-        wg = self._noise_input() @ w
+        wg = self._G_in @ w
         out = np.zeros(self.n)
         out[self.i_r] = wr
         out[self.i_G] = wg

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import chi2
 
-from flightsim.estimation.ekf import Measurement, ObjectEKF, UpdateReport, straight_line_nis
+from flightsim.estimation.ekf import Measurement, ObjectEKF, UpdateReport, fuse, straight_line_nis
 from flightsim.estimation.motion import MotionModel
 from flightsim.estimation.prediction import Prediction, predict_trajectory
 
@@ -35,14 +35,6 @@ from flightsim.estimation.prediction import Prediction, predict_trajectory
 #: makes a young track's position prior balloon after one missed update, so that a
 #: gross outlier can pass the gate.
 INITIAL_SETPOINT_SIGMA = (2.0, math.radians(10.0), 5.0)
-
-
-def fuse(measurements: list[Measurement]) -> tuple[np.ndarray, np.ndarray]:
-    """Information-weighted mean of several position measurements and its covariance."""
-    info = sum(np.linalg.inv(m.cov_m2) for m in measurements)
-    cov = np.linalg.inv(info)
-    pos = cov @ sum(np.linalg.solve(m.cov_m2, m.position_m) for m in measurements)
-    return pos, cov
 
 
 @dataclass(frozen=True, slots=True)
