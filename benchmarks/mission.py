@@ -24,7 +24,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from flight import bare_fdms
 
-from flightsim.io.scenario import PROJECT_ROOT, load_scenario
+from flightsim.mission.scenario import load_scenario
+from flightsim.resources import data_root
 from flightsim.mission.runner import Mission
 
 
@@ -32,7 +33,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
-    sc = load_scenario(PROJECT_ROOT / "scenarios/paper-case-2.toml")
+    sc = load_scenario(data_root() / "scenarios/paper-case-2.toml")
     mission_s, bare_s, sim_s = [], [], 0.0
     for _ in range(args.repeat):
         m = Mission(sc)

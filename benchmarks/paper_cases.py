@@ -14,7 +14,8 @@ import re
 import tempfile
 from pathlib import Path
 
-from flightsim.io.scenario import PROJECT_ROOT, load_scenario
+from flightsim.mission.scenario import load_scenario
+from flightsim.resources import data_root
 from flightsim.mission.runner import Mission
 
 
@@ -30,7 +31,7 @@ def main() -> None:
             for seed in range(1, args.seeds + 1):
                 res = {}
                 for c in (1, 2):
-                    text = (PROJECT_ROOT / f"scenarios/paper-case-{c}.toml").read_text()
+                    text = (data_root() / f"scenarios/paper-case-{c}.toml").read_text()
                     text = re.sub(r"(?m)^seed = \d+", f"seed = {seed}", text)
                     text = re.sub(r"(?m)^sigma_m = \[.*\]", f"sigma_m = [{sigma}, {sigma}, {sigma}]", text)
                     p = Path(tmp) / f"case{c}-{seed}-{sigma}.toml"

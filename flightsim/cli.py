@@ -15,7 +15,7 @@ def _steptest(args: argparse.Namespace) -> int:
     plan = load_plan(args.plan)
     res = run_steptest(plan, args.out)
     if args.plot:
-        from flightsim.io.plots import plot_steptest
+        from flightsim.study.plots import plot_steptest
 
         plot_steptest(args.out, args.plot, title=f"Step test of {plan.aircraft} ({plan.source})")
     print(f"{plan.aircraft}: {res.status} at t = {res.t_end_s:.1f} s, {res.rows} rows -> {args.out}")
@@ -62,7 +62,7 @@ def _identify(args: argparse.Namespace) -> int:
     if off:
         print(f"  note: {off} setpoint change(s) fall between TCU samples (they act as fractional delays)")
     if args.plot:
-        from flightsim.io.plots import plot_identification
+        from flightsim.study.plots import plot_identification
 
         segs = [(r, 0) for r in val] if val else [(r, round(r.n * (1.0 - HOLDOUT))) for r in est]
         plot_identification(model, est, segs, args.plot)
@@ -75,7 +75,7 @@ def _track(args: argparse.Namespace) -> int:
     from flightsim.estimation.noise import NoiseConfig, load_noise
     from flightsim.estimation.track import Track
     from flightsim.identification.model import load_model
-    from flightsim.io.tracks import read_measurements, run_track
+    from flightsim.estimation.trackfile import read_measurements, run_track
 
     if args.horizon < 1:
         raise InputError("flightsim track", "--horizon", f"must be >= 1, got {args.horizon}")
@@ -96,16 +96,13 @@ DEFAULT_SCENARIO = "scenarios/paper-case-2.toml"
 
 
 def _scenario_path(arg: str | None) -> str:
+    from flightsim.resources import default_scenario
 
-    from flightsim.io.scenario import PROJECT_ROOT
-
-    if arg:
-        return arg
-    return str(PROJECT_ROOT / DEFAULT_SCENARIO)
+    return arg if arg else str(default_scenario())
 
 
 def _run(args: argparse.Namespace) -> int:
-    from flightsim.io.scenario import load_scenario
+    from flightsim.mission.scenario import load_scenario
     from flightsim.mission.runner import Mission
 
     sc = load_scenario(_scenario_path(args.scenario))
@@ -113,7 +110,7 @@ def _run(args: argparse.Namespace) -> int:
           f"{'on' if sc.cooperation else 'off'}, up to {sc.duration_s:g} s -> {args.out}")
     summary = Mission(sc).run(args.out, progress=not args.quiet)
     if not args.no_plots:
-        from flightsim.io.mission_plots import plot_run
+        from flightsim.study.mission_plots import plot_run
 
         print("figures: " + ", ".join(str(p) for p in plot_run(args.out)))
     times = ", ".join(f"{k} {v['intercept_time_s']}" for k, v in summary["uavs"].items())
@@ -126,7 +123,7 @@ def _run(args: argparse.Namespace) -> int:
 def _plot(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from flightsim.io.mission_plots import plot_run
+    from flightsim.study.mission_plots import plot_run
 
     if not (Path(args.run_dir) / "summary.json").is_file():
         raise InputError(args.run_dir, None, "not a run folder (no summary.json)")
@@ -135,7 +132,7 @@ def _plot(args: argparse.Namespace) -> int:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from flightsim.io.compare import plot_overlay, run_rows, table, write_csv
+    from flightsim.study.compare import plot_overlay, run_rows, table, write_csv
 
     rows = [r for d in args.run_dirs for r in run_rows(d)]
     print(table(rows))
@@ -151,7 +148,7 @@ def _compare(args: argparse.Namespace) -> int:
 def _export(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from flightsim.io.export import write_acmi, write_kml
+    from flightsim.study.export import write_acmi, write_kml
 
     d = Path(args.run_dir)
     if not (d / "summary.json").is_file():
@@ -168,7 +165,7 @@ def _export(args: argparse.Namespace) -> int:
 
 
 def _validate(args: argparse.Namespace) -> int:
-    from flightsim.io.scenario import load_scenario
+    from flightsim.mission.scenario import load_scenario
 
     sc = load_scenario(args.scenario)
     print(f"{args.scenario}: ok ({sc.name}: {len(sc.uavs)} UAVs, {len(sc.targets)} target, "

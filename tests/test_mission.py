@@ -12,7 +12,7 @@ import pytest
 from flightsim.cli import main
 from flightsim.errors import InputError
 from flightsim.geometry.ellipsoid import Ellipsoid, clearance, intersects, touch_scale
-from flightsim.io.scenario import load_scenario
+from flightsim.mission.scenario import load_scenario
 from flightsim.mission import sensing
 from flightsim.mission.runner import TRAJ_COLUMNS, Mission
 

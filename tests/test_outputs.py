@@ -9,10 +9,10 @@ import pandas as pd
 import pytest
 
 from flightsim.cli import main
-from flightsim.io import mission_plots
-from flightsim.io.compare import run_rows
-from flightsim.io.export import parse_acmi, to_ned, write_acmi
-from flightsim.io.scenario import load_scenario
+from flightsim.study import mission_plots
+from flightsim.study.compare import run_rows
+from flightsim.study.export import parse_acmi, to_ned, write_acmi
+from flightsim.mission.scenario import load_scenario
 from flightsim.mission.runner import Mission
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -31,9 +31,9 @@ from pathlib import Path
 import jsbsim
 
 from flightsim.errors import AircraftError
+from flightsim.resources import data_root
 
-PROJECT_ROOT = Path(__file__).resolve().parents[2]
-PROJECT_AIRCRAFT = PROJECT_ROOT / "aircraft"
+PROJECT_AIRCRAFT = data_root() / "aircraft"
 AUTOPILOT_SYSTEM = "flightsim_autopilot"
 SEARCH_ENV = "FLIGHTSIM_AIRCRAFT_PATH"
 

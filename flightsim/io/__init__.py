@@ -1,1 +1,1 @@
-"""File formats: validated TOML inputs, CSV outputs, plots."""
+"""Generic strict readers: TOML/JSON tables (``fields``) and CSV columns (``csvdata``)."""

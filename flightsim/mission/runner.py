@@ -42,8 +42,8 @@ from flightsim.flight.autopilot import Setpoints
 from flightsim.flight.vehicle import FLYING, Vehicle
 from flightsim.geometry.ellipsoid import clearance, intersects
 from flightsim.identification.model import load_model
-from flightsim.io.scenario import JSBSIM_PREFIX, ObjectSpec, Scenario, UAVSpec
-from flightsim.io.tracks import PRED_COLUMNS, estimate_rows
+from flightsim.mission.scenario import JSBSIM_PREFIX, ObjectSpec, Scenario, UAVSpec
+from flightsim.estimation.trackfile import PRED_COLUMNS, estimate_rows
 from flightsim.mission import sensing
 from flightsim.mission.objects import ModelObject
 from flightsim.planning.mpc import OPTIMAL

@@ -26,7 +26,7 @@ import pandas as pd
 from matplotlib.patches import Ellipse
 
 from flightsim.geometry.ellipsoid import clearance
-from flightsim.io.scenario import Scenario, load_scenario
+from flightsim.mission.scenario import Scenario, load_scenario
 
 SNAPSHOTS_S = (80.0, 120.0, 200.0)
 COLORS = {"uav": ("C0", "C1", "C2", "C4", "C5"), "target": "C3", "obstacle": "0.35"}

@@ -18,8 +18,8 @@ import numpy as np
 import pandas as pd
 import pymap3d
 
-from flightsim.io.mission_plots import load_run
-from flightsim.io.scenario import DEFAULT_ORIGIN
+from flightsim.study.mission_plots import load_run
+from flightsim.mission.scenario import DEFAULT_ORIGIN
 
 
 def geodetic(x_m, y_m, z_m, origin=DEFAULT_ORIGIN):

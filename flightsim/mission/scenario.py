@@ -21,8 +21,8 @@ from flightsim.flight.autopilot import Setpoints, load_gains
 from flightsim.geometry.ellipsoid import Ellipsoid
 from flightsim.identification.model import load_model
 from flightsim.io.fields import Table, load_toml
+from flightsim.resources import find_file
 
-PROJECT_ROOT = Path(__file__).resolve().parents[2]
 #: Geodetic origin of the NED frame for exports: Universite Laval, Quebec City (where the paper was
 #: written), latitude and longitude [deg], altitude above the WGS-84 ellipsoid [m].
 DEFAULT_ORIGIN = (46.7817, -71.2747, 0.0)
@@ -100,11 +100,10 @@ class Scenario:
 
 def _resolve(t: Table, key: str, base: Path) -> Path:
     raw = t.string(key, required=True)
-    p = Path(raw)
-    for cand in ([p] if p.is_absolute() else [base / p, PROJECT_ROOT / p]):
-        if cand.is_file():
-            return cand
-    raise t.error(key, f"file not found: {raw} (looked beside the scenario and in the project)")
+    found = find_file(raw, base)
+    if found is None:
+        raise t.error(key, f"file not found: {raw} (looked as given, beside the scenario and in the packaged data)")
+    return found
 
 
 def _vec3(t: Table, key: str, *, positive: bool = False, default=None) -> np.ndarray:

@@ -1,0 +1,1 @@
+"""Study outputs: everything that reads run folders (figures, comparison, replay exports, campaigns)."""
