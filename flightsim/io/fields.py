@@ -17,27 +17,43 @@ from typing import Any
 from flightsim.errors import InputError
 
 
-def load_toml(path: str | Path) -> dict[str, Any]:
-    """Parse a TOML file, turning syntax errors into :class:`InputError`."""
+def read_text(path: str | Path) -> str:
+    """A UTF-8 text file's contents; a missing, unreadable or binary file is an :class:`InputError`."""
     p = Path(path)
     try:
-        with p.open("rb") as fh:
-            return tomllib.load(fh)
+        return p.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise InputError(str(p), None, "file not found") from None
+    except IsADirectoryError:
+        raise InputError(str(p), None, "is a folder, not a file") from None
+    except PermissionError:
+        raise InputError(str(p), None, "permission denied") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(str(p), None, f"not UTF-8 text (byte {exc.start})") from None
+    except OSError as exc:
+        raise InputError(str(p), None, exc.strerror or str(exc)) from None
+
+
+def parse_toml(text: str, source: str) -> dict[str, Any]:
+    """Parse TOML text read from ``source``, turning syntax errors into :class:`InputError`."""
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise InputError(str(p), None, f"not valid TOML: {exc}") from None
+        raise InputError(source, None, f"not valid TOML: {exc}") from None
+
+
+def load_toml(path: str | Path) -> dict[str, Any]:
+    """Parse a TOML file, turning syntax and file errors into :class:`InputError`."""
+    return parse_toml(read_text(path), str(path))
 
 
 def load_json(path: str | Path) -> dict[str, Any]:
     """Parse a JSON file whose top level is an object, as :class:`InputError` on failure."""
     p = Path(path)
+    text = read_text(p)
     try:
-        with p.open("rb") as fh:
-            data = json.load(fh)
-    except FileNotFoundError:
-        raise InputError(str(p), None, "file not found") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
         raise InputError(str(p), None, f"not valid JSON: {exc}") from None
     if not isinstance(data, dict):
         raise InputError(str(p), None, "expected a JSON object at the top level")

@@ -20,7 +20,7 @@ from flightsim.flight import aircraft as aircraft_mod
 from flightsim.flight.autopilot import Setpoints, load_gains
 from flightsim.geometry.ellipsoid import Ellipsoid
 from flightsim.identification.model import load_model
-from flightsim.io.fields import Table, load_toml
+from flightsim.io.fields import Table, parse_toml, read_text
 from flightsim.resources import find_file
 
 #: Geodetic origin of the NED frame for exports: Universite Laval, Quebec City (where the paper was
@@ -220,10 +220,21 @@ def _planner(t: Table) -> PlannerSpec:
     return spec
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario; nothing is flown."""
+def load_scenario(path: str | Path, text: str | None = None) -> Scenario:
+    """Read and validate a scenario; nothing is flown.
+
+    Parameters
+    ----------
+    path : str or Path
+        The scenario file; with ``text``, the name it is known by (errors name it, and relative
+        model paths are looked up beside it).
+    text : str, optional
+        The scenario's TOML, for a scenario that exists only in memory (a campaign's expansion).
+    """
     src = str(path)
-    top = Table(load_toml(path), src)
+    if text is None:
+        text = read_text(path)
+    top = Table(parse_toml(text, src), src)
     base = Path(path).resolve().parent
     name = top.string("name", required=True)
     seed = top.integer("seed", required=True, min=0)
@@ -267,5 +278,5 @@ def load_scenario(path: str | Path) -> Scenario:
             if it.id in seen:
                 raise InputError(src, f"{group}[{i}].id", f"duplicate id {it.id!r}")
             seen.add(it.id)
-    return Scenario(src, Path(path).read_text(), name, seed, duration_s, ts_s, fdm_rate_hz, log_dt_s, cooperation,
+    return Scenario(src, text, name, seed, duration_s, ts_s, fdm_rate_hz, log_dt_s, cooperation,
                     sigma, planner, uavs, targets, obstacles, origin)
