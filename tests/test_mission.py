@@ -210,18 +210,18 @@ def test_an_interrupted_run_keeps_its_rows_and_says_so(tmp_path, monkeypatch):
     calls = {"n": 0}
     real = m._sample
 
-    def stop_at_third(ev):
+    def stop_at_third():
         calls["n"] += 1
         if calls["n"] == 3:
             raise KeyboardInterrupt
-        real(ev)
+        real()
 
     monkeypatch.setattr(m, "_sample", stop_at_third)
     summary = m.run(tmp_path / "run", progress=False)
     assert summary["status"] == "interrupted" and summary["mission_time_s"] is None
     on_disk = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert on_disk["status"] == "interrupted"
-    rows = list(csv.DictReader((tmp_path / "run" / "trajectories.csv").open()))
+    rows = list(csv.DictReader((tmp_path / "run" / "trajectories.csv").open(newline="")))
     assert len(rows) == 2 * 2 * 20 and float(rows[-1]["t_s"]) == pytest.approx(3.9)  # 2 objects, 2 samples of 20 rows
     assert (tmp_path / "run" / "s.toml").read_text() == p.read_text()
 
@@ -295,5 +295,5 @@ def test_a_vehicle_failure_ends_the_run_as_failed_and_keeps_its_rows(tmp_path, m
     assert summary["status"] == "failed"
     ev = events(tmp_path / "run")
     assert ev[-1]["event"] == "vehicle_failure" and ev[-1]["id"] == "uav1" and ev[-1]["other_id"] == "ground_contact"
-    rows = list(csv.DictReader((tmp_path / "run" / "trajectories.csv").open()))
+    rows = list(csv.DictReader((tmp_path / "run" / "trajectories.csv").open(newline="")))
     assert rows and float(rows[-1]["t_s"]) < 60.0

@@ -24,28 +24,31 @@ Rows are written as the run goes; the summary is written however the run ends.
 
 from __future__ import annotations
 
-import csv
-import json
 import math
-import sys
+import signal
+import threading
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
+from tqdm import tqdm
 
 from flightsim.estimation.ekf import Measurement
 from flightsim.estimation.motion import MotionModel
 from flightsim.estimation.noise import NoiseConfig
+from flightsim.estimation.trackfile import PRED_COLUMNS, estimate_rows
 from flightsim.flight.autopilot import Setpoints
 from flightsim.flight.vehicle import FLYING, Vehicle
 from flightsim.geometry.ellipsoid import clearance, intersects
 from flightsim.identification.model import load_model
-from flightsim.mission.scenario import JSBSIM_PREFIX, ObjectSpec, Scenario, UAVSpec
-from flightsim.estimation.trackfile import PRED_COLUMNS, estimate_rows
 from flightsim.mission import sensing
-from flightsim.mission.objects import ModelObject
+from flightsim.mission.runfolder import RUNNING, RunFolder
+from flightsim.mission.scenario import Scenario, UAVSpec
+from flightsim.mission.truth import TruthObject
 from flightsim.planning.mpc import OPTIMAL
 from flightsim.planning.tcu import TCU, ObjectReport, TCUConfig
 
@@ -62,55 +65,6 @@ def _wrap_deg(a_rad: float) -> float:
     return 180.0 if d == -180.0 else d
 
 
-class TruthObject:
-    """A target or obstacle as it really moves: its truth model or a JSBSim aircraft, on its schedule."""
-
-    def __init__(self, spec: ObjectSpec, fdm_rate_hz: float, ts_s: float, seed: int = 0) -> None:
-        self.spec = spec
-        self.id, self.kind = spec.id, spec.kind
-        self.dt_s = 1.0 / fdm_rate_hz
-        first = spec.schedule[0]
-        r0 = np.array([first.speed_mps, first.heading_rad, first.z_m])
-        self.vehicle: Vehicle | None = None
-        self.model: ModelObject | None = None
-        if spec.truth.startswith(JSBSIM_PREFIX):
-            self.vehicle = Vehicle(spec.truth[len(JSBSIM_PREFIX):], spec.position_m, first.heading_rad, first.speed_mps,
-                                   seed=seed, rate_hz=fdm_rate_hz)
-            self.vehicle.set_setpoints(Setpoints(*r0))
-        else:
-            m = load_model(spec.truth, ts_s=ts_s)
-            self.model = ModelObject([ch.continuous for ch in m.channels], spec.position_m, r0, dt_s=self.dt_s)
-        self._next = 1
-        self.Q = spec.shape.shape()
-        self.radii = spec.shape.radii
-
-    def next_change_s(self) -> float:
-        return self.spec.schedule[self._next].t_s if self._next < len(self.spec.schedule) else math.inf
-
-    def apply_schedule(self, t_s: float) -> None:
-        while self._next < len(self.spec.schedule) and self.spec.schedule[self._next].t_s <= t_s + 1e-9:
-            c = self.spec.schedule[self._next]
-            if self.vehicle is not None:
-                self.vehicle.set_setpoints(Setpoints(c.speed_mps, c.heading_rad, c.z_m))
-            else:
-                self.model.set_setpoints([c.speed_mps, c.heading_rad, c.z_m])
-            self._next += 1
-
-    def advance(self, n_steps: int) -> str:
-        if self.vehicle is not None:
-            return self.vehicle.advance(n_steps)
-        self.model.advance(n_steps * self.dt_s)
-        return FLYING
-
-    def state(self) -> tuple[np.ndarray, float, float]:
-        """Position [m], horizontal speed [m/s], heading [rad]."""
-        if self.vehicle is not None:
-            s = self.vehicle.state()
-            return s.position_m, s.speed_xy_mps, s.heading_rad
-        s = self.model.state()
-        return s.position_m, s.speed_mps, s.heading_rad
-
-
 @dataclass
 class UAVAgent:
     spec: UAVSpec
@@ -125,6 +79,57 @@ class UAVAgent:
     solve_ms: list = field(default_factory=list)
     fallbacks: int = 0
     safety_Q: np.ndarray | None = None  # fixed when the safety ellipsoid is a sphere (turning does not change it)
+
+
+class MissionLog:
+    """The CSV logs of one run, written row by row into a :class:`RunFolder`."""
+
+    def __init__(self, folder: RunFolder) -> None:
+        self._traj = folder.writer("trajectories.csv", TRAJ_COLUMNS)
+        self._events = folder.writer("events.csv", EVENT_COLUMNS)
+        self._pred = folder.writer("predictions.csv", PREDICTION_COLUMNS)
+        self._meas = folder.writer("measurements.csv", MEASUREMENT_COLUMNS)
+        self._folder = folder
+
+    def event(self, t_s: float, event: str, oid: str, other: str) -> None:
+        self._events.writerow([f"{t_s:.3f}", event, oid, other])
+        self._folder.flush()  # events are rare and say why a run ended: never lose one
+
+    def trajectories(self, rows: list[list[str]]) -> None:
+        self._traj.writerows(rows)
+
+    def tcu_sample(self, uav_id: str, reports, estimates: dict) -> None:
+        """What one TCU received this sample, and its estimates and predictions of every object."""
+        for rep in reports:
+            for m in rep.measurements:
+                sd = np.sqrt(np.diag(m.cov_m2))
+                self._meas.writerow([uav_id, rep.object_id, f"{m.t_s:.3f}", *(f"{v:.6f}" for v in m.position_m),
+                                     *(f"{v:.6f}" for v in sd), m.source])
+        for oid, (tr, est) in sorted(estimates.items()):
+            for row in estimate_rows(tr, est):
+                self._pred.writerow([uav_id, oid, *row])
+
+
+@contextmanager
+def _signals_as_interrupt():
+    """SIGTERM and SIGHUP (what a batch system or a closed terminal sends) end the run like Ctrl-C.
+
+    Handlers can only be set from the main thread; elsewhere (a Dask worker thread) the
+    process's own handling stays.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, _frame):
+        raise KeyboardInterrupt(signal.Signals(signum).name)
+
+    old = {sig: signal.signal(sig, handler) for sig in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        yield
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
 
 
 def _tcu_config(sc: Scenario, u: UAVSpec) -> TCUConfig:
@@ -160,7 +165,7 @@ class Mission:
         self.links: set[tuple[str, str]] = set()
         self.t_s = 0.0
         self.collisions = 0
-        self._log: dict | None = None
+        self.log: MissionLog | None = None
         self._snap = None
 
     # --- states, read once per instant ---------------------------------------------
@@ -177,7 +182,7 @@ class Mission:
     def _measure(self, p: np.ndarray) -> np.ndarray:
         return p + self.rng.standard_normal(3) * self.sc.sigma_m
 
-    def _sample(self, ev) -> None:
+    def _sample(self) -> None:
         sc, t = self.sc, self.t_s
         R = np.diag(np.square(self.sc.sigma_m))
         ust, ost_all = self._states()
@@ -191,19 +196,20 @@ class Mission:
                 if sensing.detects(s.position_m, s.heading_rad, a.spec.sensor, pos, o.Q):
                     seen[o.id] = Measurement(t, self._measure(pos), R, a.spec.id)
             for oid in sorted(set(seen) - a.detected):
-                ev(t, "detect", a.spec.id, oid)
+                self._event(t, "detect", a.spec.id, oid)
             for oid in sorted(a.detected - set(seen)):
-                ev(t, "lose", a.spec.id, oid)
+                self._event(t, "lose", a.spec.id, oid)
             a.detected = set(seen)
             own[a.spec.id] = seen
-        # Links (Fig. 5) and what each UAV learns through them.
+        # Links (Fig. 5) and what each UAV learns through them; without cooperation nothing is
+        # sent, so there are no links to report.
         ids = [a.spec.id for a in self.uavs]
-        links = sensing.links(ids, [s.position_m for s in ust], [s.heading_rad for s in ust],
-                              [a.spec.comm for a in self.uavs])
+        links = (sensing.links(ids, [s.position_m for s in ust], [s.heading_rad for s in ust],
+                               [a.spec.comm for a in self.uavs]) if sc.cooperation else set())
         for pair in sorted(links - self.links):
-            ev(t, "link_up", *pair)
+            self._event(t, "link_up", *pair)
         for pair in sorted(self.links - links):
-            ev(t, "link_down", *pair)
+            self._event(t, "link_down", *pair)
         self.links = links
         known = sensing.shared(own, sensing.groups(ids, links, sc.cooperation))
         shapes = {o.id: o.spec.shape for o in self.objects}
@@ -213,20 +219,12 @@ class Mission:
         for a, s in zip(self.uavs, ust):
             reports = [ObjectReport(oid, oid, tuple(ms), shapes[oid]) for oid, ms in known[a.spec.id].items()]
             rec = a.tcu.step(t, self._measure(s.position_m), target_report, reports)
-            if self._log is not None:
-                for rep in [target_report, *reports]:
-                    for m in rep.measurements:
-                        sd = np.sqrt(np.diag(m.cov_m2))
-                        self._log["meas"].writerow([a.spec.id, rep.object_id, f"{m.t_s:.3f}",
-                                                    *(f"{v:.6f}" for v in m.position_m), *(f"{v:.6f}" for v in sd),
-                                                    m.source])
-                for oid, (tr, est) in sorted(a.tcu.estimates.items()):
-                    for row in estimate_rows(tr, est):
-                        self._log["pred"].writerow([a.spec.id, oid, *row])
+            if self.log is not None:
+                self.log.tcu_sample(a.spec.id, [target_report, *reports], a.tcu.estimates)
             a.solve_ms.append(rec.plan.solve_s * 1e3)
             if rec.plan.status != OPTIMAL:
                 a.fallbacks += 1
-                ev(t, rec.plan.status, a.spec.id, "")
+                self._event(t, rec.plan.status, a.spec.id, "")
             # The plan is inside the bounds up to round-off; the autopilot's envelope check is exact.
             lo_s, hi_s = a.spec.speed_range_mps
             lo_z, hi_z = a.spec.z_range_m
@@ -237,7 +235,7 @@ class Mission:
 
     # --- between samples -----------------------------------------------------------
 
-    def _contacts(self, ev, t_s: float) -> None:
+    def _contacts(self, t_s: float) -> None:
         """Interception and collision at this instant; min clearances and peak bank."""
         ust, ost_full = self._states()
         ost = [st[0] for st in ost_full]
@@ -254,10 +252,10 @@ class Mission:
                     if o.kind == "target":
                         if a.intercept_s is None:
                             a.intercept_s = t_s
-                            ev(t_s, "intercept", a.spec.id, o.id)
+                            self._event(t_s, "intercept", a.spec.id, o.id)
                     else:
                         self.collisions += 1
-                        ev(t_s, "collision", a.spec.id, o.id)
+                        self._event(t_s, "collision", a.spec.id, o.id)
                     a.contact.add(o.id)
                 elif not touching:
                     a.contact.discard(o.id)
@@ -278,7 +276,7 @@ class Mission:
                     return True
         return False
 
-    def _advance(self, n_steps: int, ev) -> str:
+    def _advance(self, n_steps: int) -> str:
         """Integrate ``n_steps`` FDM steps; returns a vehicle status other than flying, or FLYING."""
         dt = 1.0 / self.sc.fdm_rate_hz
         done = 0
@@ -291,19 +289,19 @@ class Mission:
             for a in self.uavs:
                 st = a.vehicle.advance(chunk)
                 if st != FLYING:
-                    ev(self.t_s + chunk * dt, "vehicle_failure", a.spec.id, st)
+                    self._event(self.t_s + chunk * dt, "vehicle_failure", a.spec.id, st)
                     return st
             for o in self.objects:
                 st = o.advance(chunk)
                 if st != FLYING:
-                    ev(self.t_s + chunk * dt, "vehicle_failure", o.id, st)
+                    self._event(self.t_s + chunk * dt, "vehicle_failure", o.id, st)
                     return st
             done += chunk
             self.t_s = round((self.t_s + chunk * dt) * self.sc.fdm_rate_hz) / self.sc.fdm_rate_hz
             for o in self.objects:
                 o.apply_schedule(self.t_s)
             if fine or done == n_steps:
-                self._contacts(ev, self.t_s)
+                self._contacts(self.t_s)
         return FLYING
 
     # --- logging and the whole run ---------------------------------------------------
@@ -322,65 +320,77 @@ class Mission:
                          "", "", "", "", ""])
         return rows
 
-    def run(self, out_dir: str | Path, progress: bool = True) -> dict:
-        """Fly the scenario; writes ``trajectories.csv``, ``events.csv``, ``summary.json`` and the scenario."""
+    def _event(self, t_s: float, event: str, oid: str, other: str) -> None:
+        if self.log is not None:
+            self.log.event(t_s, event, oid, other)
+
+    def run(self, out_dir: str | Path, progress: bool = True, overwrite: bool = False) -> dict:
+        """Fly the scenario into the run folder ``out_dir`` and return the summary.
+
+        Writes ``trajectories.csv``, ``events.csv``, ``predictions.csv``, ``measurements.csv``,
+        ``summary.json`` and a copy of the scenario (see :mod:`flightsim.mission.runfolder` for
+        the folder rules: locked, refused when not empty unless ``overwrite``). Ctrl-C, SIGTERM
+        and SIGHUP end the run as ``interrupted`` with every row and the summary written; an
+        exception ends it as ``failed`` (an ``error`` event says what) and is raised again.
+
+        Parameters
+        ----------
+        out_dir : str or Path
+            The run folder.
+        progress : bool
+            A progress bar on stderr (only when it is a terminal).
+        overwrite : bool
+            Replace a previous run in ``out_dir``.
+        """
         sc = self.sc
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / Path(sc.source).name).write_text(sc.text)
-        wall0 = time.perf_counter()
-        status = "timeout"
-        steps_ts = round(sc.ts_s * sc.fdm_rate_hz)
-        steps_log = round(sc.log_dt_s * sc.fdm_rate_hz)
-        n_samples = math.ceil(sc.duration_s / sc.ts_s - 1e-9)
-        mission_time = None
-        with open(out / "trajectories.csv", "w", newline="") as ft, open(out / "events.csv", "w", newline="") as fe, \
-                open(out / "predictions.csv", "w", newline="") as fp, open(out / "measurements.csv", "w",
-                                                                              newline="") as fm:
-            wt, we = csv.writer(ft), csv.writer(fe)
-            wt.writerow(TRAJ_COLUMNS)
-            we.writerow(EVENT_COLUMNS)
-            self._log = {"pred": csv.writer(fp), "meas": csv.writer(fm)}
-            self._log["pred"].writerow(PREDICTION_COLUMNS)
-            self._log["meas"].writerow(MEASUREMENT_COLUMNS)
-
-            def ev(t_s, event, oid, other):
-                we.writerow([f"{t_s:.3f}", event, oid, other])
-                fe.flush()
-
+        with RunFolder(out_dir, overwrite) as folder:
+            folder.write_text(Path(sc.source).name, sc.text)
+            folder.write_json("summary.json", self._summary(RUNNING, None, 0.0))
+            self.log = MissionLog(folder)
+            wall0 = time.perf_counter()
+            status, mission_time, why = "timeout", None, None
+            steps_ts = round(sc.ts_s * sc.fdm_rate_hz)
+            steps_log = round(sc.log_dt_s * sc.fdm_rate_hz)
+            n_samples = math.ceil(sc.duration_s / sc.ts_s - 1e-9)
+            bar = tqdm(total=round(sc.duration_s, 3), unit="s", desc=sc.name, disable=None if progress else True,
+                       bar_format="{desc}: {percentage:3.0f}%|{bar}| t = {n:.0f}/{total:.0f} s [{elapsed}<{remaining}]")
             try:
-                self._contacts(ev, 0.0)
-                for k in range(n_samples):
-                    self._sample(ev)
-                    for _ in range(steps_ts // steps_log):
-                        wt.writerows(self._rows())
-                        st = self._advance(steps_log, ev)
-                        if st != FLYING:
-                            status = "failed"
+                # Small matrices only: BLAS threads would cost more in hand-offs than they save, and
+                # with another process on the machine far more (issue 13).
+                with _signals_as_interrupt(), threadpool_limits(limits=1):
+                    self._contacts(0.0)
+                    for _ in range(n_samples):
+                        self._sample()
+                        for _ in range(steps_ts // steps_log):
+                            self.log.trajectories(self._rows())
+                            if self._advance(steps_log) != FLYING:
+                                status = "failed"
+                                break
+                        folder.flush()
+                        bar.update(round(self.t_s - bar.n, 3))
+                        if status == "failed":
                             break
-                    ft.flush()
-                    fp.flush()
-                    fm.flush()
-                    if status == "failed":
-                        break
-                    if progress:
-                        _progress(k + 1, n_samples, self.t_s)
-                    if all(a.intercept_s is not None for a in self.uavs):
-                        status = "completed"
-                        mission_time = round(max(a.intercept_s for a in self.uavs), 3)
-                        break
-                wt.writerows(self._rows())
-            except KeyboardInterrupt:
-                status = "interrupted"
+                        if all(a.intercept_s is not None for a in self.uavs):
+                            status = "completed"
+                            mission_time = round(max(a.intercept_s for a in self.uavs), 3)
+                            break
+                    self.log.trajectories(self._rows())
+            except KeyboardInterrupt as exc:
+                status, why = "interrupted", str(exc) or "SIGINT"
             except Exception as exc:  # keep the rows and say what happened, then let it surface
                 status = "failed"
-                ev(self.t_s, "error", type(exc).__name__, str(exc).replace("\n", " ")[:200])
+                self._event(self.t_s, "error", type(exc).__name__, str(exc).replace("\n", " ")[:200])
                 raise
             finally:
-                if progress:
-                    sys.stderr.write("\n")
+                if status == "completed":  # the bar ends where the mission did
+                    bar.total = bar.n
+                    bar.refresh()
+                bar.close()
                 summary = self._summary(status, mission_time, time.perf_counter() - wall0)
-                (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+                if why is not None:
+                    summary["interrupted_by"] = why
+                folder.write_json("summary.json", summary)
+                self.log = None
         return summary
 
     def _summary(self, status: str, mission_time: float | None, wall_s: float) -> dict:
@@ -407,10 +417,3 @@ class Mission:
                         "fallbacks": int(sum(a.fallbacks for a in self.uavs))},
             "sim_time_s": round(self.t_s, 3), "wall_time_s": round(wall_s, 3), "versions": versions,
         }
-
-
-def _progress(k: int, n: int, t_s: float) -> None:
-    width = 30
-    fill = int(width * k / n)
-    sys.stderr.write(f"\r[{'#' * fill}{'.' * (width - fill)}] {k}/{n} samples, t = {t_s:6.1f} s")
-    sys.stderr.flush()

@@ -1,0 +1,62 @@
+"""Targets and obstacles as they really move: a continuous-time truth model or a JSBSim aircraft."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from flightsim.flight.autopilot import Setpoints
+from flightsim.flight.vehicle import FLYING, Vehicle
+from flightsim.identification.model import load_model
+from flightsim.mission.objects import ModelObject
+from flightsim.mission.scenario import JSBSIM_PREFIX, ObjectSpec
+
+
+class TruthObject:
+    """A target or obstacle as it really moves: its truth model or a JSBSim aircraft, on its schedule."""
+
+    def __init__(self, spec: ObjectSpec, fdm_rate_hz: float, ts_s: float, seed: int = 0) -> None:
+        self.spec = spec
+        self.id, self.kind = spec.id, spec.kind
+        self.dt_s = 1.0 / fdm_rate_hz
+        first = spec.schedule[0]
+        r0 = np.array([first.speed_mps, first.heading_rad, first.z_m])
+        self.vehicle: Vehicle | None = None
+        self.model: ModelObject | None = None
+        if spec.truth.startswith(JSBSIM_PREFIX):
+            self.vehicle = Vehicle(spec.truth[len(JSBSIM_PREFIX):], spec.position_m, first.heading_rad, first.speed_mps,
+                                   seed=seed, rate_hz=fdm_rate_hz)
+            self.vehicle.set_setpoints(Setpoints(*r0))
+        else:
+            m = load_model(spec.truth, ts_s=ts_s)
+            self.model = ModelObject([ch.continuous for ch in m.channels], spec.position_m, r0, dt_s=self.dt_s)
+        self._next = 1
+        self.Q = spec.shape.shape()
+        self.radii = spec.shape.radii
+
+    def next_change_s(self) -> float:
+        return self.spec.schedule[self._next].t_s if self._next < len(self.spec.schedule) else math.inf
+
+    def apply_schedule(self, t_s: float) -> None:
+        while self._next < len(self.spec.schedule) and self.spec.schedule[self._next].t_s <= t_s + 1e-9:
+            c = self.spec.schedule[self._next]
+            if self.vehicle is not None:
+                self.vehicle.set_setpoints(Setpoints(c.speed_mps, c.heading_rad, c.z_m))
+            else:
+                self.model.set_setpoints([c.speed_mps, c.heading_rad, c.z_m])
+            self._next += 1
+
+    def advance(self, n_steps: int) -> str:
+        if self.vehicle is not None:
+            return self.vehicle.advance(n_steps)
+        self.model.advance(n_steps * self.dt_s)
+        return FLYING
+
+    def state(self) -> tuple[np.ndarray, float, float]:
+        """Position [m], horizontal speed [m/s], heading [rad]."""
+        if self.vehicle is not None:
+            s = self.vehicle.state()
+            return s.position_m, s.speed_xy_mps, s.heading_rad
+        s = self.model.state()
+        return s.position_m, s.speed_mps, s.heading_rad
