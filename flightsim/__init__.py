@@ -6,3 +6,18 @@ vehicles under autopilot), ``identification``, ``estimation``, ``planning``,
 """
 
 __version__ = "0.1.0"
+
+
+def _numba_cache_dir() -> None:
+    # numba caches compiled kernels beside their source by default: inside site-packages for an
+    # installed wheel (often read-only, and shared by every user). The user's cache folder instead,
+    # unless the user chose one; set before numba is first imported, which reads it once.
+    import os
+
+    if "NUMBA_CACHE_DIR" not in os.environ:
+        from platformdirs import user_cache_dir
+
+        os.environ["NUMBA_CACHE_DIR"] = os.path.join(user_cache_dir("flightsim"), "numba")
+
+
+_numba_cache_dir()
