@@ -3,12 +3,14 @@
 Per run: status, mission time, each UAV's interception time, minimum clearance to each
 obstacle, collisions, planner statistics, and path smoothness: peak bank and the RMS of
 the heading rate (from ``trajectories.csv``, heading unwrapped, rate by differences).
+The overlay figure (:func:`plot_overlay`) shares the mission figures' colours per object kind.
 """
 
 from __future__ import annotations
 
 import csv
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -66,25 +68,114 @@ def write_csv(rows: list[dict], path: str | Path) -> None:
             w.writerow({k: ("" if v is None else v) for k, v in r.items()})
 
 
-def plot_overlay(run_dirs: list[str | Path], png: str | Path) -> None:
-    """Plan views of several runs on one set of axes (one line style per run)."""
+def tick_step(t_end_s: float, n: int = 5) -> float:
+    """A round time step [s] giving about ``n`` marks over ``t_end_s``."""
+    for step in (5.0, 10.0, 20.0, 25.0, 40.0, 50.0, 100.0, 200.0, 250.0, 500.0, 1000.0):
+        if t_end_s / step <= n + 0.5:
+            return step
+    return float(np.ceil(t_end_s / n / 1000.0) * 1000.0)
+
+
+def draw_overlay(run_dirs: list[str | Path], dpi: float = 100):
+    """Plan views of several runs on one set of axes; returns ``(figure, facts)``.
+
+    One line style and mark shape per run, one colour per object kind (:mod:`flightsim.study.style`).
+    Every path carries marks at the same round times (``tick_times_s``); each obstacle's extent
+    (the horizontal projection of its ellipsoid) is drawn at those times, once for runs in which it
+    moved the same way. Facts: ``colors`` ``{run: {id: colour}}``, ``tick_times_s``, ``ticks``
+    ``{(run, id): (times, x, y)}``, ``extents`` ``[(run, id, t, x, y)]`` and the placed ``labels``.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
 
-    fig, ax = plt.subplots(figsize=(8.5, 8.5))
+    from flightsim.study.mission_plots import LabelPlacer, _rows_at, draw_extent, load_run
+    from flightsim.study.style import scenario_colors
+
+    runs = []
+    for d in run_dirs:
+        traj, _, summary, sc = load_run(d)
+        runs.append((Path(d).name, traj, summary, sc))
+    t_max = max(float(r[1].t_s.max()) for r in runs)
+    step = tick_step(t_max)
+    ticks = [step * k for k in range(1, int(t_max // step) + 1)]
+    fig, ax = plt.subplots(figsize=(8.5, 9.3), dpi=dpi)
     styles = ["-", "--", ":", "-."]
-    for i, d in enumerate(run_dirs):
-        traj = pd.read_csv(Path(d) / "trajectories.csv")
-        for j, (oid, g) in enumerate(traj.groupby("id", sort=False)):
-            ax.plot(g.y_m, g.x_m, ls=styles[i % len(styles)], color=f"C{j}", label=f"{Path(d).name}: {oid}")
+    marks = ["o", "s", "D", "v"]
+    out = {"colors": {}, "tick_times_s": ticks, "ticks": {}, "extents": []}
+    labels, seen_paths, avoid, labelled = [], [], [], []
+    for i, (name, traj, summary, sc) in enumerate(runs):
+        colors = scenario_colors(sc)
+        out["colors"][name] = colors
+        specs = {o.id: o for o in sc.targets + sc.obstacles}
+        ls, mk = styles[i % len(styles)], marks[i % len(marks)]
+        t_end = float(traj.t_s.max())
+        at = [_rows_at(traj, t) for t in ticks if t <= t_end + 1e-9]
+        for oid, g in traj.groupby("id", sort=False):
+            kind = g.kind.iloc[0]
+            c = colors[oid]
+            xy = g[["x_m", "y_m"]].to_numpy()
+            # an object that moved exactly as in an earlier run is drawn (and marked) once
+            Q = specs[oid].shape.shape() if oid in specs else None
+            same = any(oid == o and np.allclose(p[:len(xy)], xy[:len(p)], atol=0.5)
+                       and (Q is None or np.allclose(Q, q)) for o, p, q in seen_paths)
+            seen_paths.append((oid, xy, Q))
+            ax.plot(g.y_m, g.x_m, ls=ls, color=c, lw=1.5 if kind == "uav" else 1.1, gid=f"path:{name}:{oid}")
+            avoid.append(xy[:, ::-1][::5])
+            if same:
+                continue
+            rows = [r[r.id == oid].iloc[0] for r in at if (r.id == oid).any()]
+            tt = np.array([float(t) for t, r in zip(ticks, at) if (r.id == oid).any()])
+            xs, ys = np.array([r.x_m for r in rows]), np.array([r.y_m for r in rows])
+            out["ticks"][(name, oid)] = (tt, xs, ys)
+            # the first run's marks filled, later runs' hollow and larger: marks at the same place stay visible
+            ax.plot(ys, xs, mk, ls="none", ms=4 if i == 0 else 7, mfc=c if i == 0 else "none",
+                    mec="k" if i == 0 else c, mew=0.5 if i == 0 else 1.2, gid=f"ticks:{name}:{oid}")
+            for t, x, y in zip(tt, xs, ys):
+                if kind == "obstacle":
+                    draw_extent(ax, (x, y), specs[oid].shape.shape(), c, "-", 0.8, 0.12, True,
+                                gid=f"extent:{name}:{oid}")
+                    out["extents"].append((name, oid, t, x, y))
+                if any(o == oid and t == t2 and math.hypot(x - x2, y - y2) < 5.0 for o, t2, x2, y2 in labelled):
+                    continue  # the same object at the same place in an earlier run: labelled there
+                labelled.append((oid, t, x, y))
+                labels.append((f"{t:g} s", (y, x), c))
+    handles = []
+    first_colors = {}
+    for _, traj, _, sc in runs:
+        for oid, c in scenario_colors(sc).items():
+            first_colors.setdefault(oid, (c, traj[traj.id == oid].kind.iloc[0] if (traj.id == oid).any() else ""))
+    for oid, (c, kind) in first_colors.items():
+        handles.append(Line2D([], [], color=c, lw=1.5, label=f"{oid} ({kind})"))
+    for i, (name, _, summary, sc) in enumerate(runs):
+        coop = "cooperation" if sc.cooperation else "no cooperation"
+        handles.append(Line2D([], [], color="k", ls=styles[i % len(styles)], marker=marks[i % len(marks)],
+                              ms=4 if i == 0 else 7, mfc="0.5" if i == 0 else "none",
+                              label=f"{name}: {summary['scenario']}, {coop}, {summary['status']}"))
+    handles.append(Line2D([], [], color="0.35", lw=6, alpha=0.25, label="obstacle extent at the marks"))
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("y, east [m]")
     ax.set_ylabel("x, north [m]")
-    ax.set_title("plan views of " + ", ".join(Path(d).name for d in run_dirs))
+    ax.set_title("plan views of " + ", ".join(r[0] for r in runs)
+                 + f"\nmarks every {step:g} s on every path; obstacle extent (horizontal projection) at the marks")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="best")
+    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.07), fontsize=8, ncol=2, frameon=False)
     fig.tight_layout()
-    fig.savefig(png, dpi=100)
+    placer = LabelPlacer(ax, np.concatenate(avoid) if avoid else None)
+    for text, xy, c in labels:
+        placer.add(text, xy, fontsize=6.5, color=c)
+    out["labels"] = placer.place()
+    return fig, out
+
+
+def plot_overlay(run_dirs: list[str | Path], png: str | Path, dpi: float = 100) -> dict:
+    """Draw :func:`draw_overlay` into ``png``; returns its facts (without the label artists)."""
+    import matplotlib.pyplot as plt
+
+    fig, out = draw_overlay(run_dirs, dpi)
+    fig.savefig(png, dpi=dpi)
     plt.close(fig)
+    out.pop("labels")
+    return out
