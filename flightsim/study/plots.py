@@ -42,8 +42,63 @@ def plot_steptest(csv_path: str | Path, png_path: str | Path, title: str = "") -
     plt.close(fig)
 
 
-def plot_identification(model, estimation, validation, png_path: str | Path, title: str = "") -> None:
-    """Measured against simulated outputs per channel, over estimation and validation data.
+def draw_identification(model, estimation, validation, title: str = "", dpi: float = 80):
+    """Measured against simulated outputs, one column per record (each with its own axes); returns the Figure.
+
+    Records flown at different trims (e.g. -400 m and -800 m) get their own altitude and heading
+    scales, so that each record's steps can be judged; column widths follow the records' lengths.
+    Parameters as :func:`plot_identification`. Axes carry gids ``"<channel>:<role>:<i>"``.
+    """
+    import numpy as np
+
+    scale = (1.0, 180.0 / np.pi, -1.0)  # altitude up: -z
+    labels = ("horizontal speed [m/s]", "heading [deg]", "altitude [m]")
+    names = ("speed", "heading", "altitude")
+    cols = [("estimation", rec, 0, i) for i, rec in enumerate(estimation)]
+    cols += [("validation", rec, start, i) for i, (rec, start) in enumerate(validation)]
+    fits = {"estimation": [ch.fit_estimation_pct for ch in model.channels],
+            "validation": [ch.fit_validation_pct for ch in model.channels]}
+    widths = [max(float(rec.t_s[-1] - rec.t_s[0]), 1.0) for _, rec, _, _ in cols]
+    fig, ax = plt.subplots(3, len(cols), figsize=(min(3.0 + 3.0 * len(cols), 18.0), 7.0), sharex="col",
+                           squeeze=False, gridspec_kw={"width_ratios": widths}, dpi=dpi)
+    for j, (role, rec, start, i) in enumerate(cols):
+        t = rec.t_s - rec.t_s[0]
+        for c, ch in enumerate(model.channels):
+            a = ax[c][j]
+            a.set_gid(f"{names[c]}:{role}:{i}")
+            sim = ch.simulate(rec.u[:, c])
+            first = i == 0
+            a.step(t, rec.u[:, c] * scale[c], where="post", color="0.6", lw=0.8,
+                   label="setpoint" if first and c == 0 and j == 0 else None)
+            a.plot(t, rec.y[:, c] * scale[c], "o-", ms=2.0, lw=1.0, color="C0",
+                   label="measured (sampled at ts)" if first and c == 0 and j == 0 else None)
+            a.plot(t[start:], sim[start:] * scale[c], "--", lw=1.3, color="C3",
+                   label="model (from the first setpoint's steady state)" if first and c == 0 and j == 0 else None)
+            if start:
+                a.axvline(t[start], color="k", lw=0.6, ls=":")
+            if j == 0:
+                a.set_ylabel(labels[c])
+            a.grid(alpha=0.3)
+            if first:
+                n = len(estimation) if role == "estimation" else len(validation)
+                a.set_title(f"fit {fits[role][c]:.1f} % ({n} record{'s' if n != 1 else ''})",
+                            loc="right", fontsize=7, color="C3")
+            a.tick_params(labelsize=8)
+        ax[2][j].set_xlabel("time in record [s]", fontsize=9)
+        src = Path(rec.source).stem
+        ax[0][j].set_title(f"{role}: {src}" + (f" (scored from {t[start]:g} s)" if start else ""), fontsize=8,
+                           loc="left")
+    fig.suptitle(title or f"Identified closed-loop model {model.name} at ts = {model.ts_s:g} s"
+                 " (one column per record, each on its own scale)")
+    h, lab = ax[0][0].get_legend_handles_labels()
+    fig.legend(h, lab, loc="lower center", ncol=3, fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.04, 1, 1))
+    return fig
+
+
+def plot_identification(model, estimation, validation, png_path: str | Path, title: str = "",
+                        dpi: float = 80) -> None:
+    """Measured against simulated outputs per channel and per record, over estimation and validation data.
 
     Parameters
     ----------
@@ -53,40 +108,6 @@ def plot_identification(model, estimation, validation, png_path: str | Path, tit
     validation : list of (Record, start)
         Validation records and the sample their scoring starts at (0 for whole records).
     """
-    import numpy as np
-
-    scale = (1.0, 180.0 / np.pi, 1.0)
-    labels = ("horizontal speed [m/s]", "heading [deg]", "z (NED, down) [m]")
-    fig, ax = plt.subplots(3, 2, figsize=(13, 9), sharex="col", squeeze=False)
-    for col, (what, segs, fits) in enumerate((
-        ("estimation", [(r, 0) for r in estimation], [ch.fit_estimation_pct for ch in model.channels]),
-        ("validation", list(validation), [ch.fit_validation_pct for ch in model.channels]),
-    )):
-        for c, ch in enumerate(model.channels):
-            a = ax[c][col]
-            t0 = 0.0
-            for i, (rec, start) in enumerate(segs):
-                t = rec.t_s - rec.t_s[0] + t0
-                sim = ch.simulate(rec.u[:, c])
-                a.step(t, rec.u[:, c] * scale[c], where="post", color="0.6", lw=0.8,
-                       label="setpoint" if i == 0 else None)
-                a.plot(t, rec.y[:, c] * scale[c], "o-", ms=2.5, lw=1.0, color="C0",
-                       label="measured (sampled at ts)" if i == 0 else None)
-                a.plot(t[start:], sim[start:] * scale[c], "--", lw=1.4, color="C3",
-                       label=f"model, fit {fits[c]:.1f} %" if i == 0 else None)
-                if start:
-                    a.axvline(t[start], color="k", lw=0.6, ls=":")
-                t0 = t[-1] + model.ts_s
-                if i + 1 < len(segs):
-                    a.axvline(t0 - 0.5 * model.ts_s, color="0.3", lw=0.8)
-            a.set_ylabel(labels[c])
-            a.grid(alpha=0.3)
-            a.legend(loc="best", fontsize=8)
-            if c == 2:
-                a.invert_yaxis()  # up is up
-                a.set_xlabel(f"{what} records, end to end [s]")
-        ax[0][col].set_title(f"{what} ({len(segs)} record{'s' if len(segs) != 1 else ''})")
-    fig.suptitle(title or f"Identified closed-loop model {model.name} at ts = {model.ts_s:g} s")
-    fig.tight_layout()
-    fig.savefig(png_path, dpi=110)
+    fig = draw_identification(model, estimation, validation, title, dpi)
+    fig.savefig(png_path, dpi=dpi)
     plt.close(fig)
