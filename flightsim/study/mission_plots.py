@@ -31,6 +31,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 from matplotlib.patches import Ellipse
+from matplotlib.text import Text
 
 from flightsim.geometry.ellipsoid import clearance, rotation
 from flightsim.mission.scenario import Scenario, load_scenario
@@ -123,7 +124,7 @@ class LabelPlacer:
         for k, (text, xy, kw) in enumerate(self.queue):
             t = ax.annotate(text, xy, xytext=(0, 0), textcoords="offset points", **kw)
             t.set_in_layout(False)
-            bb = t.get_window_extent(r)
+            bb = Text.get_window_extent(t, r)
             w, h = bb.width, bb.height
             ax0, ay0 = anchors[k]
             best = None
@@ -175,7 +176,7 @@ def label_boxes(fig, texts) -> list[tuple[float, float, float, float]]:
     """Display boxes of ``texts`` as drawn (for checks that labels do not overlap)."""
     fig.canvas.draw()
     r = fig.canvas.get_renderer()
-    return [tuple(t.get_window_extent(r).extents) for t in texts]
+    return [tuple(Text.get_window_extent(t, r).extents) for t in texts]  # the text, not its leader line
 
 
 def draw_plan(run_dir, snapshots=SNAPSHOTS_S, dpi: float = DPI):
