@@ -421,8 +421,9 @@ def draw_time(run_dir, dpi: float = 90):
         if hi - lo > 300.0:  # several turns: mark the whole turns so that one direction reads the same
             for k in range(int(np.ceil(lo / 360.0)), int(np.floor(hi / 360.0)) + 1):
                 ax[3].axhline(360.0 * k, color="0.6", lw=0.6, ls=":")
-        ax[3].set_title("unwrapped: a turn through south keeps going (+/-360 deg is the same direction)",
-                        fontsize=8, loc="left")
+        if lo < -180.0 or hi > 180.0:
+            ax[3].set_title("unwrapped: a turn through south keeps going (+/-360 deg is the same direction)",
+                            fontsize=8, loc="left")
     if pred is not None and len(pred):
         hp = int(pred.tau.max())
         last = pred[pred.tau == hp]
