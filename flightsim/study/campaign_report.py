@@ -135,8 +135,8 @@ def _pair_diffs(plan: dict, df: pd.DataFrame) -> list[tuple[str, str, tuple, int
     ref = df[df.scenario == scen[0]].set_index(key)
     for other in scen[1:]:
         o = df[df.scenario == other].set_index(key)
-        j = ref[["mission_time_s", "status"]].join(o[["mission_time_s", "status"]], lsuffix="_ref", rsuffix="_other",
-                                                   how="inner")
+        j = ref[["mission_time_s", "status"]].merge(o[["mission_time_s", "status"]], how="inner", left_index=True,
+                                                    right_index=True, suffixes=("_ref", "_other"))
         j = j.reset_index()
         for keys, g in (j.groupby(axes, sort=False) if axes else [((), j)]):
             keys = keys if isinstance(keys, tuple) else (keys,)
