@@ -28,6 +28,7 @@ import numpy as np
 
 from flightsim.errors import InputError
 from flightsim.io.csvdata import finite_columns, read_csv
+from flightsim.io.fields import read_bytes
 
 #: Input and output columns of a step-test CSV, per channel (speed, heading, altitude).
 INPUT_COLUMNS = ("r_speed_mps", "r_heading_deg", "r_z_m")
@@ -88,8 +89,8 @@ def read_steptest_csv(path: str | Path, ts_s: float) -> Record:
     """
     src = str(path)
     need = ("t_s",) + INPUT_COLUMNS + OUTPUT_COLUMNS
-    d = read_csv(path, need, "a step-test CSV")
-    raw = Path(path).read_bytes()
+    raw = read_bytes(path)  # read once: the hash is of the bytes that were parsed
+    d = read_csv(path, need, "a step-test CSV", raw=raw)
     cols = finite_columns(d, need, src)
     t = cols["t_s"]
     if t.size < 2:
