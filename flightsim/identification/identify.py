@@ -10,11 +10,19 @@ of the best: a higher order that wins by less than that is fitting noise.
 Without validation files, the last :data:`HOLDOUT` of each estimation record is held
 out: the model is fitted on the rest, simulated over the whole record (so its state
 at the split comes from the model, not the data) and scored on the held-out part.
+
+A chosen channel must be plausible for a setpoint-tracking loop
+(:func:`flightsim.identification.model.implausibility`: DC gain within
+:data:`~flightsim.identification.model.DC_GAIN_RANGE`, validation fit at least
+:data:`~flightsim.identification.model.MIN_FIT_VALIDATION_PCT` %); otherwise identification
+fails, unless ``force``, which keeps the channel and records why in ``provenance.forced`` (the
+model file then loads, and says so).
 """
 
 from __future__ import annotations
 
 import datetime as _dt
+import math
 import os
 from dataclasses import dataclass
 from importlib import metadata
@@ -26,12 +34,28 @@ import numpy as np
 from flightsim.errors import InputError
 from flightsim.identification import oe
 from flightsim.identification.data import CHANNELS, INPUT_NAMES, Record
-from flightsim.identification.model import ChannelModel, ObjectModel, assemble
+from flightsim.identification.model import ChannelModel, ObjectModel, assemble, implausibility
 
 TOLERANCE_PCT = 0.1
 HOLDOUT = 0.3
 #: A channel whose setpoint never moves by more than this (its unit) carries no information.
 MIN_EXCITATION = 1e-4
+
+
+#: Longest TCU period [s] a model is identified at (the scenario's ``ts_s`` bound).
+MAX_TS_S = 60.0
+
+
+def check_ts_s(ts_s: float, source: str = "flightsim identify", field: str = "--ts-s") -> float:
+    """``ts_s`` as a float if it is a finite period in ``(0, MAX_TS_S]`` [s]; else :class:`InputError`.
+
+    Zero is an error, not "the default": a model at a period of 0 s does not exist.
+    """
+    if isinstance(ts_s, bool) or not isinstance(ts_s, (int, float)):
+        raise InputError(source, field, f"expected a number of seconds, got {ts_s!r}")
+    if not (math.isfinite(ts_s) and 0.0 < ts_s <= MAX_TS_S):
+        raise InputError(source, field, f"the TCU period must be > 0 and <= {MAX_TS_S:g} s, got {ts_s:g}")
+    return float(ts_s)
 
 
 @dataclass(frozen=True, slots=True)
@@ -125,7 +149,7 @@ def _version(pkg: str) -> str:
 
 def identify(estimation: list[Record], validation: list[Record] | None = None, *, name: str,
              airframe: str = "", description: str = "", max_order: int = 3, max_delay: int = 2,
-             provenance: dict | None = None, relative_to: str | Path | None = None
+             provenance: dict | None = None, relative_to: str | Path | None = None, force: bool = False
              ) -> tuple[ObjectModel, list[ChannelResult]]:
     """Identify the three channels of G(z) from step-test records.
 
@@ -144,6 +168,10 @@ def identify(estimation: list[Record], validation: list[Record] | None = None, *
         Extra provenance (the plan) merged into the model's.
     relative_to : path, optional
         Directory that data paths in the provenance are written relative to.
+    force : bool
+        Keep a channel whose DC gain or validation fit is implausible
+        (:func:`~flightsim.identification.model.implausibility`), recording why in
+        ``provenance.forced``; without it, such a channel is an :class:`InputError`.
 
     Returns
     -------
@@ -155,7 +183,7 @@ def identify(estimation: list[Record], validation: list[Record] | None = None, *
         raise InputError("identify", "data", "no estimation data")
     if not 1 <= max_order <= 3 or not 0 <= max_delay <= 2:
         raise InputError("identify", "max_order", "orders 1 to 3 and delays 0 to 2 are supported")
-    ts = estimation[0].ts_s
+    ts = check_ts_s(estimation[0].ts_s, estimation[0].source, "ts_s")
     for r in list(estimation) + list(validation or []):
         if abs(r.ts_s - ts) > 1e-12:
             raise InputError(r.source, "ts_s", f"sampled at {r.ts_s:g} s, the others at {ts:g} s")
@@ -181,6 +209,15 @@ def identify(estimation: list[Record], validation: list[Record] | None = None, *
         fv = oe.fit_percent([s.record.y[s.start:, c] for s in val],
                             [ch.simulate(s.record.u[:, c])[s.start:] for s in val])
         channels.append(ChannelModel(res.name, tf, f.delay, fe, fv))
+    forced = {}
+    for ch in channels:
+        why = implausibility(ch)
+        if why is None:
+            continue
+        if not force:
+            raise InputError(", ".join(r.source for r in estimation), ch.input_name,
+                             f"the {ch.name} channel is implausible: {why} (force it with --force)")
+        forced[ch.name] = why
 
     def rel(p: str) -> str:
         if relative_to is None:
@@ -193,6 +230,8 @@ def identify(estimation: list[Record], validation: list[Record] | None = None, *
         prov["data"] += [{"file": rel(r.source), "sha256": r.sha256, "role": "validation"} for r in validation]
     else:
         prov["validation"] = f"last {HOLDOUT:.0%} of each estimation record held out"
+    if forced:
+        prov["forced"] = forced
     prov["off_grid_setpoint_changes"] = sum(r.off_grid_changes for r in list(estimation) + list(validation or []))
     prov["method"] = (f"output-error fit per channel, orders 1-{max_order}, delays 0-{max_delay}, chosen by "
                       f"validation fit (simplest within {TOLERANCE_PCT} points of the best)")

@@ -14,6 +14,13 @@ holds continuous-time channels ``num(s)/den(s)`` with an optional ``delay_s``; t
 are discretized with a zero-order hold (the setpoints are held over each TCU period)
 when loaded at a TCU period.
 
+A file may declare the object's ``envelope`` (``speed_min_mps``, ``speed_max_mps``, ``z_min_m``,
+``z_max_m``: the setpoints the class can follow, as an airframe's autopilot declares its own);
+a declared target or obstacle model without one gets :data:`DEFAULT_ENVELOPE`. Every channel
+must be plausible for a setpoint-tracking closed loop (:func:`implausibility`): a DC gain near 1
+and, for an identified channel, a validation fit of at least :data:`MIN_FIT_VALIDATION_PCT`,
+unless its provenance records that it was identified with ``force`` (``provenance.forced``).
+
 The diagonal 3x3 ``G`` is assembled with :func:`control.append` from each channel's
 :func:`control.ss` realization, giving ``(A_G, B_G, C_G)`` of eqs. (9)-(10).
 """
@@ -36,6 +43,40 @@ from flightsim.io.fields import Table, load_json
 FORMAT = "flightsim-model"
 VERSION = 1
 MAX_DELAY = 10
+#: Every channel is a setpoint-tracking closed loop (an autopilot with integral action, or an object's own
+#: pilot): in steady state it holds its setpoint, so its DC gain is 1. The shipped models are within 0.2 %
+#: of it; 20 % off means the loop does not hold its setpoints (or the data was not a step test of it), and
+#: the planner, which steers through the setpoints, would be steering a different vehicle.
+DC_GAIN_RANGE = (0.8, 1.2)
+#: An identified channel's fit on validation data it never saw [%] (100 (1 - |y - y_model| / |y - mean y|)):
+#: the shipped models reach 92-97 %; pure noise gives about 0 %. Below 50 % the model explains less than half
+#: of the output's variation about its mean, and the EKF's and the planner's predictions are mostly wrong.
+MIN_FIT_VALIDATION_PCT = 50.0
+
+
+@dataclass(frozen=True, slots=True)
+class ModelEnvelope:
+    """Setpoints an object class can follow: horizontal speed [m/s] and NED z [m] (negative up)."""
+
+    speed_min_mps: float
+    speed_max_mps: float
+    z_min_m: float
+    z_max_m: float
+
+    def problem(self, speed_mps: float, z_m: float) -> tuple[str, str] | None:
+        """``(field, problem)`` for a setpoint outside the envelope, else None."""
+        if not self.speed_min_mps <= speed_mps <= self.speed_max_mps:
+            return "speed_mps", (f"{speed_mps:g} m/s outside the model's envelope [{self.speed_min_mps:g}, "
+                                 f"{self.speed_max_mps:g}] m/s")
+        if not self.z_min_m <= z_m <= self.z_max_m:
+            return "z_m", f"{z_m:g} m outside the model's envelope [{self.z_min_m:g}, {self.z_max_m:g}] m"
+        return None
+
+
+#: Envelope of a model file that declares none (a declared target or obstacle): standing still to 100 m/s
+#: (360 km/h, beyond every airframe flown here: the linear closed loops and the EKF's first-order motion
+#: equation, eq. 12, are for objects of the paper's speeds, 6-17 m/s), from the ground up to 20 km.
+DEFAULT_ENVELOPE = ModelEnvelope(0.0, 100.0, -20000.0, 0.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -92,7 +133,8 @@ class ChannelModel:
 
     @property
     def dc_gain(self) -> float:
-        return float(np.real(self.tf.dcgain()))
+        """Steady-state gain ``G(1)`` (finite: the channel is stable, no pole at ``z = 1``)."""
+        return float(np.polyval(self.num, 1.0) / np.polyval(self.den, 1.0))
 
     def simulate(self, u: np.ndarray) -> np.ndarray:
         """Response to ``u`` (shape (N,)) from the steady state of ``u[0]``, by :func:`control.forced_response`."""
@@ -124,6 +166,8 @@ class ObjectModel:
         File it was loaded from ("" if built in memory).
     meta : dict
         The rest of the file (airframe, description, provenance, candidate table).
+    envelope : ModelEnvelope or None
+        The setpoints the class can follow, if the file declares them.
     """
 
     name: str
@@ -132,6 +176,7 @@ class ObjectModel:
     G: control.StateSpace
     source: str = ""
     meta: dict[str, Any] = field(default_factory=dict)
+    envelope: ModelEnvelope | None = None
 
     @property
     def A_G(self) -> np.ndarray:
@@ -161,14 +206,40 @@ class ObjectModel:
         return self.channels[CHANNELS.index(name)]
 
 
+def implausibility(ch: ChannelModel) -> str | None:
+    """Why ``ch`` is not a plausible setpoint-tracking loop (DC gain, validation fit), or None."""
+    lo, hi = DC_GAIN_RANGE
+    g = ch.dc_gain
+    if not lo <= g <= hi:
+        return f"DC gain {g:.4g} outside [{lo:g}, {hi:g}]: the loop does not hold its setpoint"
+    fv = ch.fit_validation_pct
+    if fv is not None and not fv >= MIN_FIT_VALIDATION_PCT:
+        return f"validation fit {fv:.3g} % below {MIN_FIT_VALIDATION_PCT:g} %: the model does not explain the data"
+    return None
+
+
+def _numerics_error(source: str, field: str, exc: Exception) -> InputError:
+    return InputError(source, field, f"cannot be realized numerically ({type(exc).__name__}: {exc}); are the "
+                      "coefficients scaled sensibly?")
+
+
+#: What python-control and numpy raise on a polynomial they cannot handle (overflowing coefficients).
+_NUMERIC_ERRORS = (ValueError, ArithmeticError, np.linalg.LinAlgError, TypeError)
+
+
 def assemble(name: str, ts_s: float, channels: list[ChannelModel], source: str = "",
-             meta: dict[str, Any] | None = None) -> ObjectModel:
+             meta: dict[str, Any] | None = None, envelope: ModelEnvelope | None = None) -> ObjectModel:
     """Realize each channel and append them into the diagonal ``G`` (python-control)."""
-    parts = [control.ss(ch.tf_delayed) for ch in channels]
-    G = control.append(*parts, inputs=list(INPUT_NAMES), outputs=list(OUTPUT_NAMES), name=name)
+    try:
+        parts = [control.ss(ch.tf_delayed) for ch in channels]
+        G = control.append(*parts, inputs=list(INPUT_NAMES), outputs=list(OUTPUT_NAMES), name=name)
+    except _NUMERIC_ERRORS as exc:
+        raise _numerics_error(source or name, "channels", exc) from None
+    if not all(np.all(np.isfinite(np.asarray(m))) for m in (G.A, G.B, G.C, G.D)):
+        raise InputError(source or name, "channels", "the realization of G is not finite: badly scaled coefficients")
     if np.any(np.asarray(G.D) != 0.0):
         raise InputError(source or name, "channels", "a channel has feed-through; G must be strictly proper")
-    return ObjectModel(name, float(ts_s), tuple(channels), G, source, dict(meta or {}))
+    return ObjectModel(name, float(ts_s), tuple(channels), G, source, dict(meta or {}), envelope)
 
 
 def _poly(t: Table, key: str) -> np.ndarray:
@@ -188,12 +259,18 @@ def _channel_from_table(t: Table, name: str, ts_s: float, tcu_ts_s: float | None
     num, den = _poly(t, "num"), _poly(t, "den")
     if len(num) >= len(den):
         raise t.error("num", "the channel must be strictly proper (degree of num < degree of den)")
-    fe = t.number("fit_estimation_pct", math.nan) if t.has("fit_estimation_pct") else None
-    fv = t.number("fit_validation_pct", math.nan) if t.has("fit_validation_pct") else None
+    # A fit is at most 100 %; it can be any negative number (a model worse than the output's mean).
+    fe = t.number("fit_estimation_pct", math.nan, max=100.0) if t.has("fit_estimation_pct") else None
+    fv = t.number("fit_validation_pct", math.nan, max=100.0) if t.has("fit_validation_pct") else None
     if ts_s > 0.0:
         delay = t.integer("delay_samples", 0, min=0, max=MAX_DELAY)
-        tf = control.tf(num, den, dt=ts_s)
-        poles = tf.poles()
+        try:
+            tf = control.tf(num, den, dt=ts_s)
+            poles = tf.poles()
+        except _NUMERIC_ERRORS as exc:
+            raise _numerics_error(t.source, t.name("den"), exc) from None
+        if not np.all(np.isfinite(poles)):
+            raise t.error("den", "the poles are not finite: badly scaled coefficients")
         if np.any(np.abs(poles) >= 1.0):
             raise t.error("den", f"unstable: pole(s) {np.round(poles[np.abs(poles) >= 1.0], 4)} on or outside "
                           "the unit circle")
@@ -201,8 +278,13 @@ def _channel_from_table(t: Table, name: str, ts_s: float, tcu_ts_s: float | None
         return ChannelModel(name, tf, delay, fe, fv)
     delay_s = t.number("delay_s", 0.0, min=0.0, max=600.0)
     t.done()
-    ct = control.tf(num, den)
-    poles = ct.poles()
+    try:
+        ct = control.tf(num, den)
+        poles = ct.poles()
+    except _NUMERIC_ERRORS as exc:
+        raise _numerics_error(t.source, t.name("den"), exc) from None
+    if not np.all(np.isfinite(poles)):
+        raise t.error("den", "the poles are not finite: badly scaled coefficients")
     if np.any(np.real(poles) >= 0.0):
         raise t.error("den", f"unstable: pole(s) {np.round(poles[np.real(poles) >= 0.0], 4)} in the closed "
                       "right half-plane")
@@ -210,8 +292,17 @@ def _channel_from_table(t: Table, name: str, ts_s: float, tcu_ts_s: float | None
     delay = delay_s / tcu_ts_s
     if abs(delay - round(delay)) > 1e-6:
         raise t.error("delay_s", f"{delay_s:g} s is not a whole number of TCU periods ({tcu_ts_s:g} s)")
-    tf = control.sample_system(ct, tcu_ts_s, method="zoh")
-    return ChannelModel(name, control.tf(tf.num[0][0], tf.den[0][0], dt=tcu_ts_s), round(delay), fe, fv, ct)
+    try:
+        tf = control.sample_system(ct, tcu_ts_s, method="zoh")
+        tf = control.tf(tf.num[0][0], tf.den[0][0], dt=tcu_ts_s)
+    except _NUMERIC_ERRORS as exc:
+        raise _numerics_error(t.source, t.name("den"), exc) from None
+    ch = ChannelModel(name, tf, round(delay), fe, fv, ct)
+    if not (np.all(np.isfinite(ch.num)) and np.all(np.isfinite(ch.den)) and ch.den.size > ch.num.size
+            and np.all(np.abs(ch.poles) < 1.0)):
+        raise t.error("den", f"its discretization at {tcu_ts_s:g} s is not a finite, stable, strictly proper G(z): "
+                      "badly scaled coefficients")
+    return ch
 
 
 def load_model(path: str | Path, ts_s: float | None = None) -> ObjectModel:
@@ -263,9 +354,32 @@ def load_model(path: str | Path, ts_s: float | None = None) -> ObjectModel:
         value = top.mapping(key)
         if value is not None:
             meta[key] = value
+    envelope = _envelope(top.table("envelope")) if top.has("envelope") else None
     top.done()
+    forced = (meta.get("provenance") or {}).get("forced")
+    forced = forced if isinstance(forced, dict) else {}
+    for ch in channels:
+        why = implausibility(ch)
+        if why is not None and ch.name not in forced:
+            fix = ("a declared loop must hold its setpoints: fix num/den" if ch.continuous is not None
+                   else "re-identify it, or identify with force to keep it")
+            raise InputError(src, f"channels.{ch.name}", f"{why} ({fix})")
     meta["declared_ts_s"] = file_ts
-    return assemble(name, tcu_ts, channels, src, meta)
+    return assemble(name, tcu_ts, channels, src, meta, envelope)
+
+
+def _envelope(t: Table) -> ModelEnvelope:
+    """An ``envelope`` table: speeds from 0 to 1000 m/s and z from -30 km to the ground, each range not empty."""
+    env = ModelEnvelope(t.number("speed_min_mps", required=True, min=0.0, max=1000.0),
+                        t.number("speed_max_mps", required=True, min=0.0, max=1000.0),
+                        t.number("z_min_m", required=True, min=-30000.0, max=0.0),
+                        t.number("z_max_m", required=True, min=-30000.0, max=0.0))
+    if env.speed_max_mps < env.speed_min_mps:
+        raise t.error("speed_max_mps", f"must be >= speed_min_mps ({env.speed_min_mps:g})")
+    if env.z_max_m < env.z_min_m:
+        raise t.error("z_max_m", f"must be >= z_min_m ({env.z_min_m:g})")
+    t.done()
+    return env
 
 
 def _channel_json(ch: ChannelModel) -> dict[str, Any]:
@@ -293,6 +407,10 @@ def model_json(model: ObjectModel) -> dict[str, Any]:
             out[key] = model.meta[key]
     out["ts_s"] = model.ts_s
     out["channels"] = {ch.name: _channel_json(ch) for ch in model.channels}
+    if model.envelope is not None:
+        e = model.envelope
+        out["envelope"] = {"speed_min_mps": e.speed_min_mps, "speed_max_mps": e.speed_max_mps, "z_min_m": e.z_min_m,
+                           "z_max_m": e.z_max_m}
     for key in ("selection", "provenance"):
         if key in model.meta:
             out[key] = model.meta[key]

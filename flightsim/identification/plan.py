@@ -38,7 +38,7 @@ from pathlib import Path
 
 from flightsim.errors import InputError
 from flightsim.flight.steptest import StepPlan, plan_from_table, run_steptest
-from flightsim.io.fields import Table, load_toml
+from flightsim.io.fields import Table, decode_text, parse_toml, read_bytes
 
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
@@ -69,7 +69,8 @@ class IdentificationPlan:
 def load_identification_plan(path: str | Path) -> IdentificationPlan:
     """Read and validate an identification plan; every error names the file and field."""
     src = str(path)
-    top = Table(load_toml(path), src)
+    raw = read_bytes(path)  # read once: the hash is of the bytes that were parsed
+    top = Table(parse_toml(decode_text(raw, src), src), src)
     name = top.string("name", required=True)
     if not _NAME.match(name):
         raise top.error("name", f"use letters, digits, '-', '_' or '.', got {name!r}")
@@ -99,7 +100,7 @@ def load_identification_plan(path: str | Path) -> IdentificationPlan:
             t.done()
             tests.append(Test(tname, role, plan))
     top.done()
-    sha = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    sha = hashlib.sha256(raw).hexdigest()
     return IdentificationPlan(src, sha, name, aircraft, description, ts_s, max_order, max_delay, tuple(tests))
 
 
@@ -126,20 +127,22 @@ def fly(plan: IdentificationPlan, data_dir: str | Path, log=print) -> dict[str, 
 
 
 def identify_plan(plan: IdentificationPlan, data_dir: str | Path, relative_to: str | Path | None = None,
-                  ts_s: float | None = None, log=print):
+                  ts_s: float | None = None, log=print, force: bool = False):
     """Fly ``plan`` (:func:`fly`), then identify its model from the CSVs it wrote.
 
     Returns ``(model, results, estimation_records, validation_records)``; see
-    :func:`flightsim.identification.identify.identify`.
+    :func:`flightsim.identification.identify.identify` (``force`` keeps implausible channels).
+    ``ts_s`` (None: the plan's) must be finite and > 0, checked before anything is flown.
     """
     from flightsim.identification.data import records_from
-    from flightsim.identification.identify import identify
+    from flightsim.identification.identify import check_ts_s, identify
 
+    # ts_s = 0 is an error, not "the plan's period" (issue 16: --ts-s 0 silently became 2 s)
+    ts = plan.ts_s if ts_s is None else check_ts_s(ts_s)
     paths = fly(plan, data_dir, log=log)
-    ts = ts_s or plan.ts_s
     est, val = records_from(paths["estimation"], ts), records_from(paths["validation"], ts)
     model, results = identify(est, val, name=plan.name, airframe=plan.aircraft, description=plan.description,
                               max_order=plan.max_order, max_delay=plan.max_delay,
                               provenance={"plan": {"file": Path(plan.source).as_posix(), "sha256": plan.sha256}},
-                              relative_to=relative_to)
+                              relative_to=relative_to, force=force)
     return model, results, est, val
