@@ -72,29 +72,43 @@ class NoiseConfig:
     accel_allowance_mps2: float = 1.0
 
 
+#: Upper bounds of the settings (lower bounds are in :func:`noise_from_table`). A standard deviation per TCU
+#: sample beyond them is no longer a random walk of a vehicle's setpoints or a loop disturbance but a
+#: teleport: 50 m/s, 180 deg and 500 m per sample, 1 km of linearization error or measurement noise (more
+#: than the sensor ranges it is measured within). Inflations above 1e6 (a thousandfold standard deviation)
+#: wipe the track's memory; a gap of an hour or 100 gate rejections in a row are not coasting but a lost
+#: track; 100 m/s^2 (10 g) is beyond any airframe's manoeuvre.
+LIMITS = {"speed_mps": 50.0, "heading_deg": 180.0, "z_m": 500.0, "position_m": 1000.0, "inflation": 1e6,
+          "gap_s": 3600.0, "count": 100, "accel_mps2": 100.0}
+
+
 def noise_from_table(t: Table) -> NoiseConfig:
     """Read a ``[noise]`` table (degrees in files, radians inside); absent keys keep the defaults."""
     d = NoiseConfig()
-    pos = {"min": 0.0}
+    L = LIMITS
     cfg = NoiseConfig(
-        setpoint_speed_mps=t.number("setpoint_speed_mps", d.setpoint_speed_mps, **pos),
+        setpoint_speed_mps=t.number("setpoint_speed_mps", d.setpoint_speed_mps, min=0.0, max=L["speed_mps"]),
         setpoint_heading_rad=math.radians(t.number("setpoint_heading_deg", math.degrees(d.setpoint_heading_rad),
-                                                   **pos)),
-        setpoint_z_m=t.number("setpoint_z_m", d.setpoint_z_m, **pos),
-        loop_speed_mps=t.number("loop_speed_mps", d.loop_speed_mps, **pos),
-        loop_heading_rad=math.radians(t.number("loop_heading_deg", math.degrees(d.loop_heading_rad), **pos)),
-        loop_z_m=t.number("loop_z_m", d.loop_z_m, **pos),
-        linearization_m=t.number("linearization_m", d.linearization_m, **pos),
-        measurement_m=t.number("measurement_m", d.measurement_m, min=0.0, min_exclusive=True),
+                                                   min=0.0, max=L["heading_deg"])),
+        setpoint_z_m=t.number("setpoint_z_m", d.setpoint_z_m, min=0.0, max=L["z_m"]),
+        loop_speed_mps=t.number("loop_speed_mps", d.loop_speed_mps, min=0.0, max=L["speed_mps"]),
+        loop_heading_rad=math.radians(t.number("loop_heading_deg", math.degrees(d.loop_heading_rad), min=0.0,
+                                               max=L["heading_deg"])),
+        loop_z_m=t.number("loop_z_m", d.loop_z_m, min=0.0, max=L["z_m"]),
+        linearization_m=t.number("linearization_m", d.linearization_m, min=0.0, max=L["position_m"]),
+        measurement_m=t.number("measurement_m", d.measurement_m, min=0.0, min_exclusive=True, max=L["position_m"]),
         gate_probability=t.number("gate_probability", d.gate_probability, min=0.5, max=1.0),
-        gate_open_after=t.integer("gate_open_after", d.gate_open_after, min=1),
-        reopen_inflation=t.number("reopen_inflation", d.reopen_inflation, min=1.0),
-        max_gap_s=t.number("max_gap_s", d.max_gap_s, min=0.0, min_exclusive=True),
+        gate_open_after=t.integer("gate_open_after", d.gate_open_after, min=1, max=L["count"]),
+        reopen_inflation=t.number("reopen_inflation", d.reopen_inflation, min=1.0, max=L["inflation"]),
+        max_gap_s=t.number("max_gap_s", d.max_gap_s, min=0.0, min_exclusive=True, max=L["gap_s"]),
         maneuver_probability=t.number("maneuver_probability", d.maneuver_probability, min=0.5, max=1.0),
         maneuver_fading=t.number("maneuver_fading", d.maneuver_fading, min=0.0, max=0.95),
-        maneuver_inflation=t.number("maneuver_inflation", d.maneuver_inflation, min=1.0),
-        accel_allowance_mps2=t.number("accel_allowance_mps2", d.accel_allowance_mps2, min=0.0),
+        maneuver_inflation=t.number("maneuver_inflation", d.maneuver_inflation, min=1.0, max=L["inflation"]),
+        accel_allowance_mps2=t.number("accel_allowance_mps2", d.accel_allowance_mps2, min=0.0, max=L["accel_mps2"]),
     )
+    # A sigma near zero makes the innovation covariance singular: at least 1 mm (the scenario's sigma_m bound).
+    if cfg.measurement_m < 1e-3:
+        raise t.error("measurement_m", f"must be >= 0.001 m, got {cfg.measurement_m:g}")
     t.done()
     return cfg
 

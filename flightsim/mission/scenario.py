@@ -1,8 +1,12 @@
 """Mission scenario files (TOML), validated on load. The format is documented in ``scenarios/README.md``.
 
 Every error names the file and the dotted field: unknown keys, missing fields, NaN or
-infinite numbers, negative radii, duplicate ids, model files that are missing or
-invalid, setpoints outside an airframe's envelope.
+infinite numbers, duplicate ids, model files that are missing or invalid, setpoints outside
+an airframe's or a model's envelope, and every number outside its physical range (the
+constants below; their reasons are in ``scenarios/README.md``, "Ranges"). Objects whose
+ellipsoids overlap at t = 0 are refused, naming both: a UAV's safety ellipsoid (turned with its
+heading) against the target's and every obstacle's ellipsoid and against the other UAVs' safety
+ellipsoids, and the obstacles against each other.
 """
 
 from __future__ import annotations
@@ -10,6 +14,7 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -18,15 +23,36 @@ from flightsim.errors import InputError
 from flightsim.estimation.noise import NoiseConfig, noise_from_table
 from flightsim.flight import aircraft as aircraft_mod
 from flightsim.flight.autopilot import Setpoints, load_gains
-from flightsim.geometry.ellipsoid import Ellipsoid
-from flightsim.identification.model import load_model
-from flightsim.io.fields import Table, parse_toml, read_text
+from flightsim.geometry.ellipsoid import Ellipsoid, intersects
+from flightsim.identification.model import DEFAULT_ENVELOPE, ObjectModel, load_model
+from flightsim.io.fields import Table, parse_toml, read_text, validate_origin
 from flightsim.resources import find_file
 
 #: Geodetic origin of the NED frame for exports: Universite Laval, Quebec City (where the paper was
 #: written), latitude and longitude [deg], altitude above the WGS-84 ellipsoid [m].
 DEFAULT_ORIGIN = (46.7817, -71.2747, 0.0)
 JSBSIM_PREFIX = "jsbsim:"
+
+# --- physical ranges (why: scenarios/README.md, "Ranges") ---------------------------------
+#: Mission area: |x|, |y| of every position [m] from the NED origin.
+MAX_HORIZONTAL_M = 200_000.0
+#: Ceiling, as the most negative NED z [m] (20 km up); the ground is z = 0.
+CEILING_Z_M = -20_000.0
+#: Semi-axes [m] of each kind of ellipsoid: (smallest, largest).
+RADII_RANGE_M = {"object": (0.1, 20_000.0), "safety": (0.1, 1_000.0), "sensor": (0.1, 100_000.0),
+                 "comm": (0.1, 200_000.0)}
+#: Largest ratio of an ellipsoid's longest to its shortest semi-axis.
+MAX_AXIS_RATIO = 1000.0
+#: Orientation (roll, pitch, yaw) and heading angles [deg]: one turn either way.
+MAX_ANGLE_DEG = 360.0
+#: Measurement standard deviation per axis [m].
+SIGMA_RANGE_M = (1e-3, 1_000.0)
+#: Largest seed: TOML integers are 64-bit signed.
+MAX_SEED = 2**63 - 1
+#: Planner weights and gains (eqs. 26-27): at most this (the defaults are 0.2-50).
+MAX_WEIGHT = 1e6
+#: Planner rate limits per sample (eq. 32): speed [m/s], heading [deg], z [m].
+MAX_DR = (50.0, 180.0, 500.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -106,7 +132,9 @@ def _resolve(t: Table, key: str, base: Path) -> Path:
     return found
 
 
-def _vec3(t: Table, key: str, *, positive: bool = False, default=None) -> np.ndarray:
+def _vec3(t: Table, key: str, *, positive: bool = False, default=None, lo: float | None = None,
+          hi: float | None = None) -> np.ndarray:
+    """Three finite numbers; > 0 if ``positive``; each within ``[lo, hi]`` if given."""
     if default is not None and not t.has(key):
         return np.asarray(default, dtype=float)
     v = t.numbers(key)
@@ -114,12 +142,58 @@ def _vec3(t: Table, key: str, *, positive: bool = False, default=None) -> np.nda
         raise t.error(key, f"expected 3 numbers, got {len(v)}")
     if positive and min(v) <= 0.0:
         raise t.error(key, f"radii must be > 0, got {v}")
+    for i, x in enumerate(v):
+        if (lo is not None and x < lo) or (hi is not None and x > hi):
+            raise t.error(key, f"[{i}] = {x:g} outside [{lo:g}, {hi:g}]")
     return np.asarray(v, dtype=float)
 
 
-def _check_model(t: Table, key: str, path: Path, ts_s: float) -> None:
+def _position(t: Table, key: str = "position_m") -> np.ndarray:
+    """A NED position inside the mission area, between the ceiling and the ground."""
+    p = _vec3(t, key)
+    if max(abs(p[0]), abs(p[1])) > MAX_HORIZONTAL_M:
+        raise t.error(key, f"x, y = {p[0]:g}, {p[1]:g} m: outside the mission area (|x|, |y| <= "
+                      f"{MAX_HORIZONTAL_M:g} m)")
+    if p[2] > 0.0:
+        raise t.error(key, f"z = {p[2]:g} m is underground (NED z is down: the ground is z = 0)")
+    if p[2] < CEILING_Z_M:
+        raise t.error(key, f"z = {p[2]:g} m is above the {-CEILING_Z_M:g} m ceiling")
+    return p
+
+
+def _radii(t: Table, key: str, kind: str) -> np.ndarray:
+    """Semi-axes within :data:`RADII_RANGE_M` of ``kind`` and :data:`MAX_AXIS_RATIO` of each other."""
+    lo, hi = RADII_RANGE_M[kind]
+    q = _vec3(t, key, positive=True, lo=lo, hi=hi)
+    if q.max() > MAX_AXIS_RATIO * q.min():
+        raise t.error(key, f"axis ratio {q.max() / q.min():.4g} exceeds {MAX_AXIS_RATIO:g}")
+    return q
+
+
+@lru_cache(maxsize=64)
+def _model_cached(path: str, mtime_ns: int, size: int, ts_s: float) -> ObjectModel | InputError:
+    """A model file loaded (or its error) per file version: a scenario names the same files many times."""
     try:
-        load_model(path, ts_s=ts_s)
+        return load_model(path, ts_s=ts_s)
+    except InputError as exc:
+        return exc
+
+
+def _model(path: Path, ts_s: float) -> ObjectModel:
+    """:func:`load_model`, cached on the file's path, modification time and size."""
+    try:
+        st = path.stat()
+    except OSError:
+        return load_model(path, ts_s=ts_s)  # let the loader name the problem
+    out = _model_cached(str(path), st.st_mtime_ns, st.st_size, ts_s)
+    if isinstance(out, InputError):
+        raise InputError(out.source, out.field, out.problem)
+    return out
+
+
+def _check_model(t: Table, key: str, path: Path, ts_s: float) -> ObjectModel:
+    try:
+        return _model(path, ts_s)
     except InputError as exc:
         raise t.error(key, f"invalid model file: {exc}") from None
 
@@ -127,9 +201,11 @@ def _check_model(t: Table, key: str, path: Path, ts_s: float) -> None:
 def _object(t: Table, kind: str, base: Path, ts_s: float) -> ObjectSpec:
     oid = t.string("id", required=True)
     model = _resolve(t, "model", base)
-    _check_model(t, "model", model, ts_s)
+    m_model = _check_model(t, "model", model, ts_s)
     truth_raw = t.string("truth", str(model))
     envelope = None
+    # The speeds and altitudes the estimators' model and the truth model can follow.
+    model_envelopes = [(f"model ({model.name})", m_model.envelope or DEFAULT_ENVELOPE)]
     if truth_raw.startswith(JSBSIM_PREFIX):
         name = truth_raw[len(JSBSIM_PREFIX):]
         try:
@@ -139,27 +215,34 @@ def _object(t: Table, kind: str, base: Path, ts_s: float) -> ObjectSpec:
         truth = truth_raw
     else:
         tp = _resolve(t, "truth", base) if t.has("truth") else model
-        try:
-            m = load_model(tp, ts_s=ts_s)
-        except InputError as exc:
-            raise t.error("truth", f"invalid model file: {exc}") from None
+        m = _check_model(t, "truth", tp, ts_s)
         if any(ch.continuous is None for ch in m.channels):
             raise t.error("truth", "a truth model must be continuous-time (ts_s = 0) or jsbsim:AIRCRAFT")
         truth = str(tp)
-    pos = _vec3(t, "position_m")
-    shape = Ellipsoid(_vec3(t, "radii_m", positive=True),
-                      np.radians(_vec3(t, "orientation_deg", default=[0.0, 0.0, 0.0])))
+        if tp != model:
+            model_envelopes.append((f"truth ({tp.name})", m.envelope or DEFAULT_ENVELOPE))
+    pos = _position(t)
+    shape = Ellipsoid(_radii(t, "radii_m", "object"),
+                      np.radians(_vec3(t, "orientation_deg", default=[0.0, 0.0, 0.0], lo=-MAX_ANGLE_DEG,
+                                       hi=MAX_ANGLE_DEG)))
     sched = []
     for s in t.tables("setpoint", required=True):
-        sched.append(SetpointChange(s.number("t_s", required=True, min=0.0), s.number("speed_mps", required=True, min=0.0),
-                                    math.radians(s.number("heading_deg", required=True, min=-360.0, max=360.0)),
-                                    s.number("z_m", required=True, max=0.0)))
+        sched.append(SetpointChange(s.number("t_s", required=True, min=0.0, max=86400.0),
+                                    s.number("speed_mps", required=True, min=0.0),
+                                    math.radians(s.number("heading_deg", required=True, min=-MAX_ANGLE_DEG,
+                                                          max=MAX_ANGLE_DEG)),
+                                    s.number("z_m", required=True, min=CEILING_Z_M, max=0.0)))
         s.done()
     if not sched:
         raise t.error("setpoint", "needs at least one [[...setpoint]] (from t_s = 0)")
     if envelope is not None:  # an object flown by JSBSim must stay inside its autopilot's envelope
         for i, c in enumerate(sched):
             envelope.check(Setpoints(c.speed_mps, c.heading_rad, c.z_m), f"{t.source}: {t.name('setpoint')}[{i}]")
+    for i, c in enumerate(sched):  # and every object inside its models' envelopes
+        for which, env in model_envelopes:
+            bad = env.problem(c.speed_mps, c.z_m)
+            if bad is not None:
+                raise t.error(f"setpoint[{i}].{bad[0]}", f"{bad[1]} of its {which}")
     if sched[0].t_s != 0.0:
         raise t.error("setpoint[0].t_s", "the first setpoint must be at t_s = 0")
     if any(b.t_s <= a.t_s for a, b in itertools.pairwise(sched)):
@@ -178,38 +261,39 @@ def _uav(t: Table, base: Path, ts_s: float) -> UAVSpec:
         raise t.error("aircraft", str(exc)) from None
     env = load_gains(src.gains_path).envelope
     model = _resolve(t, "model", base)
-    _check_model(t, "model", model, ts_s)
-    m = load_model(model, ts_s=ts_s)
+    m = _check_model(t, "model", model, ts_s)
     if m.meta.get("declared_ts_s", 0.0) == 0.0:
         raise t.error("model", "a UAV's model must be identified (discrete) at the scenario's ts_s")
-    pos = _vec3(t, "position_m")
-    heading = math.radians(t.number("heading_deg", required=True, min=-360.0, max=360.0))
+    pos = _position(t)
+    heading = math.radians(t.number("heading_deg", required=True, min=-MAX_ANGLE_DEG, max=MAX_ANGLE_DEG))
     speed = t.number("speed_mps", required=True, min=env.speed_min_mps, max=env.speed_max_mps)
     if not env.z_min_m <= pos[2] <= env.z_max_m:
         raise t.error("position_m", f"z = {pos[2]:g} m outside the airframe's [{env.z_min_m:g}, {env.z_max_m:g}] m")
-    out = UAVSpec(uid, name, model, pos, heading, speed, Ellipsoid(_vec3(t, "safety_radii_m", positive=True)),
-                  Ellipsoid(_vec3(t, "sensor_radii_m", positive=True)), Ellipsoid(_vec3(t, "comm_radii_m", positive=True)),
+    out = UAVSpec(uid, name, model, pos, heading, speed, Ellipsoid(_radii(t, "safety_radii_m", "safety")),
+                  Ellipsoid(_radii(t, "sensor_radii_m", "sensor")), Ellipsoid(_radii(t, "comm_radii_m", "comm")),
                   (env.speed_min_mps, env.speed_max_mps), (env.z_min_m, env.z_max_m))
     t.done()
     return out
 
 
 def _planner(t: Table) -> PlannerSpec:
-    def tri(key_s, key_h, key_z, conv_h=float):
+    def tri(key_s, key_h, key_z, conv_h=float, *, hi):
         if not any(t.has(k) for k in (key_s, key_h, key_z)):
             return None
-        return (t.number(key_s, required=True, min=0.0), conv_h(t.number(key_h, required=True, min=0.0)),
-                t.number(key_z, required=True, min=0.0))
+        return (t.number(key_s, required=True, min=0.0, max=hi[0]),
+                conv_h(t.number(key_h, required=True, min=0.0, max=hi[1])),
+                t.number(key_z, required=True, min=0.0, max=hi[2]))
 
+    w = (MAX_WEIGHT,) * 3
     spec = PlannerSpec(
         h_c=t.integer("h_c", required=True, min=1, max=20) if t.has("h_c") else None,
         h_p=t.integer("h_p", required=True, min=1, max=60) if t.has("h_p") else None,
-        lam=tri("lambda_speed_per_mps2", "lambda_heading_per_rad2", "lambda_z_per_m2"),
-        k1=t.number("k1", required=True, min=0.0) if t.has("k1") else None,
-        k2=t.number("k2", required=True, min=0.0, min_exclusive=True) if t.has("k2") else None,
-        dr_max=tri("dr_speed_mps", "dr_heading_deg", "dr_z_m", math.radians),
-        speed_range_mps=((t.number("speed_min_mps", required=True, min=0.0), t.number("speed_max_mps", required=True,
-                                                                                       min=0.0))
+        lam=tri("lambda_speed_per_mps2", "lambda_heading_per_rad2", "lambda_z_per_m2", hi=w),
+        k1=t.number("k1", required=True, min=0.0, max=MAX_WEIGHT) if t.has("k1") else None,
+        k2=t.number("k2", required=True, min=0.0, min_exclusive=True, max=MAX_WEIGHT) if t.has("k2") else None,
+        dr_max=tri("dr_speed_mps", "dr_heading_deg", "dr_z_m", math.radians, hi=MAX_DR),
+        speed_range_mps=((t.number("speed_min_mps", required=True, min=0.0, max=1000.0),
+                          t.number("speed_max_mps", required=True, min=0.0, max=1000.0))
                          if t.has("speed_min_mps") or t.has("speed_max_mps") else None),
     )
     if spec.speed_range_mps is not None and spec.speed_range_mps[0] >= spec.speed_range_mps[1]:
@@ -237,7 +321,7 @@ def load_scenario(path: str | Path, text: str | None = None) -> Scenario:
     top = Table(parse_toml(text, src), src)
     base = Path(path).resolve().parent
     name = top.string("name", required=True)
-    seed = top.integer("seed", required=True, min=0)
+    seed = top.integer("seed", required=True, min=0, max=MAX_SEED)
     duration_s = top.number("duration_s", required=True, min=0.0, min_exclusive=True, max=86400.0)
     ts_s = top.number("ts_s", 2.0, min=0.0, min_exclusive=True, max=60.0)
     fdm_rate_hz = top.number("fdm_rate_hz", 120.0, min=20.0, max=2000.0)
@@ -250,12 +334,11 @@ def load_scenario(path: str | Path, text: str | None = None) -> Scenario:
         raise top.error("log_dt_s", f"must divide ts_s ({ts_s:g} s)")
     cooperation = top.boolean("cooperation", True)
     org = top.table("origin", required=False)
-    origin = (org.number("lat_deg", DEFAULT_ORIGIN[0], min=-90.0, max=90.0),
-              org.number("lon_deg", DEFAULT_ORIGIN[1], min=-180.0, max=180.0),
-              org.number("alt_m", DEFAULT_ORIGIN[2], min=-500.0, max=10000.0))
+    origin = validate_origin(org.number("lat_deg", DEFAULT_ORIGIN[0]), org.number("lon_deg", DEFAULT_ORIGIN[1]),
+                             org.number("alt_m", DEFAULT_ORIGIN[2]), src)
     org.done()
     meas = top.table("measurement", required=False)
-    sigma = _vec3(meas, "sigma_m", positive=True, default=[5.0, 5.0, 5.0])
+    sigma = _vec3(meas, "sigma_m", positive=True, default=[5.0, 5.0, 5.0], lo=SIGMA_RANGE_M[0], hi=SIGMA_RANGE_M[1])
     meas.done()
     planner = _planner(top.table("planner", required=False))
     uavs = tuple(_uav(t, base, ts_s) for t in top.tables("uav", required=True))
@@ -278,5 +361,39 @@ def load_scenario(path: str | Path, text: str | None = None) -> Scenario:
             if it.id in seen:
                 raise InputError(src, f"{group}[{i}].id", f"duplicate id {it.id!r}")
             seen.add(it.id)
+    check_no_overlap(src, uavs, targets, obstacles)
     return Scenario(src, text, name, seed, duration_s, ts_s, fdm_rate_hz, log_dt_s, cooperation,
                     sigma, planner, uavs, targets, obstacles, origin)
+
+
+def check_no_overlap(source: str, uavs, targets, obstacles) -> None:
+    """Refuse objects whose ellipsoids overlap at t = 0, naming both.
+
+    Checked: every UAV's safety ellipsoid (turned with its heading, as in flight) against every
+    other UAV's, the target's and every obstacle's ellipsoid; and the obstacles against each
+    other. A UAV that starts inside an obstacle collides at t = 0; one that starts inside the
+    target has intercepted before anything is planned; two UAVs or two obstacles in one place are
+    a mistake of the file, not a mission. (A target may pass through an obstacle: they are not
+    checked against each other.)
+
+    Raises
+    ------
+    InputError
+        ``SOURCE: <second object>.position_m: ...`` naming both objects.
+    """
+    bodies = []
+    for i, u in enumerate(uavs):
+        bodies.append(("uav", f"uav[{i}]", u.id, u.position_m, u.safety.shape(yaw_offset_rad=u.heading_rad),
+                       u.safety.radii, "safety ellipsoid"))
+    for group, items in (("target", targets), ("obstacle", obstacles)):
+        for i, o in enumerate(items):
+            bodies.append((group, f"{group}[{i}]", o.id, o.position_m, o.shape.shape(), o.shape.radii, "ellipsoid"))
+    for a, b in itertools.combinations(bodies, 2):
+        kinds = {a[0], b[0]}
+        if "uav" not in kinds and kinds != {"obstacle"}:
+            continue
+        if intersects(a[3], a[4], b[3], b[4], a[5], b[5]):
+            dist = float(np.linalg.norm(np.asarray(b[3]) - np.asarray(a[3])))
+            raise InputError(source, f"{b[1]}.position_m",
+                             f"{b[0]} {b[2]!r}'s {b[6]} overlaps {a[0]} {a[2]!r}'s {a[6]} ({a[1]}) at t = 0 "
+                             f"(centres {dist:.4g} m apart): move one of them")
