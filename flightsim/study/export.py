@@ -18,8 +18,29 @@ import numpy as np
 import pandas as pd
 import pymap3d
 
-from flightsim.study.mission_plots import load_run
+from flightsim.errors import InputError
+from flightsim.io.fields import validate_origin
 from flightsim.mission.scenario import DEFAULT_ORIGIN
+from flightsim.study.mission_plots import load_run
+
+#: How an origin given on the command line is named in errors.
+ORIGIN_FIELDS = ("--origin LAT_DEG", "--origin LON_DEG", "--origin ALT_M")
+
+
+def check_origin(origin, source: str = "flightsim export", fields: tuple[str, str, str] = ORIGIN_FIELDS
+                 ) -> tuple[float, float, float] | None:
+    """``origin`` (lat [deg], lon [deg], alt [m]) validated like a scenario's ``[origin]``; None stays None.
+
+    Uses :func:`flightsim.io.fields.validate_origin`: finite, latitude in [-90, 90], longitude in
+    [-180, 180], altitude in [-500, 10000] m. An :class:`~flightsim.errors.InputError` names
+    ``source`` and the field.
+    """
+    if origin is None:
+        return None
+    values = tuple(origin)
+    if len(values) != 3:
+        raise InputError(source, "--origin", f"expected 3 numbers (LAT_DEG LON_DEG ALT_M), got {len(values)}")
+    return validate_origin(*values, source, fields)
 
 
 def geodetic(x_m, y_m, z_m, origin=DEFAULT_ORIGIN):
@@ -41,7 +62,9 @@ def _objects(traj: pd.DataFrame, sc) -> list[tuple[str, str, str, float]]:
 
 
 def write_acmi(run_dir, path, origin=None) -> int:
-    """Write the ACMI file at ``origin`` (default: the scenario's); returns the number of frames."""
+    """Write the ACMI file at ``origin`` (default: the scenario's, checked by :func:`check_origin`); returns the
+    number of frames."""
+    origin = check_origin(origin)
     traj, _, summary, sc = load_run(run_dir)
     origin = origin or sc.origin
     objs = _objects(traj, sc)
@@ -91,7 +114,8 @@ def parse_acmi(path) -> dict:
 
 
 def write_kml(run_dir, path, origin=None) -> None:
-    """A KML document with one absolute-altitude line per object."""
+    """A KML document with one absolute-altitude line per object (``origin`` checked by :func:`check_origin`)."""
+    origin = check_origin(origin)
     traj, _, summary, sc = load_run(run_dir)
     origin = origin or sc.origin
     colors = {"uav": "ffff0000", "target": "ff0000ff", "obstacle": "ff808080"}  # aabbggrr
