@@ -266,7 +266,7 @@ def set_path(doc: dict, path: str, value: Any) -> Any:
 # The campaign file
 
 
-def _axis(t: Table, i: int, seen: set[str]) -> Axis:
+def _axis(t: Table, seen: set[str]) -> Axis:
     path = t.string("path", required=True).strip()
     try:
         segs = parse_path(path)
@@ -353,7 +353,7 @@ def _load_campaign(path: str | Path) -> Campaign:
     if not isinstance(raw_bases, list) or not raw_bases or not all(isinstance(b, str) and b.strip() for b in raw_bases):
         raise top.error("scenarios", f"expected a non-empty list of scenario files, got {raw_bases!r}")
     seen: set[str] = set()
-    axes = tuple(_axis(t, i, seen) for i, t in enumerate(top.tables("sweep")))
+    axes = tuple(_axis(t, seen) for t in top.tables("sweep"))
     top.done()
 
     bases, docs, names, uav_ids = [], [], [], []

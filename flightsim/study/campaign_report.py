@@ -175,9 +175,9 @@ def _figure(plan: dict, df: pd.DataFrame, table: pd.DataFrame, pairs: pd.DataFra
     axes = [a["path"] for a in plan["axes"]]
     uavs = plan["uav_ids"]
     groups = list(df.groupby(["scenario", *axes], sort=False))
-    labels = [_point_label(k if isinstance(k, tuple) else (k,), axes).replace(" ", "\n", 1) for k, _ in groups]
+    labels = [_point_label(k if isinstance(k, tuple) else (k,), axes).replace(" ", "\n") for k, _ in groups]
     n_panels = 4 if not pairs.empty else 3
-    fig, ax = plt.subplots(1, n_panels, figsize=(4.2 * n_panels, 4.4), dpi=90)
+    fig, ax = plt.subplots(1, n_panels, figsize=(max(3.6, 0.75 * len(groups) + 1.2) * n_panels, 4.4), dpi=90)
     pos = np.arange(1, len(groups) + 1)
     times = [g[g.status == "completed"].mission_time_s.dropna().to_numpy(float) for _, g in groups]
     clear_cols = [f"{u}_min_clearance_m" for u in uavs]
@@ -200,12 +200,12 @@ def _figure(plan: dict, df: pd.DataFrame, table: pd.DataFrame, pairs: pd.DataFra
         ax[2].text(p, n, f"{c} coll." if c else "0 coll.", ha="center", va="bottom", fontsize=7)
     ax[2].set_xticks(pos, labels, fontsize=7)
     ax[2].set_title("Runs by outcome (collisions above)", fontsize=9)
-    ax[2].legend(fontsize=7, loc="lower right")
+    ax[2].set_ylim(0, 1.3 * max(table.n_runs))
+    ax[2].legend(fontsize=7, loc="upper center", ncol=3, frameon=False)
     diffs = _pair_diffs(plan, df)
     if diffs:
         data = [x[4] if x[4].size else np.array([np.nan]) for x in diffs]
-        lab = [" ".join([x[0], *(f"{a.split('.')[-1]}={v}" for a, v in zip(axes, x[2]))]).replace(" ", "\n", 1)
-               for x in diffs]
+        lab = ["\n".join([x[0], *(f"{a.split('.')[-1]}={v}" for a, v in zip(axes, x[2]))]) for x in diffs]
         pp = np.arange(1, len(data) + 1)
         ax[3].boxplot(data, positions=pp, widths=0.6, flierprops={"markersize": 3})
         ax[3].axhline(0.0, color="0.3", lw=0.8)
@@ -240,9 +240,6 @@ def report(run_dir: str | Path, plot: bool = True, n_extreme: int = 3) -> Report
              f"{(df.status == 'completed').sum()} completed, {(df.status == 'timeout').sum()} timeout, "
              f"{(df.status == 'failed').sum()} failed; collisions {int(df.collisions.fillna(0).sum())} in "
              f"{int((df.collisions.fillna(0) > 0).sum())} run(s)", ""]
-    cols = ["n_runs", "completed_pct", "collisions", "mission_time_mean_s", "mission_time_ci95_low_s",
-            "mission_time_ci95_high_s", "mission_time_median_s", "mission_time_p05_s", "mission_time_p95_s",
-            "min_clearance_min_m"]
     head = ["point", "n", "done%", "coll", "mean_s", "ci95_s", "median_s", "p05-p95_s", "min_clear_m"]
     body = []
     for _, r in table.iterrows():
@@ -251,7 +248,6 @@ def report(run_dir: str | Path, plot: bool = True, n_extreme: int = 3) -> Report
                      f"[{_fmt(r.mission_time_ci95_low_s)}, {_fmt(r.mission_time_ci95_high_s)}]",
                      _fmt(r.mission_time_median_s), f"{_fmt(r.mission_time_p05_s)}-{_fmt(r.mission_time_p95_s)}",
                      _fmt(r.min_clearance_min_m)])
-    del cols
     widths = [max(len(h), *(len(b[i]) for b in body)) for i, h in enumerate(head)]
     lines.append("  ".join(h.ljust(w) for h, w in zip(head, widths)))
     lines += ["  ".join(c.ljust(w) for c, w in zip(b, widths)) for b in body]
