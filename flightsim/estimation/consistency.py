@@ -70,3 +70,46 @@ def matched_monte_carlo(motion: MotionModel, r0: np.ndarray, runs: int = 60, ste
     band = tuple(float(b) for b in chi2.ppf([0.025, 0.975], runs * dof) / runs)
     band3 = tuple(float(b) for b in chi2.ppf([0.025, 0.975], runs * 3) / runs)
     return Consistency(nees, nis, dof, band, band3)
+
+
+def matched_monte_carlo_imm(modes: list[MotionModel], transition: np.ndarray, c0: np.ndarray, r0: np.ndarray,
+                            runs: int = 60, steps: int = 60, sigma_m: float = 5.0, seed: int = 2000) -> Consistency:
+    """The IMM's consistency on matched data: a truth that switches modes as the IMM assumes.
+
+    Each run draws its mode sequence from the Markov chain (``transition`` (M, M), first
+    mode from ``c0`` (M,)) and its noises from the active mode's ``omega^l``; the
+    estimate is the IMM's combined ``x(k|k)``, ``P(k|k)`` and the NIS is against the
+    mixture's prior. A Gaussian mixture's moments are not chi-square distributed
+    exactly, so the bands are the single filter's, an approximation that the
+    moment-matched IMM should still meet.
+    """
+    from flightsim.estimation.imm import ObjectIMM
+
+    m = modes[0]
+    R = np.eye(3) * sigma_m**2
+    keep = [i for i in range(m.n) if not (m.i_y.start <= i < m.i_y.stop)]
+    J = m.initial_map()
+    P0 = J @ np.diag([1.0, 0.05, 4.0, 1.0, 0.02, 4.0, sigma_m**2, sigma_m**2]) @ J.T
+    w, U = np.linalg.eigh(P0)
+    Pi = np.asarray(transition, dtype=float)
+    nees = np.zeros((runs, steps))
+    nis = np.zeros((runs, steps))
+    x_hat = m.state(r0, r0, np.zeros(2))
+    for run in range(runs):
+        rng = np.random.default_rng(seed + run)
+        x = x_hat + U @ (np.sqrt(np.maximum(w, 0.0)) * rng.standard_normal(m.n))
+        mode = int(rng.choice(len(modes), p=c0))
+        imm = ObjectIMM(modes, Pi, x_hat, P0 + np.eye(m.n) * 1e-12, c0)
+        for k in range(steps):
+            z = Measurement(k * m.ts_s, m.S @ x + rng.multivariate_normal(np.zeros(3), R), R)
+            nis[run, k] = imm.nis(z)
+            imm.update([z])
+            e = (x - imm.x_filt)[keep]
+            nees[run, k] = e @ np.linalg.solve(imm.P_filt[np.ix_(keep, keep)], e)
+            imm.predict()
+            mode = int(rng.choice(len(modes), p=Pi[mode]))
+            x = m.f(x) + modes[mode].sample_noise(rng, linear=True)
+    dof = len(keep)
+    band = tuple(float(b) for b in chi2.ppf([0.025, 0.975], runs * dof) / runs)
+    band3 = tuple(float(b) for b in chi2.ppf([0.025, 0.975], runs * 3) / runs)
+    return Consistency(nees, nis, dof, band, band3)

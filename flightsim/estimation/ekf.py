@@ -119,10 +119,20 @@ class ObjectEKF:
         Prior state at the first sample it will be updated at.
     P0 : ndarray, shape (n, n)
         Its covariance.
+    detector : bool
+        Whether the manoeuvre detector may switch the setpoint random walk to
+        ``W_l_maneuver`` (the shipped default). ``False`` is the paper's EKF: ``W_l``
+        throughout.
+    gate : bool
+        Whether to gate measurements. ``False`` uses every one (the IMM's mode filters:
+        the IMM gates on the mixture, :mod:`flightsim.estimation.imm`).
     """
 
-    def __init__(self, motion: MotionModel, x0: np.ndarray, P0: np.ndarray) -> None:
+    def __init__(self, motion: MotionModel, x0: np.ndarray, P0: np.ndarray, detector: bool = True,
+                 gate: bool = True) -> None:
         self.motion = motion
+        self.detector = detector
+        self.gating = gate
         self._kf = _FlightsimEKF(motion)
         self._kf.x = np.asarray(x0, dtype=float).reshape(-1, 1).copy()
         self._kf.P = np.asarray(P0, dtype=float).copy()
@@ -181,9 +191,16 @@ class ObjectEKF:
             g = self._gates[dof] = float(chi2.ppf(p, dof)) if p < 1 else np.inf
         return g
 
-    def nis(self, m: Measurement) -> float:
-        """Normalized innovation squared of ``m`` against the current prior (course residual wrapped)."""
+    def nis(self, m: Measurement, R_extra: np.ndarray | None = None) -> float:
+        """Normalized innovation squared of ``m`` against the current prior (course residual wrapped).
+
+        ``R_extra`` (3, 3) [m^2] is added to the position block of ``R`` (a bias correction's
+        covariance).
+        """
         z, H, R, mask = self._rows(m)
+        if R_extra is not None:
+            R = R.copy()
+            R[:3, :3] += R_extra
         nu = self._residual(z, H @ self.x_prior, mask)
         S = H @ self.P_prior @ H.T + R
         return float(nu @ np.linalg.solve(S, nu))
@@ -203,11 +220,18 @@ class ObjectEKF:
                                  (cur.t_s, cur.position_m, cur.cov_m2),
                                  self.motion.noise.accel_allowance_mps2) <= self._gate
 
-    def update(self, measurements: list[Measurement]) -> UpdateReport:
-        """Gate, fuse and apply this sample's measurements; sets ``x_filt``, ``P_filt`` (``x(k|k)``)."""
-        nis = [self.nis(m) for m in measurements]
+    def gate(self, measurements: list[Measurement], R_extra: np.ndarray | None = None
+             ) -> tuple[list[float], list[bool], bool]:
+        """Step 1 of the module docstring: NIS of each measurement, which are rejected, whether the gate reopened.
+
+        On a reopening the setpoint block of ``P`` is widened by ``reopen_inflation`` (the
+        NIS are then those against the widened prior). ``R_extra`` as in :meth:`update`.
+        """
+        blocks = [None if R_extra is None else R_extra[3 * i:3 * i + 3, 3 * i:3 * i + 3]
+                  for i in range(len(measurements))]
+        nis = [self.nis(m, b) for m, b in zip(measurements, blocks)]
         dofs = [3 if m.heading_rad is None else 4 for m in measurements]
-        rejected = [v > self._gate_for(k) for v, k in zip(nis, dofs)]
+        rejected = [self.gating and v > self._gate_for(k) for v, k in zip(nis, dofs)]
         reopened = False
         if measurements and all(rejected):
             self.consecutive_rejections += 1
@@ -221,7 +245,7 @@ class ObjectEKF:
                 i_r = self.motion.i_r
                 self._kf.P[i_r, i_r] *= self.motion.noise.reopen_inflation
                 rejected[best] = False
-                nis = [self.nis(m) for m in measurements]
+                nis = [self.nis(m, b) for m, b in zip(measurements, blocks)]
                 reopened = True
                 self.consecutive_rejections = 0
                 self._suspect = None
@@ -231,30 +255,73 @@ class ObjectEKF:
             self.consecutive_rejections = 0
             self._suspect = None
         self.rejected_total += sum(rejected)
+        return nis, rejected, reopened
+
+    def note_used(self, used: list[Measurement]) -> None:
+        """Remember the fused position of the accepted measurements (for :meth:`_agrees`)."""
+        self._last_used = (used[0].t_s, *fuse(used))
+
+    def update(self, measurements: list[Measurement], R_extra: np.ndarray | None = None) -> UpdateReport:
+        """Gate, fuse and apply this sample's measurements; sets ``x_filt``, ``P_filt`` (``x(k|k)``).
+
+        ``R_extra`` (shape (3 m, 3 m) for the m position measurements, all without a
+        course) is added to the stacked block-diagonal ``R``: the covariance of their
+        sensor-bias corrections, correlated across sensors (:mod:`flightsim.estimation.bias`).
+        """
+        nis, rejected, reopened = self.gate(measurements, R_extra)
+        dofs = [3 if m.heading_rad is None else 4 for m in measurements]
         used = [m for m, r in zip(measurements, rejected) if not r]
         if used:
-            rows = [self._rows(m) for m in used]
-            z = np.concatenate([r[0] for r in rows]).reshape(-1, 1)
-            H = np.vstack([r[1] for r in rows])
-            mask = np.concatenate([r[3] for r in rows])
-            R = np.zeros((len(mask), len(mask)))
-            i = 0
-            for r in rows:
-                k = len(r[0])
-                R[i:i + k, i:i + k] = r[2]
-                i += k
-            self._kf.update(z, HJacobian=lambda _x, H=H: H, Hx=lambda x, H=H: H @ x, R=R,
-                            residual=lambda a, b, mask=mask: self._residual(a.reshape(-1), b.reshape(-1),
-                                                                            mask).reshape(-1, 1))
-            self._last_used = (used[0].t_s, *fuse(used))
-            self._kf.P = 0.5 * (self._kf.P + self._kf.P.T)
+            extra = None
+            if R_extra is not None:
+                keep = np.repeat(~np.asarray(rejected), 3)
+                extra = R_extra[np.ix_(keep, keep)]
+            self.apply(used, extra)
             # in 3-degree-of-freedom units, so that course-carrying reports weigh alike
             used_nis = min(v * 3.0 / k for v, k, r in zip(nis, dofs, rejected) if not r)
             self._nis_sum = self._fade * self._nis_sum + used_nis
-            self.maneuvering = self._nis_sum > self._maneuver_threshold
+            self.maneuvering = self.detector and self._nis_sum > self._maneuver_threshold
         self.x_filt = self.x_prior.copy()
         self.P_filt = self.P_prior.copy()
         return UpdateReport(tuple(nis), tuple(rejected), reopened)
+
+    def apply(self, used: list[Measurement], R_extra: np.ndarray | None = None) -> float:
+        """The stacked update with ``used`` (no gating); returns its log-likelihood.
+
+        ``log N(nu; 0, S)`` of the stacked innovation ``nu`` with ``S = H P H^T + R`` (the
+        IMM's mode likelihood). ``R_extra`` is added to the stacked ``R``.
+        """
+        rows = [self._rows(m) for m in used]
+        z = np.concatenate([r[0] for r in rows]).reshape(-1, 1)
+        H = np.vstack([r[1] for r in rows])
+        mask = np.concatenate([r[3] for r in rows])
+        R = np.zeros((len(mask), len(mask)))
+        i = 0
+        for r in rows:
+            k = len(r[0])
+            R[i:i + k, i:i + k] = r[2]
+            i += k
+        if R_extra is not None:
+            R = R + R_extra
+        self._kf.update(z, HJacobian=lambda _x, H=H: H, Hx=lambda x, H=H: H @ x, R=R,
+                        residual=lambda a, b, mask=mask: self._residual(a.reshape(-1), b.reshape(-1),
+                                                                        mask).reshape(-1, 1))
+        self.note_used(used)
+        self._kf.P = 0.5 * (self._kf.P + self._kf.P.T)
+        nu = self._kf.y.reshape(-1)
+        S = self._kf.S
+        # log N(nu; 0, S) through a Cholesky factor: S is positive definite (R is)
+        L = np.linalg.cholesky(S)
+        a = np.linalg.solve(L, nu)
+        loglik = -0.5 * float(a @ a) - float(np.sum(np.log(np.diag(L)))) - 0.5 * len(nu) * np.log(2.0 * np.pi)
+        self.x_filt = self.x_prior.copy()
+        self.P_filt = self.P_prior.copy()
+        return loglik
+
+    def set_prior(self, x: np.ndarray, P: np.ndarray) -> None:
+        """Replace the current state and covariance (the IMM's mixing), shape (n,) and (n, n)."""
+        self._kf.x = np.asarray(x, dtype=float).reshape(-1, 1).copy()
+        self._kf.P = np.asarray(P, dtype=float).copy()
 
     def predict(self) -> None:
         """``x(k+1|k)``, ``P(k+1|k)`` from ``x(k|k)`` (eqs. 13, 14)."""
@@ -262,3 +329,15 @@ class ObjectEKF:
         self._kf.Q = self.motion.W_l_maneuver if self.maneuvering else self.motion.W_l
         self._kf.predict()
         self._kf.P = 0.5 * (self._kf.P + self._kf.P.T)
+
+    @property
+    def mode_probabilities(self) -> tuple[float, ...]:
+        """A single model: probability 1 (the IMM's has one per mode)."""
+        return (1.0,)
+
+    def predict_horizon(self, h_p: int, t0_s: float = 0.0):
+        """Eqs. (17) and (20) from the current ``x(k+1|k)``, ``P(k+1|k)``
+        (:func:`~flightsim.estimation.prediction.predict_trajectory`)."""
+        from flightsim.estimation.prediction import predict_trajectory
+
+        return predict_trajectory(self.motion, self.x_prior, self.P_prior, h_p, t0_s=t0_s)

@@ -43,12 +43,20 @@ class Prediction:
     states: np.ndarray
 
 
-def predict_trajectory(motion: MotionModel, x1: np.ndarray, P1: np.ndarray, h_p: int, t0_s: float = 0.0
-                       ) -> Prediction:
-    """Eqs. (17) and (20) from ``x(k+1|k)`` (shape (n,)) and ``P(k+1|k)`` (shape (n, n))."""
+def predict_trajectory(motion: MotionModel, x1: np.ndarray, P1: np.ndarray, h_p: int, t0_s: float = 0.0,
+                       W_nl: np.ndarray | None = None) -> Prediction:
+    """Eqs. (17) and (20) from ``x(k+1|k)`` (shape (n,)) and ``P(k+1|k)`` (shape (n, n)).
+
+    ``W_nl`` replaces ``motion.W_nl`` of eq. (20): shape (n, n), or (h_p - 1, n, n) for one
+    per step (row ``i`` drives ``x(k+i+2|k)`` from ``x(k+i+1|k)``; the IMM's mode-weighted
+    covariance, :meth:`flightsim.estimation.imm.ObjectIMM.predict_horizon`).
+    """
     if h_p < 1:
         raise ValueError("h_p must be >= 1")
-    S, W = motion.S, motion.W_nl
+    S = motion.S
+    W_all = motion.W_nl if W_nl is None else np.asarray(W_nl, dtype=float)
+    if W_all.ndim == 3 and W_all.shape[0] < h_p - 1:
+        raise ValueError(f"W_nl has {W_all.shape[0]} steps, the horizon needs {h_p - 1}")
     xs = np.empty((h_p, motion.n))
     cov = np.empty((h_p, 3, 3))
     x, P = np.asarray(x1, dtype=float).copy(), np.asarray(P1, dtype=float).copy()
@@ -57,7 +65,7 @@ def predict_trajectory(motion: MotionModel, x1: np.ndarray, P1: np.ndarray, h_p:
         cov[i] = S @ P @ S.T
         if i + 1 < h_p:
             A = motion.jacobian(x)
-            P = A @ P @ A.T + W
+            P = A @ P @ A.T + (W_all[i] if W_all.ndim == 3 else W_all)
             x = motion.f(x)
     return Prediction(t0_s, xs @ S.T, cov, xs)
 

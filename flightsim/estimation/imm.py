@@ -1,0 +1,330 @@
+"""Interacting multiple model (IMM) estimator over the paper's EKF (Bar-Shalom et al. 2001, sec. 11.6).
+
+The paper's single EKF (section 2.1) models the unknown setpoints as one random walk
+(eq. 8): small, and a turn is followed late; large, and straight flight is noisy and
+its predicted spread too cautious. The IMM runs one EKF per *mode*, each the paper's
+filter (:class:`~flightsim.estimation.ekf.ObjectEKF`: state equation (13), Jacobian
+(14), measurement (15)) with its own setpoint random walk ``omega_r`` in ``W_l`` /
+``W_nl``, and a Markov chain on the modes (transition matrix ``Pi``,
+``Pi[i, j] = P(mode j at k+1 | mode i at k)``). Each TCU sample:
+
+1. **gate** every measurement against the *mixture*'s prior (its moment-matched
+   mean and covariance, which hold the spread between the modes), with the EKF's
+   chi-square gate and reopening rules;
+2. **update** each mode's EKF with the accepted measurements; the mode
+   probabilities follow Bayes: ``mu_j(k) = c_j L_j / sum_i c_i L_i`` with ``L_j`` the
+   Gaussian likelihood of the stacked innovation of mode ``j``;
+3. **combine**: ``x(k|k) = sum_j mu_j x_j``,
+   ``P(k|k) = sum_j mu_j (P_j + (x_j - x)(x_j - x)^T)`` (the estimate reported);
+4. **mix**: ``c_j = sum_i Pi[i, j] mu_i`` (the prior mode probabilities of ``k+1``),
+   ``mu_(i|j) = Pi[i, j] mu_i / c_j``, and each mode starts its prediction from
+   ``x0_j = sum_i mu_(i|j) x_i``, ``P0_j = sum_i mu_(i|j) (P_i + (x_i - x0_j)(x_i - x0_j)^T)``;
+5. **predict** each mode with eqs. (13)-(14) and its own ``W_l``; the mixture prior
+   ``x(k+1|k)``, ``P(k+1|k)`` combines them with ``c``.
+
+filterpy's :class:`~filterpy.kalman.IMMEstimator` performs steps 2-5 on linear filters
+only (it calls ``predict()`` / ``update(z)`` without the EKF's Jacobians); the mixing
+here is written on the project's EKF and checked against filterpy's on a linear case
+(``tests/test_imm.py``).
+
+**Prediction (eqs. 16-20) on the mixed state, with mode probabilities propagated over
+the horizon.** The modes share the state equation ``f`` and differ only in the
+covariance of ``omega_r``; so the mixture's predicted mean is ``f`` iterated on the
+mixed ``x(k+1|k)`` (to first order; eq. 17), and the spread between the modes' means
+is already inside the mixed ``P(k+1|k)``. Over the horizon the object may switch
+modes: the probability of mode ``j`` at ``k+tau`` is ``c Pi^(tau-1)``, and since the
+process noises are zero-mean and independent of the mode sequence, the covariance of
+their sum over a random mode sequence is the sum of the *probability-weighted*
+covariances ``W(tau) = sum_j P(mode j at k+tau) W_nl,j``. Eq. (20)'s recursion is run
+once with this ``W(tau)``. Running eqs. (16)-(20) per mode and combining would cost
+one prediction per mode (the prediction is 2/3 of the estimator's time, see
+``benchmarks/estimation.py``) and would freeze each mode over the horizon, which is the
+opposite of what the object does.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from flightsim.estimation.ekf import Measurement, ObjectEKF, UpdateReport
+from flightsim.estimation.motion import MotionModel
+from flightsim.estimation.prediction import Prediction, predict_trajectory
+
+
+@dataclass(frozen=True, slots=True)
+class IMMMode:
+    """One mode: standard deviations per TCU sample of the setpoint random walk (eq. 8) and of the loop noise.
+
+    ``setpoint_*`` is ``omega_r`` (how fast the object's intent may change); ``loop_*``
+    is ``omega_G`` (eq. 9: the error of the database's G(z), which matters while the
+    loops are in a transient and hardly at all once they have settled);
+    ``linearization_m`` is ``omega_n`` (eq. 12: the error of the Euler step, of order
+    ``ts s dtheta^2 / 2``, which is 0.3 m in straight flight and several metres in a
+    turn of 20-40 deg per sample). ``None`` keeps the class's
+    :class:`~flightsim.estimation.noise.NoiseConfig` value. The measurement noise is
+    always the class's.
+    """
+
+    name: str
+    setpoint_speed_mps: float
+    setpoint_heading_rad: float
+    setpoint_z_m: float
+    loop_speed_mps: float | None = None
+    loop_heading_rad: float | None = None
+    loop_z_m: float | None = None
+    linearization_m: float | None = None
+
+
+#: Constant setpoints: the object holds its intent; the walk only absorbs the slow drift
+#: of a setpoint the database model does not reproduce exactly (0.05 m/s, 0.5 deg and
+#: 0.2 m per sample: 0.2 m/s, 2 deg, 0.9 m over a 20-sample horizon), and the settled
+#: loops need little loop noise (0.5 deg of heading per sample, the class's speed and
+#: altitude values).
+STEADY = IMMMode("steady", 0.05, math.radians(0.5), 0.2, loop_heading_rad=math.radians(0.5))
+#: Manoeuvre: a new setpoint is being taken. A jump of 20-90 deg in heading is spread by
+#: a walk of 20 deg per sample over the mode's sojourn of about 1 / (1 - Pi[1, 1]) = 7
+#: samples (53 deg at 1 sigma); 1 m/s and 3 m per sample for speed and altitude. While
+#: the loops are in a transient the database's G(z) is wrong by more than in steady
+#: flight (1 m/s and 6 deg of loop noise per sample), and the Euler step of eq. 11 is
+#: wrong by ``ts s dtheta^2 / 2``, about 8 m at 16.7 m/s and 40 deg per sample.
+#: Tuned on the synthetic truths of :mod:`flightsim.estimation.truthsim`
+#: (``benchmarks/estimation_coverage.py``).
+MANOEUVRE = IMMMode("manoeuvre", 1.0, math.radians(20.0), 3.0, loop_speed_mps=1.0,
+                    loop_heading_rad=math.radians(6.0), linearization_m=8.0)
+
+
+@dataclass(frozen=True, slots=True)
+class IMMConfig:
+    """Modes, Markov switching matrix and initial mode probabilities of the IMM.
+
+    Attributes
+    ----------
+    modes : tuple of IMMMode
+        Default: :data:`STEADY` and :data:`MANOEUVRE`.
+    transition : tuple of tuples, shape (M, M)
+        ``Pi[i][j] = P(mode j at k+1 | mode i at k)`` per TCU sample; rows sum to 1.
+        Default ``((0.95, 0.05), (0.15, 0.85))``: a manoeuvre begins every 1 / 0.05 = 20
+        samples (40 s at ts = 2 s) and lasts 1 / 0.15 = 7 samples (13 s, the settling of
+        the obstacle's heading loop) on average. The synthetic truths change setpoints
+        every 35 samples; a chain that expects them more often widens the predictions of
+        straight flight a little (the stationary manoeuvre probability is 0.25) and
+        catches more of the samples right after a turn begins, which the filter cannot
+        yet tell from straight flight.
+    initial_probabilities : tuple of float, shape (M,)
+        Mode probabilities at the first update (the prior of a new track): even, as the
+        object may be turning when it is first seen.
+    """
+
+    modes: tuple[IMMMode, ...] = (STEADY, MANOEUVRE)
+    transition: tuple[tuple[float, ...], ...] = ((0.95, 0.05), (0.15, 0.85))
+    initial_probabilities: tuple[float, ...] = (0.5, 0.5)
+
+    def __post_init__(self) -> None:
+        M = len(self.modes)
+        Pi = np.asarray(self.transition, dtype=float)
+        mu = np.asarray(self.initial_probabilities, dtype=float)
+        if M < 1 or Pi.shape != (M, M) or mu.shape != (M,):
+            raise ValueError(f"IMMConfig: {M} modes need a {M}x{M} transition and {M} initial probabilities")
+        if np.any(Pi < 0) or not np.allclose(Pi.sum(axis=1), 1.0, atol=1e-9):
+            raise ValueError("IMMConfig: transition rows must be probabilities summing to 1")
+        if np.any(mu < 0) or not math.isclose(float(mu.sum()), 1.0, abs_tol=1e-9):
+            raise ValueError("IMMConfig: initial_probabilities must sum to 1")
+        for m in self.modes:
+            if min(m.setpoint_speed_mps, m.setpoint_heading_rad, m.setpoint_z_m) < 0:
+                raise ValueError(f"IMMConfig: mode {m.name!r} has a negative standard deviation")
+
+    @property
+    def Pi(self) -> np.ndarray:
+        """The transition matrix, shape (M, M)."""
+        return np.asarray(self.transition, dtype=float)
+
+
+def mode_motions(motion: MotionModel, config: IMMConfig) -> list[MotionModel]:
+    """One :class:`MotionModel` per mode: the class's G(z) and noises, the mode's setpoint walk."""
+    out = []
+    for mode in config.modes:
+        n = motion.noise
+        noise = dataclasses.replace(
+            n, setpoint_speed_mps=mode.setpoint_speed_mps, setpoint_heading_rad=mode.setpoint_heading_rad,
+            setpoint_z_m=mode.setpoint_z_m, maneuver_inflation=1.0,
+            loop_speed_mps=n.loop_speed_mps if mode.loop_speed_mps is None else mode.loop_speed_mps,
+            loop_heading_rad=n.loop_heading_rad if mode.loop_heading_rad is None else mode.loop_heading_rad,
+            loop_z_m=n.loop_z_m if mode.loop_z_m is None else mode.loop_z_m,
+            linearization_m=n.linearization_m if mode.linearization_m is None else mode.linearization_m)
+        out.append(MotionModel(motion.model, noise))
+    return out
+
+
+# --- the IMM's probability algebra (steps 2-4), on plain arrays ---------------------
+
+def combine(w: np.ndarray, xs: list[np.ndarray], Ps: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Moment-matched mixture: mean (n,) and covariance (n, n) of modes with weights ``w`` (M,)."""
+    x = sum(wi * xi for wi, xi in zip(w, xs))
+    P = sum(wi * (Pi + np.outer(xi - x, xi - x)) for wi, xi, Pi in zip(w, xs, Ps))
+    return x, 0.5 * (P + P.T)
+
+
+def mix(mu: np.ndarray, Pi: np.ndarray, xs: list[np.ndarray], Ps: list[np.ndarray]
+        ) -> tuple[np.ndarray, list[np.ndarray], list[np.ndarray]]:
+    """Step 4: prior mode probabilities ``c`` (M,) and each mode's mixed initial condition.
+
+    Parameters
+    ----------
+    mu : (M,) mode probabilities at ``k`` (after the update)
+    Pi : (M, M) transition matrix
+    xs, Ps : per mode, ``x_j(k|k)`` (n,) and ``P_j(k|k)`` (n, n)
+
+    Returns
+    -------
+    c : (M,) ``P(mode j at k+1 | Z^k)``
+    x0s, P0s : per mode, the mixed ``x0_j`` and ``P0_j``
+    """
+    c = mu @ Pi
+    # mu_(i|j) = Pi[i, j] mu_i / c_j; a mode of zero prior probability mixes evenly (it is unused)
+    W = Pi * mu[:, None]
+    W = np.where(c > 0, W / np.where(c > 0, c, 1.0), 1.0 / len(mu))
+    x0s, P0s = [], []
+    for j in range(len(mu)):
+        x0, P0 = combine(W[:, j], xs, Ps)
+        x0s.append(x0)
+        P0s.append(P0)
+    return c, x0s, P0s
+
+
+def posterior(c: np.ndarray, loglik: np.ndarray) -> np.ndarray:
+    """Step 2: ``mu_j = c_j L_j / sum_i c_i L_i`` from log-likelihoods (shifted: no underflow)."""
+    a = np.log(np.maximum(c, 1e-300)) + loglik
+    a = np.exp(a - np.max(a))
+    return a / a.sum()
+
+
+def propagate(c: np.ndarray, Pi: np.ndarray, steps: int) -> np.ndarray:
+    """Mode probabilities ``c Pi^t`` for ``t = 0 .. steps - 1``, shape (steps, M)."""
+    out = np.empty((steps, len(c)))
+    p = np.asarray(c, dtype=float)
+    for t in range(steps):
+        out[t] = p
+        p = p @ Pi
+    return out
+
+
+class ObjectIMM:
+    """The IMM of one tracked object; the same interface as :class:`~flightsim.estimation.ekf.ObjectEKF`.
+
+    Parameters
+    ----------
+    modes : list of MotionModel
+        One per mode, sharing G(z) (and so ``f`` and ``A_k``), differing in ``W_l`` /
+        ``W_nl`` (:func:`mode_motions`). The first one's noise settings gate.
+    transition : ndarray, shape (M, M)
+    x0 : ndarray, shape (n,)
+        Prior state at the first sample it will be updated at, the same for every mode.
+    P0 : ndarray, shape (n, n)
+    c0 : ndarray, shape (M,)
+        Prior mode probabilities at that sample.
+
+    Attributes
+    ----------
+    x_filt, P_filt : the combined ``x(k|k)``, ``P(k|k)`` after :meth:`update`
+    mu : ndarray, shape (M,)
+        Mode probabilities ``P(mode j at k | Z^k)`` after :meth:`update`, and
+        ``P(mode j at k+1 | Z^k)`` after :meth:`predict`.
+    """
+
+    def __init__(self, modes: list[MotionModel], transition: np.ndarray, x0: np.ndarray, P0: np.ndarray,
+                 c0: np.ndarray, names: tuple[str, ...] | None = None) -> None:
+        self.modes = list(modes)
+        self.motion = self.modes[0]
+        self.Pi = np.asarray(transition, dtype=float)
+        self.names = names or tuple(f"mode{j}" for j in range(len(self.modes)))
+        self.filters = [ObjectEKF(m, x0, P0, detector=False, gate=False) for m in self.modes]
+        # The gate is a filter of its own whose prior is the mixture's; it keeps the EKF's
+        # rejection and reopening memory (consecutive rejections, the suspect, the last used).
+        self._gater = ObjectEKF(self.motion, x0, P0, detector=False, gate=True)
+        self.mu = np.asarray(c0, dtype=float).copy()
+        self._W_nl = np.array([m.W_nl for m in self.modes])  # (M, n, n)
+        self._set_prior()
+        self.x_filt, self.P_filt = self.x_prior.copy(), self.P_prior.copy()
+
+    @classmethod
+    def from_config(cls, motion: MotionModel, config: IMMConfig, x0: np.ndarray, P0: np.ndarray) -> ObjectIMM:
+        """The IMM of ``config``'s modes on ``motion``'s class, starting on ``config.initial_probabilities``."""
+        return cls(mode_motions(motion, config), config.Pi, x0, P0, np.asarray(config.initial_probabilities),
+                   tuple(m.name for m in config.modes))
+
+    def _set_prior(self) -> None:
+        self._x_prior, self._P_prior = combine(self.mu, [f.x_prior for f in self.filters],
+                                               [f.P_prior for f in self.filters])
+        self._gater.set_prior(self._x_prior, self._P_prior)
+
+    @property
+    def x_prior(self) -> np.ndarray:
+        """The mixture's ``x(k|k-1)`` before :meth:`update`, ``x(k+1|k)`` after :meth:`predict`, shape (n,)."""
+        return self._x_prior
+
+    @property
+    def P_prior(self) -> np.ndarray:
+        return self._P_prior
+
+    @property
+    def rejected_total(self) -> int:
+        return self._gater.rejected_total
+
+    @property
+    def mode_probabilities(self) -> tuple[float, ...]:
+        return tuple(float(v) for v in self.mu)
+
+    def nis(self, m: Measurement, R_extra: np.ndarray | None = None) -> float:
+        """NIS of ``m`` against the mixture's prior."""
+        return self._gater.nis(m, R_extra)
+
+    def update(self, measurements: list[Measurement], R_extra: np.ndarray | None = None) -> UpdateReport:
+        """Steps 1-3: gate on the mixture, update each mode, Bayes on the mode probabilities, combine."""
+        nis, rejected, reopened = self._gater.gate(measurements, R_extra)
+        if reopened:
+            # The gate reopened on a manoeuvre it did not foresee: every mode's setpoints widen as
+            # the EKF's do, and the manoeuvre is credited to the mode that explains it (the likelihoods).
+            infl = self.motion.noise.reopen_inflation
+            for f in self.filters:
+                P = f.P_prior.copy()
+                P[f.motion.i_r, f.motion.i_r] *= infl
+                f.set_prior(f.x_prior, P)
+        used = [m for m, r in zip(measurements, rejected) if not r]
+        if used:
+            extra = None
+            if R_extra is not None:
+                keep = np.repeat(~np.asarray(rejected), 3)
+                extra = R_extra[np.ix_(keep, keep)]
+            loglik = np.array([f.apply(used, extra) for f in self.filters])
+            self.mu = posterior(self.mu, loglik)
+            self._gater.note_used(used)
+        self.x_filt, self.P_filt = combine(self.mu, [f.x_prior for f in self.filters],
+                                           [f.P_prior for f in self.filters])
+        return UpdateReport(tuple(nis), tuple(rejected), reopened)
+
+    def predict(self) -> None:
+        """Steps 4-5: mix, predict each mode (eqs. 13, 14), combine the prior with ``c``."""
+        c, x0s, P0s = mix(self.mu, self.Pi, [f.x_prior for f in self.filters], [f.P_prior for f in self.filters])
+        for f, x0, P0 in zip(self.filters, x0s, P0s):
+            f.set_prior(x0, P0)
+            f.predict()
+        self.mu = c
+        self._set_prior()
+
+    def horizon_probabilities(self, h_p: int) -> np.ndarray:
+        """``P(mode j at k+tau | Z^k)`` for ``tau = 1 .. h_p``, shape (h_p, M) (after :meth:`predict`)."""
+        return propagate(self.mu, self.Pi, h_p)
+
+    def predict_horizon(self, h_p: int, t0_s: float = 0.0) -> Prediction:
+        """Eqs. (17) and (20) on the mixed ``x(k+1|k)``, ``P(k+1|k)`` with the mode-weighted ``W(tau)``.
+
+        ``W(tau) = sum_j P(mode j at k+tau) W_nl,j`` drives ``x(k+tau|k)`` from
+        ``x(k+tau-1|k)``, ``tau = 2 .. h_p`` (module docstring).
+        """
+        probs = self.horizon_probabilities(h_p)[1:]  # tau = 2 .. h_p
+        W = np.einsum("tm,mij->tij", probs, self._W_nl)
+        return predict_trajectory(self.motion, self.x_prior, self.P_prior, h_p, t0_s=t0_s, W_nl=W)

@@ -1,0 +1,289 @@
+"""IMM estimator, horizon mode probabilities, sensor biases and first-detection tracks (issue 15)."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from filterpy.kalman import IMMEstimator, KalmanFilter
+from threadpoolctl import threadpool_limits
+
+from flightsim.estimation import truthsim
+from flightsim.estimation.bias import BiasConfig, SensorBiasFilter
+from flightsim.estimation.consistency import matched_monte_carlo_imm
+from flightsim.estimation.ekf import Measurement
+from flightsim.estimation.imm import IMMConfig, ObjectIMM, mode_motions
+from flightsim.estimation.motion import MotionModel
+from flightsim.estimation.noise import NoiseConfig
+from flightsim.estimation.prediction import predict_trajectory
+from flightsim.estimation.track import Track
+from flightsim.identification.model import load_model
+
+ROOT = Path(__file__).resolve().parents[1]
+TS = 2.0
+MODEL = load_model(ROOT / "identification/obstacle.json", ts_s=TS)
+
+
+@pytest.fixture(autouse=True)
+def _single_thread_blas():
+    # OpenBLAS threads on a 6x6 inverse (filterpy's two-sensor update) cost milliseconds on a
+    # shared CPU; the runner limits them too.
+    with threadpool_limits(1):
+        yield
+
+
+def motion(sigma_m=5.0, **kw):
+    return MotionModel(MODEL, NoiseConfig(measurement_m=sigma_m, **kw))
+
+
+def meas(t, p, sigma, source=""):
+    return Measurement(t, np.asarray(p, dtype=float), np.eye(3) * sigma**2, source)
+
+
+# --- mixing against filterpy's IMMEstimator on a linear case ----------------------
+
+class LinearMotion:
+    """A constant-velocity 3-D model with the attributes ObjectEKF / ObjectIMM read (f = F x)."""
+
+    def __init__(self, q: float) -> None:
+        self.n = 6
+        self.ts_s = 1.0
+        self.F = np.eye(6)
+        self.F[:3, 3:] = np.eye(3)
+        G = np.vstack([np.eye(3) * 0.5, np.eye(3)])
+        self.W_l = self.W_nl = self.W_l_maneuver = G @ G.T * q**2
+        self.C = self.S = np.hstack([np.eye(3), np.zeros((3, 3))])
+        self.noise = NoiseConfig(gate_probability=1.0)  # no gating: filterpy has none
+        self.i_r = slice(3, 6)
+        self.i_theta = 3
+
+    def f(self, x):
+        return self.F @ x
+
+    def jacobian(self, x):
+        return self.F
+
+
+def test_imm_mixing_equals_filterpys_imm_estimator_on_a_linear_case():
+    modes = [LinearMotion(0.05), LinearMotion(2.0)]
+    Pi = np.array([[0.9, 0.1], [0.25, 0.75]])
+    mu0 = np.array([0.6, 0.4])
+    x0 = np.array([0.0, 0.0, 0.0, 1.0, 0.5, 0.0])
+    P0 = np.diag([4.0, 4.0, 4.0, 1.0, 1.0, 1.0])
+    R = np.diag([1.0, 2.0, 0.5])
+    kfs = []
+    for md in modes:
+        kf = KalmanFilter(dim_x=6, dim_z=3)
+        kf.x, kf.P, kf.F, kf.H, kf.Q, kf.R = x0.reshape(-1, 1).copy(), P0.copy(), md.F, md.C, md.W_l, R
+        kfs.append(kf)
+    ref = IMMEstimator(kfs, mu0.copy(), Pi)
+    # filterpy holds mu as the previous posterior and mixes it at its first update with c = mu Pi
+    imm = ObjectIMM(modes, Pi, x0, P0, mu0 @ Pi)
+    rng = np.random.default_rng(5)
+    truth = x0.copy()
+    for k in range(40):
+        truth = modes[0].F @ truth + np.r_[0.0, 0.0, 0.0, rng.standard_normal(3) * (1.5 if 15 <= k < 25 else 0.05)]
+        z = truth[:3] + rng.multivariate_normal(np.zeros(3), R)
+        if k:
+            ref.predict()
+            imm.predict()
+        ref.update(z.reshape(-1, 1))
+        imm.update([Measurement(float(k), z, R)])
+        np.testing.assert_allclose(imm.mu, ref.mu, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(imm.x_filt, ref.x.reshape(-1), rtol=0, atol=1e-9)
+        np.testing.assert_allclose(imm.P_filt, ref.P, rtol=0, atol=1e-9)
+        for f, kf in zip(imm.filters, ref.filters):
+            np.testing.assert_allclose(f.x_prior, kf.x.reshape(-1), rtol=0, atol=1e-9)
+    assert imm.mu[1] > 0.5 or max(ref.mu) < 1.0  # the manoeuvre of k = 15-24 was seen at some point
+
+
+# --- prediction over the horizon ---------------------------------------------------
+
+def test_horizon_variance_uses_the_propagated_mode_probabilities():
+    m = motion()
+    cfg = IMMConfig()
+    r = np.array([16.7, 0.3, -400.0])
+    imm = ObjectIMM.from_config(m, cfg, m.state(r, r, np.zeros(2)), np.eye(m.n))
+    imm.predict()
+    h = 12
+    pred = imm.predict_horizon(h)
+    probs = imm.horizon_probabilities(h)
+    assert np.allclose(probs[0], imm.mu) and np.allclose(probs.sum(axis=1), 1.0)
+    W = np.einsum("tm,mij->tij", probs[1:], np.array([md.W_nl for md in imm.modes]))
+    ref = predict_trajectory(m, imm.x_prior, imm.P_prior, h, W_nl=W)
+    np.testing.assert_allclose(pred.cov_m2, ref.cov_m2, rtol=1e-12)
+    # between freezing the steady mode and freezing the manoeuvre mode over the horizon (from
+    # tau = 3: omega^nl has no position part, so a step's noise reaches the position a step later)
+    lo = predict_trajectory(imm.modes[0], imm.x_prior, imm.P_prior, h).cov_m2
+    hi = predict_trajectory(imm.modes[1], imm.x_prior, imm.P_prior, h).cov_m2
+    tr = lambda c: np.trace(c[:, :2, :2], axis1=1, axis2=2)  # noqa: E731
+    assert np.all(tr(lo)[2:] < tr(pred.cov_m2)[2:]) and np.all(tr(pred.cov_m2)[2:] < tr(hi)[2:])
+
+
+# --- consistency and calibration, pooled over seeds ---------------------------------
+
+def test_imm_anees_and_anis_are_inside_their_bands_on_matched_switching_data():
+    """The truth switches modes as the IMM's chain says (30 runs x 50 samples)."""
+    m = motion()
+    cfg = IMMConfig()
+    res = matched_monte_carlo_imm(mode_motions(m, cfg), cfg.Pi, np.array(cfg.initial_probabilities),
+                                  np.array([16.7, math.radians(-110.0), -400.0]), runs=30, steps=50)
+    s = res.summary()
+    assert s["nees_lo"] <= s["anees"] <= s["nees_hi"], s
+    assert s["nis_lo"] <= s["anis"] <= s["nis_hi"], s
+
+
+def _pooled_coverage(estimator, seeds, sigma=5.0):
+    m = motion(sigma)
+    rows = []
+    for seed in seeds:
+        run = truthsim.synthetic_run(seed, truthsim.TRUTH_MODELS[seed % 3], sigma, n=110)
+        est = truthsim.track_run(run, m, h_p=10, estimator=estimator, start="first")
+        rows += truthsim.score(run, est, taus=(1, 10))
+    straight = np.concatenate([r[2] for r in rows if r[0] != "turn"])
+    turn = np.concatenate([r[2] for r in rows if r[0] == "turn"])
+    return straight.mean(), turn.mean()
+
+
+def test_imm_predictions_are_calibrated_in_straight_flight_and_better_than_the_detector_in_turns():
+    """20 seeded synthetic truths that are not the database model (5 m noise), tau = 1 and 10.
+
+    Pooled, the 2-sigma coverage in straight flight (including predictions whose horizon
+    a turn enters) is 92-97 % over 100 seeds (``benchmarks/estimation_coverage.py``); 20
+    seeds hold about 2,000 correlated samples per figure, so the band is widened to
+    88-99 %. In the 20 s after a turn starts the IMM covers 80-88 % against the
+    detector's 62-73 %; 20 seeds must show at least a 5-point gap.
+    """
+    seeds = range(20)
+    s_imm, t_imm = _pooled_coverage("imm", seeds)
+    _, t_det = _pooled_coverage("detector", seeds)
+    assert 0.88 <= s_imm <= 0.99, s_imm
+    assert t_imm >= t_det + 0.05, (t_imm, t_det)
+
+
+def test_steady_mode_dominates_straight_flight_and_the_manoeuvre_mode_turns():
+    """Over 20 seeds: in straight flight the steady mode is the likelier one in >= 80 % of
+    samples (false manoeuvres on noise are rare: a 3.7-sigma NIS), and within 4-8 samples
+    after each turn of >= 45 deg the manoeuvre mode has been the likelier one at least once
+    in >= 90 % of turns (a large turn leaves innovations that only it explains)."""
+    m = motion(5.0)
+    steady, seen = [], []
+    for seed in range(20):
+        run = truthsim.synthetic_run(seed, truthsim.TRUTH_MODELS[seed % 3], 5.0, n=110)
+        est = truthsim.track_run(run, m, h_p=1, estimator="imm", start="first")
+        for k, e in est.items():
+            if k >= 10 and truthsim.classify(run, k, 10) == "straight":
+                steady.append(e.mode_probabilities[0] > 0.5)
+        for km in run.starts:
+            big = abs(run.setpoints[km + 1, 1] - run.setpoints[km, 1]) >= math.radians(45.0)
+            if big and km + 8 < len(run.truth_m):
+                seen.append(any(est[k].mode_probabilities[1] > 0.5 for k in range(km + 1, km + 9)))
+    assert np.mean(steady) >= 0.8, np.mean(steady)
+    assert len(seen) >= 10 and np.mean(seen) >= 0.9, (len(seen), np.mean(seen))
+
+
+# --- sensor biases ---------------------------------------------------------------------
+
+def _two_sensor_rms(seed, bias, cfg, sigma=5.0, n=80):
+    run = truthsim.synthetic_run(seed, truthsim.TRUTH_MODELS[seed % 3], sigma, n=n, sensors=2,
+                                 bias_m=np.array([[0.0, 0.0, 0.0], bias]))
+    filt = SensorBiasFilter(cfg) if cfg is not None else None
+    m = motion(sigma)
+    est = truthsim.track_run(run, m, h_p=1, estimator="imm", bias=filt)
+    err = np.array([m.S @ est[k].x_filt - run.truth_m[k] for k in est if k >= 20])
+    return float(np.sqrt(np.mean(np.sum(err**2, axis=1)))), filt
+
+
+def test_a_single_sensors_bias_is_unobservable_and_reported_so():
+    f = SensorBiasFilter()
+    for k in range(10):
+        f.update([meas(k * TS, [100.0 + k, 0.0, -400.0], 5.0, "uav1")])
+    st = f.state()
+    assert st.observability == {"uav1": "unobservable"}
+    assert np.all(st.bias_m["uav1"] == 0.0) and np.allclose(st.sigma_m["uav1"], 30.0)
+    ms = [meas(0.0, [1.0, 2.0, 3.0], 5.0, "uav1")]
+    out, R = f.correct(ms)
+    assert R is None and np.all(out[0].position_m == ms[0].position_m)  # nothing applied
+
+
+def test_two_sensors_without_a_reference_see_only_their_difference():
+    f = SensorBiasFilter(BiasConfig(prior_sigma_m=30.0))
+    rng = np.random.default_rng(0)
+    for k in range(60):
+        p = np.array([10.0 * k, 0.0, -400.0])
+        f.update([meas(k * TS, p + rng.normal(0, 5, 3), 5.0, "uav1"),
+                  meas(k * TS, p + [30.0, 0.0, 0.0] + rng.normal(0, 5, 3), 5.0, "uav2")])
+    st = f.state()
+    assert st.observability == {"uav1": "relative", "uav2": "relative"}
+    d = st.bias_m["uav2"] - st.bias_m["uav1"]
+    assert abs(d[0] - 30.0) < 3.0 and np.all(np.abs(d[1:]) < 3.0)
+    # the common part stays at its prior: each takes half (equal priors)
+    assert st.bias_m["uav2"][0] == pytest.approx(15.0, abs=2.0) and st.sigma_m["uav1"][0] > 15.0
+
+
+def test_a_30m_bias_next_to_a_reference_is_removed_and_no_bias_is_not_invented():
+    """20 seeds, two sensors (5 m noise), ``uav1`` declared calibrated.
+
+    * With 30 m on ``uav2`` the fused track's RMS position error is at most 1.2x the no-bias
+      one in >= 18 of 20 seeds (the median ratio is about 1.0; the first samples carry the
+      prior's 30 m until 20-odd differences have averaged it).
+    * With no bias each estimate component is within 3 sigma of 0: per seed the three
+      components all are with probability 0.992 if the filter is consistent, so >= 18 of
+      20 seeds (a binomial tail of 1 %).
+    """
+    cfg = BiasConfig(source_sigma_m=(("uav1", 0.0),))
+    ok_ratio, ok_zero = 0, 0
+    for seed in range(20):
+        rms_b, fb = _two_sensor_rms(seed, [30.0, -10.0, 5.0], cfg)
+        rms_0, f0 = _two_sensor_rms(seed, [0.0, 0.0, 0.0], cfg)
+        ok_ratio += rms_b <= 1.2 * rms_0
+        st = f0.state()
+        assert st.observability["uav2"] == "observable" and fb.state().observability["uav1"] == "reference"
+        ok_zero += bool(np.all(np.abs(st.bias_m["uav2"]) <= 3.0 * st.sigma_m["uav2"]))
+        np.testing.assert_allclose(fb.state().bias_m["uav2"], [30.0, -10.0, 5.0], atol=4.0 * 5.0 / math.sqrt(20))
+    assert ok_ratio >= 18 and ok_zero >= 18, (ok_ratio, ok_zero)
+
+
+def test_without_estimation_the_same_bias_would_spoil_the_track():
+    """The bias test above can fail: uncorrected, 30 m on one of two sensors shifts the fused track ~15 m."""
+    rms_b, _ = _two_sensor_rms(3, [30.0, -10.0, 5.0], None)
+    rms_0, _ = _two_sensor_rms(3, [0.0, 0.0, 0.0], None)
+    assert rms_b > 2.0 * rms_0
+
+
+# --- tracks from the first detection ----------------------------------------------------
+
+def test_first_detection_starts_a_track_and_an_outlier_is_left_out_by_the_three_sample_test():
+    sigma = 2.0
+    run = truthsim.synthetic_run(4, truthsim.TRUTH_MODELS[1], sigma, n=12)
+    zs = run.meas_m[0].copy()
+    zs[1] += [60.0, 0.0, 0.0]  # 30 sigma: a faulty sample right after the detection
+    m = motion(sigma)
+    for estimator in ("imm", "detector"):
+        tr = Track(m, "o", estimator=estimator, start="first")
+        est = [tr.step(k * TS, [meas(k * TS, zs[k], sigma)], h_p=10) for k in range(8)]
+        assert all(e is not None for e in est)  # a prediction at every sample, from the first one
+        assert [e.confirmed for e in est[:6]] == [False, False, False, False, True, True]
+        assert tr.discarded == [0.0, TS]  # the triples holding sample 1 failed; 2, 3, 4 agreed
+        # the first-detection prediction holds the truth 10 samples on (speed and heading unknown)
+        e0 = est[0]
+        err = run.truth_m[10] - e0.prediction.position_m[9]
+        assert np.all(np.abs(err) <= 2.0 * np.sqrt(np.diag(e0.prediction.cov_m2[9])))
+        np.testing.assert_allclose(m.S @ est[5].x_filt, run.truth_m[5], atol=4 * sigma)
+    assert est[0].mode_probabilities == (1.0,) and len(Track(m, estimator="imm").imm_config.modes) == 2
+
+
+def test_the_default_track_is_unchanged_and_imm_estimates_carry_mode_probabilities():
+    run = truthsim.synthetic_run(1, truthsim.TRUTH_MODELS[0], 5.0, n=8)
+    m = motion()
+    default = Track(m)
+    imm = Track(m, estimator="imm")
+    for k in range(8):
+        ms = [meas(k * TS, run.meas_m[0, k], 5.0)]
+        e_d, e_i = default.step(k * TS, ms, 5), imm.step(k * TS, ms, 5)
+        assert (e_d is None) == (k < 2) and (e_i is None) == (k < 2)  # three samples to start, as before
+    assert e_d.mode_probabilities == (1.0,) and e_d.confirmed and e_d.bias is None
+    assert e_i.mode_names == ("steady", "manoeuvre") and math.isclose(sum(e_i.mode_probabilities), 1.0)
+    assert e_i.prediction.position_m.shape == (5, 3) and e_i.prediction.cov_m2.shape == (5, 3, 3)
+    with pytest.raises(ValueError, match="estimator"):
+        Track(m, estimator="kalman")
