@@ -10,6 +10,12 @@ Prints, per model (obstacle: 12 states, uav: 13, c172p: 15), the time of
 and, as the in-run baseline for filterpy's share, the same update written directly
 in numpy (Joseph form), so ``filterpy/numpy`` says what filterpy's generality costs.
 
+Then the IMM (:mod:`flightsim.estimation.imm`, default two modes): gate on the
+mixture, one update per mode, mixing, one predict per mode, and the ``h_p = 20``
+prediction on the mixed state with the propagated mode probabilities; the last line
+is the IMM's time per object over the single EKF's (update + predict + prediction).
+BLAS is limited to one thread, as in a mission run.
+
     python benchmarks/estimation.py [--repeat 2000]
 """
 
@@ -22,7 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
+from threadpoolctl import threadpool_limits
+
 from flightsim.estimation.ekf import Measurement, ObjectEKF
+from flightsim.estimation.imm import IMMConfig, ObjectIMM
 from flightsim.estimation.motion import MotionModel
 from flightsim.estimation.prediction import predict_trajectory, variance_eq20
 from flightsim.identification.model import load_model
@@ -38,7 +47,8 @@ def _numpy_update(x, P, z, R, C):
     return x, IKH @ P @ IKH.T + K @ R @ K.T
 
 
-def bench(name: str, repeat: int) -> None:
+def bench(name: str, repeat: int) -> tuple[float, float]:
+    """Print one model's line; return the EKF's and the IMM's time per object and sample [s]."""
     m = MotionModel(load_model(ROOT / f"identification/{name}.json", ts_s=2.0))
     r = np.array([20.0, math.radians(30.0), -400.0])
     x0 = m.state(r, r, np.zeros(2))
@@ -77,13 +87,31 @@ def bench(name: str, repeat: int) -> None:
           f"total {(t_upd + t_pred) * 1e6:7.1f} us  | eq20 literal {t_lit * 1e6:8.1f} us  "
           f"| numpy update+predict {t_np * 1e6:6.1f} us, filterpy/numpy {t_upd / t_np:.2f}")
 
+    imm = ObjectIMM.from_config(m, IMMConfig(), x0, P0)
+    t = time.perf_counter()
+    for k, z in enumerate(zs):
+        imm.update([Measurement(k * 2.0, z, R)])
+        imm.predict()
+    t_imm_upd = (time.perf_counter() - t) / repeat
+    t = time.perf_counter()
+    for _ in range(repeat):
+        imm.predict_horizon(20)
+    t_imm_pred = (time.perf_counter() - t) / repeat
+    t_ekf, t_imm = t_upd + t_pred, t_imm_upd + t_imm_pred
+    print(f"{'':9s} IMM ({len(imm.modes)} modes) update+predict {t_imm_upd * 1e6:7.1f} us  prediction h_p=20 "
+          f"{t_imm_pred * 1e6:7.1f} us  total {t_imm * 1e6:7.1f} us  = {t_imm / t_ekf:.2f}x the EKF")
+    return t_ekf, t_imm
+
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=2000)
     args = ap.parse_args()
-    for name in ("obstacle", "uav", "c172p"):
-        bench(name, args.repeat)
+    with threadpool_limits(1):
+        times = [bench(name, args.repeat) for name in ("obstacle", "uav", "c172p")]
+    ratios = [b / a for a, b in times]
+    print(f"IMM update + h_p = 20 prediction per object: {min(ratios):.2f}-{max(ratios):.2f}x the single EKF's "
+          f"(obstacle, uav, c172p; limit 3x)")
 
 
 if __name__ == "__main__":
