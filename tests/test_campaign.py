@@ -280,6 +280,21 @@ def test_unreachable_scheduler_is_an_error_within_30_s(small, tmp_path, capsys):
     assert not out.exists()
 
 
+def test_existing_scheduler_runs_the_campaign_unchanged(tmp_path, capsys):
+    from distributed import LocalCluster
+
+    text = SMALL.replace(f', "{CASE2}"', "").replace("values = [2.0, 10.0]", "values = [2.0]") + \
+        '\n[[sweep]]\npath = "duration_s"\nvalues = [10.0]\n'
+    f = write(tmp_path, text)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
+        assert campaign_cli.main(["run", str(f), "--out", str(tmp_path / "out"), "--scheduler",
+                                  cluster.scheduler_address, "--quiet"]) == 0
+        assert campaign_cli.main(["run", str(f), "--out", str(tmp_path / "serial"), "--workers", "0",
+                                  "--quiet"]) == 0
+    assert "2 runs: 0 completed, 2 timed out" in capsys.readouterr().out
+    assert (tmp_path / "out" / "campaign.csv").read_bytes() == (tmp_path / "serial" / "campaign.csv").read_bytes()
+
+
 def test_timeout_needs_worker_processes(small, tmp_path):
     with pytest.raises(InputError, match="--workers 0"):
         run_campaign(load_campaign(small), tmp_path / "o", workers=0, timeout_s=5.0, progress=False)

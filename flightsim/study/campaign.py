@@ -536,7 +536,7 @@ def _local_cluster(n_workers: int):
     # The test-only fault hook (see campaign_worker) must reach the worker processes.
     if FAULT_ENV in os.environ:
         env[FAULT_ENV] = os.environ[FAULT_ENV]
-    return LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None,
+    return LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=":0",
                         env=env)
 
 
