@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flightsim.geometry import _kernels as _k
+
 
 def rotation(euler_rad) -> np.ndarray:
     """Body-to-NED rotation for ``(roll, pitch, yaw)`` [rad], shape (3, 3)."""
@@ -77,52 +79,20 @@ def minkowski_outer(Q1: np.ndarray, Q2: np.ndarray) -> np.ndarray:
     return (1.0 + 1.0 / p) * Q1 + (1.0 + p) * Q2
 
 
-def _k_max(Q1: np.ndarray, Q2: np.ndarray, d: np.ndarray) -> float:
-    """``max_s d^T (Q1/(1-s) + Q2/s)^-1 d`` over ``s`` in (0, 1): the squared scale ``alpha^2``
-    at which the two ellipsoids, grown or shrunk about their centres, just touch.
-
-    The function is concave in ``s`` and zero at both ends, so a golden-section search
-    finds its maximum (Gilitschenski and Hanebeck 2014: the ellipsoids overlap iff it is
-    <= 1). The joint diagonalisation of ``(Q1, Q2)`` makes each evaluation O(3).
-    """
-    # Simultaneous diagonalisation: Q1 = L L^T, L^-1 Q2 L^-T = V diag(w) V^T.
-    L = np.linalg.cholesky(Q1)
-    Li = np.linalg.inv(L)
-    w, V = np.linalg.eigh(Li @ Q2 @ Li.T)
-    b = V.T @ (Li @ d)
-    b2 = b * b
-
-    def f(s: float) -> float:
-        # d^T (Q1/(1-s) + Q2/s)^-1 d = sum b_i^2 / (1/(1-s) + w_i/s)
-        return float(np.sum(b2 / (1.0 / (1.0 - s) + w / s)))
-
-    # f is concave on (0, 1) with f(0) = f(1) = 0: maximise it; its maximum is alpha^2.
-    lo, hi = 0.0, 1.0
-    gr = (math.sqrt(5.0) - 1.0) / 2.0
-    a, bb = hi - gr * (hi - lo), lo + gr * (hi - lo)
-    fa, fb = f(a), f(bb)
-    for _ in range(60):
-        if fa < fb:
-            lo, a, fa = a, bb, fb
-            bb = lo + gr * (hi - lo)
-            fb = f(bb)
-        else:
-            hi, bb, fb = bb, a, fa
-            a = hi - gr * (hi - lo)
-            fa = f(a)
-    return max(fa, fb)
-
-
 def touch_scale(c1, Q1: np.ndarray, c2, Q2: np.ndarray) -> float:
     """Scale ``alpha`` (>= 0) by which both ellipsoids, scaled about their centres, just touch.
 
     ``alpha > 1``: apart; ``alpha <= 1``: they intersect (an exact test for arbitrary
-    orientations, not a bounding-sphere shortcut).
+    orientations, not a bounding-sphere shortcut). ``alpha^2 = max_s d^T (Q1/(1-s) + Q2/s)^-1 d``
+    over ``s`` in (0, 1), a concave function zero at both ends (Gilitschenski and Hanebeck 2014:
+    the ellipsoids overlap iff it is <= 1), maximised by golden section after the joint
+    diagonalisation of ``(Q1, Q2)`` makes each evaluation O(3) (:func:`_kernels.k_max`).
     """
     d = np.asarray(c2, dtype=float) - np.asarray(c1, dtype=float)
     if not np.any(d):
         return 0.0
-    return math.sqrt(max(_k_max(Q1, Q2, d), 0.0))
+    return math.sqrt(max(_k.k_max(np.ascontiguousarray(Q1, dtype=float), np.ascontiguousarray(Q2, dtype=float), d),
+                         0.0))
 
 
 def intersects(c1, Q1: np.ndarray, c2, Q2: np.ndarray, radii1: tuple[float, float] | None = None,
@@ -157,56 +127,68 @@ def _is_sphere(Q: np.ndarray) -> float | None:
     return None
 
 
+@dataclass(frozen=True, slots=True)
+class Body:
+    """A shape matrix with everything the contact tests need of it, computed once.
+
+    Attributes
+    ----------
+    Q : ndarray, shape (3, 3)
+        Shape matrix [m^2].
+    w : ndarray, shape (3,)
+        Its eigenvalues, ascending: the squared semi-axes [m^2].
+    U : ndarray, shape (3, 3)
+        Its eigenvectors (columns).
+    r_in, r_out : float
+        Smallest and largest semi-axis [m]: inscribed and bounding sphere radii.
+    sphere : float or None
+        The radius when ``Q`` is a sphere's (its tests are closed-form), else None.
+    """
+
+    Q: np.ndarray
+    w: np.ndarray
+    U: np.ndarray
+    r_in: float
+    r_out: float
+    sphere: float | None
+
+    @staticmethod
+    def of(Q: np.ndarray) -> Body:
+        Q = np.ascontiguousarray(Q, dtype=float)
+        w, U = np.linalg.eigh(Q)
+        return Body(Q, w, np.ascontiguousarray(U), math.sqrt(float(w[0])), math.sqrt(float(w[-1])), _is_sphere(Q))
+
+
+def body_clearance(c1, b1: Body, c2, b2: Body) -> float:
+    """:func:`clearance` of two :class:`Body` shapes centred at ``c1``, ``c2`` [m]."""
+    c1 = np.asarray(c1, dtype=float)
+    c2 = np.asarray(c2, dtype=float)
+    if b1.sphere is not None and b2.sphere is not None:
+        d = c2 - c1
+        return math.sqrt(float(d @ d)) - b1.sphere - b2.sphere
+    return _k.clearance(c1, b1.Q, b1.w, b1.U, c2, b2.Q, b2.w, b2.U)
+
+
+def body_intersects(c1, b1: Body, c2, b2: Body) -> bool:
+    """:func:`intersects` of two :class:`Body` shapes."""
+    d = np.asarray(c2, dtype=float) - np.asarray(c1, dtype=float)
+    dist = math.sqrt(float(d @ d))
+    if dist > b1.r_out + b2.r_out:
+        return False
+    if dist <= b1.r_in + b2.r_in:
+        return True
+    return _k.k_max(b1.Q, b2.Q, d) <= 1.0
+
+
 def clearance(c1, Q1: np.ndarray, c2, Q2: np.ndarray) -> float:
     """Surface clearance [m] between two ellipsoids: the shortest distance between them when
     apart; when they overlap, minus the depth along the centre line (``-|d| (1/alpha - 1)``
     at the touching scale ``alpha``). Exact for two spheres either way (``|d| - r1 - r2``).
     """
-    c1, c2 = np.asarray(c1, dtype=float), np.asarray(c2, dtype=float)
-    d = c2 - c1
-    dist = float(np.linalg.norm(d))
-    r1, r2 = _is_sphere(Q1), _is_sphere(Q2)
-    if r1 is not None and r2 is not None:
-        return dist - r1 - r2
-    alpha = touch_scale(c1, Q1, c2, Q2)
-    if alpha <= 1.0:
-        return -dist * (1.0 / max(alpha, 1e-12) - 1.0) if dist > 0 else -math.sqrt(float(np.min(
-            np.linalg.eigvalsh(Q1)))) - math.sqrt(float(np.min(np.linalg.eigvalsh(Q2))))
-    return _min_distance(c1, Q1, c2, Q2)
-
-
-def _min_distance(c1, Q1, c2, Q2) -> float:
-    """Shortest distance between two disjoint ellipsoids: alternating closest points.
-
-    Each step projects onto one ellipsoid the current point of the other; the distance
-    decreases monotonically to the minimum (both sets are convex).
-    """
-    y = c2.copy()
-    x = closest_point(c1, Q1, y)
-    prev = math.inf
-    for _ in range(200):
-        y = closest_point(c2, Q2, x)
-        x = closest_point(c1, Q1, y)
-        dcur = float(np.linalg.norm(x - y))
-        if prev - dcur < 1e-9 * max(1.0, dcur):
-            break
-        prev = dcur
-    return float(np.linalg.norm(x - y))
+    return body_clearance(c1, Body.of(Q1), c2, Body.of(Q2))
 
 
 def closest_point(c, Q: np.ndarray, p) -> np.ndarray:
     """The point of the ellipsoid ``(x-c)^T Q^-1 (x-c) <= 1`` closest to ``p`` (``p`` if inside)."""
-    w, U = np.linalg.eigh(Q)  # semi-axes^2 and axes
-    q = U.T @ (np.asarray(p, dtype=float) - c)
-    if float(np.sum(q * q / w)) <= 1.0:
-        return np.asarray(p, dtype=float).copy()
-    # x_i = w_i q_i / (w_i + t), with t >= 0 the root of sum w_i q_i^2 / (w_i + t)^2 = 1 (monotone).
-    lo, hi = 0.0, float(np.linalg.norm(q)) * math.sqrt(float(w.max())) + 1.0
-    for _ in range(100):
-        t = 0.5 * (lo + hi)
-        if float(np.sum(w * q * q / (w + t) ** 2)) > 1.0:
-            lo = t
-        else:
-            hi = t
-    t = 0.5 * (lo + hi)
-    return c + U @ (w * q / (w + t))
+    b = Body.of(Q)
+    return _k.closest_point(np.asarray(c, dtype=float), b.w, b.U, np.asarray(p, dtype=float))

@@ -43,7 +43,7 @@ from flightsim.estimation.noise import NoiseConfig
 from flightsim.estimation.trackfile import PRED_COLUMNS, estimate_rows
 from flightsim.flight.autopilot import Setpoints
 from flightsim.flight.vehicle import FLYING, Vehicle
-from flightsim.geometry.ellipsoid import clearance, intersects
+from flightsim.geometry.ellipsoid import Body, body_clearance, body_intersects
 from flightsim.identification.model import load_model
 from flightsim.mission import sensing
 from flightsim.mission.runfolder import RUNNING, RunFolder
@@ -74,11 +74,10 @@ class UAVAgent:
     intercept_s: float | None = None
     contact: set = field(default_factory=set)
     detected: set = field(default_factory=set)
-    min_clearance: dict = field(default_factory=dict)
     peak_bank_deg: float = 0.0
     solve_ms: list = field(default_factory=list)
     fallbacks: int = 0
-    safety_Q: np.ndarray | None = None  # fixed when the safety ellipsoid is a sphere (turning does not change it)
+    safety_body: Body | None = None  # fixed when the safety ellipsoid is a sphere (turning does not change it)
 
 
 class MissionLog:
@@ -161,12 +160,24 @@ class Mission:
             tcu = TCU(load_model(u.model, ts_s=sc.ts_s), self.classes, u.position_m, u.speed_mps, u.heading_rad,
                       _tcu_config(sc, u))
             self.uavs.append(UAVAgent(u, v, tcu, np.array([u.speed_mps, u.heading_rad, u.position_m[2]]),
-                                      safety_Q=u.safety.shape() if u.safety.is_sphere else None))
+                                      safety_body=Body.of(u.safety.shape()) if u.safety.is_sphere else None))
         self.links: set[tuple[str, str]] = set()
         self.t_s = 0.0
         self.collisions = 0
         self.log: MissionLog | None = None
         self._snap = None
+        self._arr = None
+        # Shapes classified once: bounding radii, sphere pairs, obstacle columns.
+        self._r_uav = np.array([u.safety.radii[1] for u in sc.uavs])
+        self._r_obj = np.array([o.body.r_out for o in self.objects])
+        self._obstacle = np.array([o.kind == "obstacle" for o in self.objects], dtype=bool)
+        self._target_cols = ~self._obstacle
+        self._sphere_pair = (np.array([u.safety.is_sphere for u in sc.uavs])[:, None]
+                             & np.array([o.body.sphere is not None for o in self.objects])[None, :])
+        self._sphere_pair &= self._obstacle[None, :]
+        #: (N, M) smallest clearance so far, UAV safety ellipsoid to obstacle [m] (inf for targets).
+        self._min_clear = np.full((len(self.uavs), len(self.objects)), math.inf)
+        self._index = {o.id: j for j, o in enumerate(self.objects)}
 
     # --- states, read once per instant ---------------------------------------------
 
@@ -185,16 +196,18 @@ class Mission:
     def _sample(self) -> None:
         sc, t = self.sc, self.t_s
         R = np.diag(np.square(self.sc.sigma_m))
-        ust, ost_all = self._states()
-        obs_state = {o.id: st for o, st in zip(self.objects[1:], ost_all[1:])}
+        ust, _ = self._states()
+        pu, po, dist = self._arrays()
+        obs = np.nonzero(self._obstacle)[0]
         # Own detections and their measurements (Fig. 4).
+        seen_idx = sensing.detections(pu, [s.heading_rad for s in ust], [a.spec.sensor for a in self.uavs], po[obs],
+                                      [self.objects[j].body for j in obs], dist[:, obs])
         own: dict[str, dict[str, Measurement]] = {}
-        for a, s in zip(self.uavs, ust):
+        for a, idx in zip(self.uavs, seen_idx):
             seen = {}
-            for o in self.objects[1:]:
-                pos = obs_state[o.id][0]
-                if sensing.detects(s.position_m, s.heading_rad, a.spec.sensor, pos, o.Q):
-                    seen[o.id] = Measurement(t, self._measure(pos), R, a.spec.id)
+            for k in idx:
+                o = self.objects[obs[k]]
+                seen[o.id] = Measurement(t, self._measure(po[obs[k]]), R, a.spec.id)
             for oid in sorted(set(seen) - a.detected):
                 self._event(t, "detect", a.spec.id, oid)
             for oid in sorted(a.detected - set(seen)):
@@ -235,19 +248,51 @@ class Mission:
 
     # --- between samples -----------------------------------------------------------
 
-    def _contacts(self, t_s: float) -> None:
-        """Interception and collision at this instant; min clearances and peak bank."""
-        ust, ost_full = self._states()
-        ost = [st[0] for st in ost_full]
+    def _arrays(self):
+        """Positions now: UAVs (N, 3) [m], objects (M, 3) [m], and the (N, M) centre distances [m]."""
+        ust, ost = self._states()
+        snap = self._arr
+        if snap is None or snap[0] != self.t_s:
+            pu = np.array([s.position_m for s in ust]).reshape(-1, 3)
+            po = np.array([st[0] for st in ost]).reshape(-1, 3)
+            dist = np.sqrt(np.sum((pu[:, None, :] - po[None, :, :]) ** 2, axis=2))
+            snap = self._arr = (self.t_s, pu, po, dist)
+        return snap[1], snap[2], snap[3]
+
+    def _safety_body(self, a: UAVAgent, heading_rad: float) -> Body:
+        return a.safety_body if a.safety_body is not None else Body.of(a.spec.safety.shape(yaw_offset_rad=heading_rad))
+
+    def _contacts(self, t_s: float, near: np.ndarray | None = None) -> None:
+        """Interception and collision at this instant; min clearances and peak bank.
+
+        Broad phase first: the (N, M) centre distances less both bounding radii are a lower
+        bound of every pair's clearance, so the exact ellipsoid tests run only for pairs that
+        may touch and the clearance only where it could beat the pair's minimum so far.
+        ``near`` (N, M) limits the instant's checks to those pairs (the fine steps between log
+        samples, where only pairs that could touch need looking at).
+        """
+        ust, _ = self._states()
+        pu, po, dist = self._arrays()
+        gap = dist - self._r_uav[:, None] - self._r_obj[None, :]
         for a, s in zip(self.uavs, ust):
-            Qa = a.safety_Q if a.safety_Q is not None else a.spec.safety.shape(yaw_offset_rad=s.heading_rad)
-            ra = a.spec.safety.radii
             a.peak_bank_deg = max(a.peak_bank_deg, abs(math.degrees(s.roll_rad)))
-            for o, pos in zip(self.objects, ost):
-                touching = intersects(s.position_m, Qa, pos, o.Q, ra, o.radii)
-                if o.kind == "obstacle":
-                    c = clearance(s.position_m, Qa, pos, o.Q)
-                    a.min_clearance[o.id] = min(a.min_clearance.get(o.id, math.inf), c)
+        live = np.ones_like(gap, dtype=bool) if near is None else near
+        # Sphere pairs: the bound is the clearance itself.
+        upd = live & self._sphere_pair & (gap < self._min_clear)
+        self._min_clear[upd] = gap[upd]
+        # Ellipsoid pairs where the exact clearance could set a new minimum, or that may touch.
+        exact = live & (~self._sphere_pair & self._obstacle[None, :] & (gap < self._min_clear))
+        maybe = live & (gap <= 0.0)
+        bodies: dict[int, Body] = {}
+        for i, j in zip(*np.nonzero(exact | maybe)):
+            a, o = self.uavs[i], self.objects[j]
+            ba = bodies.get(i)
+            if ba is None:
+                ba = bodies[i] = self._safety_body(a, ust[i].heading_rad)
+            if exact[i, j]:
+                self._min_clear[i, j] = min(self._min_clear[i, j], body_clearance(pu[i], ba, po[j], o.body))
+            if maybe[i, j]:
+                touching = body_intersects(pu[i], ba, po[j], o.body)
                 if touching and o.id not in a.contact:
                     if o.kind == "target":
                         if a.intercept_s is None:
@@ -259,28 +304,30 @@ class Mission:
                     a.contact.add(o.id)
                 elif not touching:
                     a.contact.discard(o.id)
+        for i, a in enumerate(self.uavs):  # pairs the broad phase put apart are not touching
+            if a.contact:
+                a.contact = {oid for oid in a.contact if maybe[i, self._index[oid]] or not live[i, self._index[oid]]}
 
-    def _may_touch(self, horizon_s: float) -> bool:
-        """Whether any UAV could reach any object's ellipsoid within ``horizon_s``."""
+    def _near(self, horizon_s: float) -> np.ndarray:
+        """(N, M) pairs whose ellipsoids could meet within ``horizon_s``."""
         ust, ost = self._states()
-        for a, s in zip(self.uavs, ust):
-            r_a = a.spec.safety.radii[1]
-            v_a = math.sqrt(s.vn_mps**2 + s.ve_mps**2 + s.vd_mps**2)
-            for o, (pos, v_o, _) in zip(self.objects, ost):
-                if o.kind == "target" and a.intercept_s is not None:
-                    continue  # intercepted once is enough: flying around it later needs no fine steps
-                d = pos - s.position_m
-                gap = math.sqrt(float(d @ d)) - r_a - o.radii[1]
-                # speeds can grow within the interval: allow 10 m/s more for each
-                if gap <= (v_a + v_o + 20.0) * horizon_s + 1.0:
-                    return True
-        return False
+        _, _, dist = self._arrays()
+        v_u = np.array([math.sqrt(s.vn_mps**2 + s.ve_mps**2 + s.vd_mps**2) for s in ust])
+        v_o = np.array([st[1] for st in ost])
+        gap = dist - self._r_uav[:, None] - self._r_obj[None, :]
+        # speeds can grow within the interval: allow 10 m/s more for each
+        near = gap <= (v_u[:, None] + v_o[None, :] + 20.0) * horizon_s + 1.0
+        for i, a in enumerate(self.uavs):
+            if a.intercept_s is not None:  # intercepted once is enough: flying around it later needs no fine steps
+                near[i, self._target_cols] = False
+        return near
 
     def _advance(self, n_steps: int) -> str:
         """Integrate ``n_steps`` FDM steps; returns a vehicle status other than flying, or FLYING."""
         dt = 1.0 / self.sc.fdm_rate_hz
         done = 0
-        fine = self._may_touch(n_steps * dt)
+        near = self._near(n_steps * dt)
+        fine = bool(near.any())
         while done < n_steps:
             # Split at the next scheduled setpoint change of any object.
             nxt = min(o.next_change_s() for o in self.objects)
@@ -300,8 +347,10 @@ class Mission:
             self.t_s = round((self.t_s + chunk * dt) * self.sc.fdm_rate_hz) / self.sc.fdm_rate_hz
             for o in self.objects:
                 o.apply_schedule(self.t_s)
-            if fine or done == n_steps:
+            if done == n_steps:
                 self._contacts(self.t_s)
+            elif fine:
+                self._contacts(self.t_s, near)
         return FLYING
 
     # --- logging and the whole run ---------------------------------------------------
@@ -410,8 +459,10 @@ class Mission:
             "status": status, "ts_s": self.sc.ts_s, "h_p": self.uavs[0].tcu.config.h_p if self.uavs else None,
             "mission_time_s": mission_time, "collisions": self.collisions,
             "uavs": {a.spec.id: {"intercept_time_s": None if a.intercept_s is None else round(a.intercept_s, 3),
-                                 "min_clearance_m": {k: round(v, 3) for k, v in sorted(a.min_clearance.items())},
-                                 "peak_bank_deg": round(a.peak_bank_deg, 2)} for a in self.uavs},
+                                 "min_clearance_m": {o.id: round(float(self._min_clear[i, j]), 3)
+                                                     for j, o in sorted(enumerate(self.objects), key=lambda jo: jo[1].id)
+                                                     if o.kind == "obstacle" and math.isfinite(self._min_clear[i, j])},
+                                 "peak_bank_deg": round(a.peak_bank_deg, 2)} for i, a in enumerate(self.uavs)},
             "planner": {"solves": int(all_ms.size), "solve_ms_median": pct(50), "solve_ms_p95": pct(95),
                         "solve_ms_max": round(float(all_ms.max()), 3) if all_ms.size else None,
                         "fallbacks": int(sum(a.fallbacks for a in self.uavs))},

@@ -15,21 +15,62 @@ from __future__ import annotations
 
 import numpy as np
 
-from flightsim.geometry.ellipsoid import Ellipsoid, intersects
+from flightsim.geometry.ellipsoid import Body, Ellipsoid, body_intersects, intersects
 
 
 def detects(uav_pos, uav_heading_rad: float, sensor: Ellipsoid, obj_pos, obj_Q: np.ndarray) -> bool:
     return intersects(uav_pos, sensor.shape(yaw_offset_rad=uav_heading_rad), obj_pos, obj_Q)
 
 
+def detections(uav_pos_m: np.ndarray, headings_rad, sensors: list[Ellipsoid], obj_pos_m: np.ndarray,
+               bodies: list[Body], dist_m: np.ndarray) -> list[list[int]]:
+    """Per UAV, the indices of the objects it detects (the rule of :func:`detects`, for a whole fleet).
+
+    Parameters
+    ----------
+    uav_pos_m : ndarray, shape (N, 3)
+    headings_rad : sequence of N floats
+    sensors : N sensor ellipsoids
+    obj_pos_m : ndarray, shape (M, 3)
+    bodies : M object shapes
+    dist_m : ndarray, shape (N, M)
+        Centre distances. Bounding spheres settle every pair farther apart than the sensor's
+        and the object's largest semi-axes; only the rest get the exact test.
+    """
+    r_sensor = np.array([e.radii[1] for e in sensors]).reshape(-1, 1)
+    r_obj = np.array([b.r_out for b in bodies]).reshape(1, -1)
+    cand = dist_m <= r_sensor + r_obj
+    out: list[list[int]] = [[] for _ in sensors]
+    sensor_bodies: dict[int, Body] = {}
+    for i, j in zip(*np.nonzero(cand)):
+        sb = sensor_bodies.get(i)
+        if sb is None:
+            sb = sensor_bodies[i] = Body.of(sensors[i].shape(yaw_offset_rad=headings_rad[i]))
+        if body_intersects(uav_pos_m[i], sb, obj_pos_m[j], bodies[j]):
+            out[i].append(int(j))
+    return out
+
+
 def links(ids: list[str], positions: list, headings: list[float], comms: list[Ellipsoid]) -> set[tuple[str, str]]:
-    """Pairs ``(a, b)`` (in the order of ``ids``) whose communication ellipsoids hold each other's centre."""
+    """Pairs ``(a, b)`` (in the order of ``ids``) whose communication ellipsoids hold each other's centre.
+
+    All pair distances at once; a pair within both inscribed spheres is linked and one beyond
+    either bounding sphere is not, so the exact containment test runs only in between.
+    """
+    n = len(ids)
+    if n < 2:
+        return set()
+    p = np.asarray(positions, dtype=float).reshape(n, 3)
+    dist = np.sqrt(np.sum((p[:, None, :] - p[None, :, :]) ** 2, axis=2))
+    r_in = np.array([c.radii[0] for c in comms])
+    r_out = np.array([c.radii[1] for c in comms])
     out = set()
-    for i in range(len(ids)):
-        for j in range(i + 1, len(ids)):
-            if (comms[i].contains(positions[i], positions[j], headings[i])
-                    and comms[j].contains(positions[j], positions[i], headings[j])):
-                out.add((ids[i], ids[j]))
+    ii, jj = np.nonzero(np.triu((dist <= r_out[:, None]) & (dist <= r_out[None, :]), k=1))
+    for i, j in zip(ii, jj):
+        d = dist[i, j]
+        if (d <= r_in[i] or comms[i].contains(p[i], p[j], headings[i])) and (
+                d <= r_in[j] or comms[j].contains(p[j], p[i], headings[j])):
+            out.add((ids[i], ids[j]))
     return out
 
 

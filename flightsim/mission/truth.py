@@ -8,6 +8,7 @@ import numpy as np
 
 from flightsim.flight.autopilot import Setpoints
 from flightsim.flight.vehicle import FLYING, Vehicle
+from flightsim.geometry.ellipsoid import Body
 from flightsim.identification.model import load_model
 from flightsim.mission.objects import ModelObject
 from flightsim.mission.scenario import JSBSIM_PREFIX, ObjectSpec
@@ -34,6 +35,7 @@ class TruthObject:
         self._next = 1
         self.Q = spec.shape.shape()
         self.radii = spec.shape.radii
+        self.body = Body.of(self.Q)
 
     def next_change_s(self) -> float:
         return self.spec.schedule[self._next].t_s if self._next < len(self.spec.schedule) else math.inf

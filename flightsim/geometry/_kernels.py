@@ -1,0 +1,122 @@
+"""Compiled ellipsoid kernels (numba): the touching scale, the closest point and the clearance.
+
+The mission checks contact and clearance between every UAV and every nearby object at the
+FDM rate; on 3-vectors numpy's per-call overhead is nearly all of the time, so these loops do
+the arithmetic of :mod:`flightsim.geometry.ellipsoid` on scalars. Each takes an ellipsoid by
+its eigen-decomposition ``Q = U diag(w) U^T`` (``w`` the squared semi-axes), computed once
+per shape and heading by the caller.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def k_max(Q1, Q2, d):
+    """``max_s d^T (Q1/(1-s) + Q2/s)^-1 d`` over ``s`` in (0, 1): the squared touching scale.
+
+    Jointly diagonalised (``Q1 = L L^T``, ``L^-1 Q2 L^-T = V diag(w) V^T``, ``b = V^T L^-1 d``) the
+    function is ``sum b_i^2 / (1/(1-s) + w_i/s)``, concave with zeros at both ends; golden section
+    finds its maximum.
+    """
+    L = np.linalg.cholesky(Q1)
+    Li = np.linalg.inv(L)
+    M = Li @ Q2 @ Li.T
+    w, V = np.linalg.eigh(M)
+    b = V.T @ (Li @ d)
+    b2 = b * b
+    lo, hi = 0.0, 1.0
+    gr = (math.sqrt(5.0) - 1.0) / 2.0
+    a = hi - gr * (hi - lo)
+    bb = lo + gr * (hi - lo)
+    fa = 0.0
+    fb = 0.0
+    for i in range(3):
+        fa += b2[i] / (1.0 / (1.0 - a) + w[i] / a)
+        fb += b2[i] / (1.0 / (1.0 - bb) + w[i] / bb)
+    for _ in range(60):
+        if fa < fb:
+            lo, a, fa = a, bb, fb
+            bb = lo + gr * (hi - lo)
+            fb = 0.0
+            for i in range(3):
+                fb += b2[i] / (1.0 / (1.0 - bb) + w[i] / bb)
+        else:
+            hi, bb, fb = bb, a, fa
+            a = hi - gr * (hi - lo)
+            fa = 0.0
+            for i in range(3):
+                fa += b2[i] / (1.0 / (1.0 - a) + w[i] / a)
+    return max(fa, fb)
+
+
+@njit(cache=True)
+def closest_point(c, w, U, p):
+    """The point of the ellipsoid (centre ``c``, ``Q = U diag(w) U^T``) closest to ``p`` (``p`` if inside).
+
+    With ``q = U^T (p - c)`` the closest point is ``x_i = w_i q_i / (w_i + t)`` where ``t >= 0``
+    solves ``g(t) = sum w_i q_i^2 / (w_i + t)^2 - 1 = 0``. ``g`` is convex and decreasing, so
+    Newton's method started at ``t = 0`` (where ``g > 0`` outside) climbs to the root without
+    overshooting: a few iterations where bisection needed a hundred.
+    """
+    q = U.T @ (p - c)
+    inside = 0.0
+    for i in range(3):
+        inside += q[i] * q[i] / w[i]
+    if inside <= 1.0:
+        return p.copy()
+    t = 0.0
+    for _ in range(100):
+        g = -1.0
+        dg = 0.0
+        for i in range(3):
+            s = w[i] + t
+            v = w[i] * q[i] * q[i] / (s * s)
+            g += v
+            dg -= 2.0 * v / s
+        step = -g / dg
+        t += step
+        if step <= 1e-15 * max(t, 1.0):
+            break
+    x = np.empty(3)
+    for i in range(3):
+        x[i] = w[i] * q[i] / (w[i] + t)
+    return c + U @ x
+
+
+@njit(cache=True)
+def min_distance(c1, w1, U1, c2, w2, U2):
+    """Shortest distance between two disjoint ellipsoids by alternating closest points.
+
+    Each step projects onto one ellipsoid the current point of the other; the distance
+    decreases monotonically to the minimum (both sets are convex).
+    """
+    x = closest_point(c1, w1, U1, c2)
+    prev = math.inf
+    dcur = math.inf
+    for _ in range(200):
+        y = closest_point(c2, w2, U2, x)
+        x = closest_point(c1, w1, U1, y)
+        dcur = math.sqrt((x[0] - y[0]) ** 2 + (x[1] - y[1]) ** 2 + (x[2] - y[2]) ** 2)
+        if prev - dcur < 1e-9 * max(1.0, dcur):
+            break
+        prev = dcur
+    return dcur
+
+
+@njit(cache=True)
+def clearance(c1, Q1, w1, U1, c2, Q2, w2, U2):
+    """Surface clearance [m] (see :func:`flightsim.geometry.ellipsoid.clearance`) of two ellipsoids
+    given with their shape matrices and eigen-decompositions."""
+    d = c2 - c1
+    dist = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    if dist == 0.0:
+        return -math.sqrt(w1.min()) - math.sqrt(w2.min())
+    alpha = math.sqrt(max(k_max(Q1, Q2, d), 0.0))
+    if alpha <= 1.0:
+        return -dist * (1.0 / max(alpha, 1e-12) - 1.0)
+    return min_distance(c1, w1, U1, c2, w2, U2)
