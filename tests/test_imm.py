@@ -109,13 +109,18 @@ def test_horizon_variance_uses_the_propagated_mode_probabilities():
     pred = imm.predict_horizon(h)
     probs = imm.horizon_probabilities(h)
     assert np.allclose(probs[0], imm.mu) and np.allclose(probs.sum(axis=1), 1.0)
-    W = np.einsum("tm,mij->tij", probs[1:], np.array([md.W_nl for md in imm.modes]))
+    # each mode's W_nl (eq. 13) plus its prediction-only setpoint walk, weighted by c Pi^(tau-1)
+    Wm = np.array([md.W_nl for md in imm.modes])
+    for j, mode in enumerate(cfg.modes):
+        Wm[j][m.i_r, m.i_r] += np.diag(np.square([mode.horizon_speed_mps, mode.horizon_heading_rad, mode.horizon_z_m]))
+    assert cfg.modes[1].horizon_heading_rad > 0
+    W = np.einsum("tm,mij->tij", probs[1:], Wm)
     ref = predict_trajectory(m, imm.x_prior, imm.P_prior, h, W_nl=W)
     np.testing.assert_allclose(pred.cov_m2, ref.cov_m2, rtol=1e-12)
     # between freezing the steady mode and freezing the manoeuvre mode over the horizon (from
     # tau = 3: omega^nl has no position part, so a step's noise reaches the position a step later)
-    lo = predict_trajectory(imm.modes[0], imm.x_prior, imm.P_prior, h).cov_m2
-    hi = predict_trajectory(imm.modes[1], imm.x_prior, imm.P_prior, h).cov_m2
+    lo = predict_trajectory(imm.modes[0], imm.x_prior, imm.P_prior, h, W_nl=Wm[0]).cov_m2
+    hi = predict_trajectory(imm.modes[1], imm.x_prior, imm.P_prior, h, W_nl=Wm[1]).cov_m2
     tr = lambda c: np.trace(c[:, :2, :2], axis1=1, axis2=2)  # noqa: E731
     assert np.all(tr(lo)[2:] < tr(pred.cov_m2)[2:]) and np.all(tr(pred.cov_m2)[2:] < tr(hi)[2:])
 

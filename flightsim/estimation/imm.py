@@ -67,6 +67,13 @@ class IMMMode:
     turn of 20-40 deg per sample). ``None`` keeps the class's
     :class:`~flightsim.estimation.noise.NoiseConfig` value. The measurement noise is
     always the class's.
+
+    ``horizon_*`` (prediction only): an extra setpoint walk per sample in this mode over
+    the prediction horizon (eq. 20), on top of ``setpoint_*``. The filter's walk is
+    tuned to *follow* a change: a larger one makes the estimated setpoints chase the
+    noise whenever the mode has some probability. The prediction must *hold* the changes
+    still to come (a turn of up to 90 deg), which need the larger spread
+    (:meth:`ObjectIMM.predict_horizon`).
     """
 
     name: str
@@ -77,24 +84,32 @@ class IMMMode:
     loop_heading_rad: float | None = None
     loop_z_m: float | None = None
     linearization_m: float | None = None
+    horizon_speed_mps: float = 0.0
+    horizon_heading_rad: float = 0.0
+    horizon_z_m: float = 0.0
 
 
 #: Constant setpoints: the object holds its intent; the walk only absorbs the slow drift
 #: of a setpoint the database model does not reproduce exactly (0.05 m/s, 0.5 deg and
-#: 0.2 m per sample: 0.2 m/s, 2 deg, 0.9 m over a 20-sample horizon), and the settled
-#: loops need little loop noise (0.5 deg of heading per sample, the class's speed and
-#: altitude values).
-STEADY = IMMMode("steady", 0.05, math.radians(0.5), 0.2, loop_heading_rad=math.radians(0.5))
-#: Manoeuvre: a new setpoint is being taken. A jump of 20-90 deg in heading is spread by
-#: a walk of 20 deg per sample over the mode's sojourn of about 1 / (1 - Pi[1, 1]) = 7
-#: samples (53 deg at 1 sigma); 1 m/s and 3 m per sample for speed and altitude. While
-#: the loops are in a transient the database's G(z) is wrong by more than in steady
-#: flight (1 m/s and 6 deg of loop noise per sample), and the Euler step of eq. 11 is
-#: wrong by ``ts s dtheta^2 / 2``, about 8 m at 16.7 m/s and 40 deg per sample.
-#: Tuned on the synthetic truths of :mod:`flightsim.estimation.truthsim`
-#: (``benchmarks/estimation_coverage.py``).
+#: 0.2 m per sample: 0.2 m/s, 2 deg, 0.9 m over a 20-sample horizon). Settled loops
+#: need little loop noise (0.05 m/s and 0.2 deg per sample, against the class's 0.3 m/s
+#: and 1.5 deg that must also cover transients), and the Euler step of eq. 11 errs by
+#: ``ts s dtheta^2 / 2``, well under 0.2 m, in straight flight.
+STEADY = IMMMode("steady", 0.05, math.radians(0.5), 0.2, loop_speed_mps=0.05, loop_heading_rad=math.radians(0.2),
+                 linearization_m=0.2)
+#: Manoeuvre: a new setpoint is being taken. The filter follows a jump of 20-90 deg in
+#: heading with a walk of 20 deg per sample (1 m/s and 3 m per sample for speed and
+#: altitude); while the loops are in a transient the database's G(z) errs more than in
+#: steady flight (1 m/s and 6 deg of loop noise per sample) and so does the Euler step
+#: (2 m). The prediction widens the heading walk to 35 deg per sample
+#: (``horizon_heading_rad`` 28.7 deg on top of the 20): a filter walk that large makes
+#: the setpoint estimate chase the noise (heading-setpoint RMS 6 deg in straight flight
+#: at 5 m noise, against 4 deg), a prediction walk of 20 deg leaves the 20 s after a turn
+#: under-covered (78-88 % against 86-92 %). Tuned on the synthetic truths of
+#: :mod:`flightsim.estimation.truthsim` (``benchmarks/estimation_coverage.py``).
 MANOEUVRE = IMMMode("manoeuvre", 1.0, math.radians(20.0), 3.0, loop_speed_mps=1.0,
-                    loop_heading_rad=math.radians(6.0), linearization_m=8.0)
+                    loop_heading_rad=math.radians(6.0), linearization_m=2.0,
+                    horizon_heading_rad=math.radians(28.7))
 
 
 @dataclass(frozen=True, slots=True)
@@ -107,20 +122,19 @@ class IMMConfig:
         Default: :data:`STEADY` and :data:`MANOEUVRE`.
     transition : tuple of tuples, shape (M, M)
         ``Pi[i][j] = P(mode j at k+1 | mode i at k)`` per TCU sample; rows sum to 1.
-        Default ``((0.95, 0.05), (0.15, 0.85))``: a manoeuvre begins every 1 / 0.05 = 20
-        samples (40 s at ts = 2 s) and lasts 1 / 0.15 = 7 samples (13 s, the settling of
-        the obstacle's heading loop) on average. The synthetic truths change setpoints
-        every 35 samples; a chain that expects them more often widens the predictions of
-        straight flight a little (the stationary manoeuvre probability is 0.25) and
-        catches more of the samples right after a turn begins, which the filter cannot
-        yet tell from straight flight.
+        Default ``((0.94, 0.06), (0.1, 0.9))``: a manoeuvre begins every 1 / 0.06 = 17
+        samples (33 s at ts = 2 s) and lasts 10 samples (20 s) on average. The synthetic
+        truths change setpoints every 35 samples; a chain that expects them more often
+        widens the predictions of straight flight (the stationary manoeuvre probability
+        is 0.375) and so covers the samples right after a turn begins, which the filter
+        cannot yet tell from straight flight, and the turns a horizon may hold.
     initial_probabilities : tuple of float, shape (M,)
         Mode probabilities at the first update (the prior of a new track): even, as the
         object may be turning when it is first seen.
     """
 
     modes: tuple[IMMMode, ...] = (STEADY, MANOEUVRE)
-    transition: tuple[tuple[float, ...], ...] = ((0.95, 0.05), (0.15, 0.85))
+    transition: tuple[tuple[float, ...], ...] = ((0.94, 0.06), (0.1, 0.9))
     initial_probabilities: tuple[float, ...] = (0.5, 0.5)
 
     def __post_init__(self) -> None:
@@ -226,6 +240,10 @@ class ObjectIMM:
     P0 : ndarray, shape (n, n)
     c0 : ndarray, shape (M,)
         Prior mode probabilities at that sample.
+    names : tuple of str, optional
+    horizon : list of (speed [m/s], heading [rad], z [m]), optional
+        Per mode, the prediction-only extra setpoint walk per sample (:class:`IMMMode`);
+        none by default.
 
     Attributes
     ----------
@@ -236,7 +254,8 @@ class ObjectIMM:
     """
 
     def __init__(self, modes: list[MotionModel], transition: np.ndarray, x0: np.ndarray, P0: np.ndarray,
-                 c0: np.ndarray, names: tuple[str, ...] | None = None) -> None:
+                 c0: np.ndarray, names: tuple[str, ...] | None = None,
+                 horizon: list[tuple[float, float, float]] | None = None) -> None:
         self.modes = list(modes)
         self.motion = self.modes[0]
         self.Pi = np.asarray(transition, dtype=float)
@@ -247,6 +266,9 @@ class ObjectIMM:
         self._gater = ObjectEKF(self.motion, x0, P0, detector=False, gate=True)
         self.mu = np.asarray(c0, dtype=float).copy()
         self._W_nl = np.array([m.W_nl for m in self.modes])  # (M, n, n)
+        # the prediction's walk per mode: the filter's W_nl plus the horizon-only setpoint walk
+        for j, extra in enumerate(horizon if horizon is not None else [(0.0, 0.0, 0.0)] * len(self.modes)):
+            self._W_nl[j][self.motion.i_r, self.motion.i_r] += np.diag(np.square(extra))
         self._set_prior()
         self.x_filt, self.P_filt = self.x_prior.copy(), self.P_prior.copy()
 
@@ -254,7 +276,8 @@ class ObjectIMM:
     def from_config(cls, motion: MotionModel, config: IMMConfig, x0: np.ndarray, P0: np.ndarray) -> ObjectIMM:
         """The IMM of ``config``'s modes on ``motion``'s class, starting on ``config.initial_probabilities``."""
         return cls(mode_motions(motion, config), config.Pi, x0, P0, np.asarray(config.initial_probabilities),
-                   tuple(m.name for m in config.modes))
+                   tuple(m.name for m in config.modes),
+                   [(m.horizon_speed_mps, m.horizon_heading_rad, m.horizon_z_m) for m in config.modes])
 
     def _set_prior(self) -> None:
         self._x_prior, self._P_prior = combine(self.mu, [f.x_prior for f in self.filters],
@@ -323,7 +346,8 @@ class ObjectIMM:
         """Eqs. (17) and (20) on the mixed ``x(k+1|k)``, ``P(k+1|k)`` with the mode-weighted ``W(tau)``.
 
         ``W(tau) = sum_j P(mode j at k+tau) W_nl,j`` drives ``x(k+tau|k)`` from
-        ``x(k+tau-1|k)``, ``tau = 2 .. h_p`` (module docstring).
+        ``x(k+tau-1|k)``, ``tau = 2 .. h_p`` (module docstring), with each mode's ``W_nl``
+        holding its horizon-only setpoint walk (:class:`IMMMode`).
         """
         probs = self.horizon_probabilities(h_p)[1:]  # tau = 2 .. h_p
         W = np.einsum("tm,mij->tij", probs, self._W_nl)

@@ -1,0 +1,186 @@
+"""Study: is the predicted spread honest, in straight flight and in turns? (issue 15)
+
+Synthetic truths that are not the database model (:mod:`flightsim.estimation.truthsim`:
+first-order and faster / slower second-order heading lags, other speed lags; turns of
+20-90 deg every 25-45 samples, half of them with a speed change of 1-4 m/s), 150
+samples of 2 s each, seeds 0 .. N-1 per noise level (2, 5, 10 m per axis), tracked
+from the first detection by each estimator (``imm``, ``detector``: the shipped EKF,
+``ekf``: the paper's). For every estimate after the first 10 samples and for
+``tau = 1, 5, 10``, is each horizontal axis of the ``tau``-step position error within
+2 sigma (95.4 % for a Gaussian)? Categories, by when the prediction is made:
+
+* **straight**: in straight flight (not within 20 s of a manoeuvre start), the horizon
+  may hold a turn the object has not begun; split into *no turn in horizon* and
+  *turn in horizon* to show where the misses are;
+* **turn**: within 20 s after a manoeuvre starts.
+
+The altitude is constant in these runs and reported apart (``z``). Then:
+
+* heading-setpoint error RMS in straight flight (synthetic runs at 5 m, samples more
+  than 30 s after any manoeuvre start; and the paper's obstacle, samples 10-40 and
+  60-99), and the paper obstacle's switch at k = 40 followed within 5 samples (within
+  5 deg at k = 45) over the seeds, at 2 m (the paper's) and 5 m noise;
+* a 30 m bias on one of two sensors (5 m noise, ``uav1`` declared the calibrated
+  reference): fused RMS position error over the no-bias run's, and with no bias the
+  share of runs whose bias estimate is within 3 sigma of 0 on every axis;
+* ANEES / ANIS on matched data (the paper's EKF, and the IMM on a truth switching as
+  its chain does) against their 95 % chi-square bands.
+
+    nice python benchmarks/estimation_coverage.py [--seeds 100] [--estimators imm,detector,ekf]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from flightsim.estimation import paper_case as pc
+from flightsim.estimation import truthsim as ts
+from flightsim.estimation.bias import BiasConfig, SensorBiasFilter
+from flightsim.estimation.consistency import matched_monte_carlo, matched_monte_carlo_imm
+from flightsim.estimation.ekf import Measurement
+from flightsim.estimation.imm import IMMConfig, mode_motions
+from flightsim.estimation.motion import MotionModel
+from flightsim.estimation.noise import NoiseConfig
+from flightsim.estimation.track import Track
+from flightsim.identification.model import load_model
+
+ROOT = Path(__file__).resolve().parents[1]
+SIGMAS = (2.0, 5.0, 10.0)
+TAUS = (1, 5, 10)
+TARGET = (92.0, 98.0)  # 95 +/- 3 %
+
+
+def coverage_rows(estimator: str, sigma: float, seeds: int, model) -> tuple[list, list]:
+    """Scored predictions (truthsim.score rows) and straight-flight heading-setpoint errors [deg]."""
+    motion = MotionModel(model, NoiseConfig(measurement_m=sigma))
+    rows, sp_err = [], []
+    for seed in range(seeds):
+        run = ts.synthetic_run(seed, ts.TRUTH_MODELS[seed % len(ts.TRUTH_MODELS)], sigma)
+        est = ts.track_run(run, motion, h_p=max(TAUS), estimator=estimator, start="first")
+        rows += ts.score(run, est, TAUS)
+        for k, e in est.items():
+            if k >= 10 and not any(0 < k - km <= 15 for km in run.starts):
+                d = e.x_filt[motion.i_r][1] - run.setpoints[k, 1]
+                sp_err.append(math.degrees(math.atan2(math.sin(d), math.cos(d))))
+    return rows, sp_err
+
+
+def pct(rows, cat, tau) -> float:
+    sel = {"straight": lambda c: c != "turn", "turn": lambda c: c == "turn",
+           "no turn in horizon": lambda c: c == "straight",
+           "turn in horizon": lambda c: c == "straight, turn in horizon"}[cat]
+    v = [r[2] for r in rows if sel(r[0]) and r[1] == tau]
+    return 100.0 * float(np.mean(np.concatenate(v))) if v else math.nan
+
+
+def paper_obstacle(estimator: str, sigma: float, seeds: int, model) -> tuple[float, float]:
+    """(share of runs within 5 deg of the new setpoint at k = 45 [%], straight heading-setpoint RMS [deg])."""
+    motion = MotionModel(model, NoiseConfig(measurement_m=sigma))
+    at45, sq = [], []
+    cov = np.eye(3) * sigma**2
+    for seed in range(seeds):
+        run = pc.fly_obstacle(seed, 110, sigma_m=sigma)
+        tr = Track(motion, "obstacle", estimator=estimator, start="first")
+        r = np.array([math.degrees(tr.step(k * pc.TS_S, [Measurement(k * pc.TS_S, run.meas_m[k], cov, "s")], 1)
+                                   .x_filt[motion.i_r][1]) for k in range(100)])
+        wrap = lambda a: (a + 180.0) % 360.0 - 180.0  # noqa: E731
+        at45.append(abs(wrap(r[pc.SWITCH_K + 5] - pc.HEADING_AFTER_DEG)) < 5.0)
+        sq += list(wrap(r[10:41] - pc.HEADING_BEFORE_DEG) ** 2) + list(wrap(r[60:100] - pc.HEADING_AFTER_DEG) ** 2)
+    return 100.0 * float(np.mean(at45)), math.sqrt(float(np.mean(sq)))
+
+
+def bias_study(seeds: int, model, estimator: str = "imm", sigma: float = 5.0) -> dict:
+    motion = MotionModel(model, NoiseConfig(measurement_m=sigma))
+    bias = np.array([[0.0, 0.0, 0.0], [30.0, -10.0, 5.0]])
+    out = {"ratio_ref": [], "ratio_noref": [], "ratio_none": [], "zero_ok": []}
+
+    def rms(run, filt):
+        est = ts.track_run(run, motion, h_p=1, estimator=estimator, bias=filt)
+        e = np.array([motion.S @ est[k].x_filt - run.truth_m[k] for k in est if k >= 20])
+        return float(np.sqrt(np.mean(np.sum(e**2, axis=1))))
+
+    ref = BiasConfig(source_sigma_m=(("uav1", 0.0),))
+    for seed in range(seeds):
+        tm = ts.TRUTH_MODELS[seed % len(ts.TRUTH_MODELS)]
+        biased = ts.synthetic_run(seed, tm, sigma, n=100, sensors=2, bias_m=bias)
+        clean = ts.synthetic_run(seed, tm, sigma, n=100, sensors=2)
+        f0 = SensorBiasFilter(ref)
+        base = rms(clean, f0)
+        st = f0.state()
+        out["zero_ok"].append(bool(np.all(np.abs(st.bias_m["uav2"]) <= 3.0 * st.sigma_m["uav2"])))
+        out["ratio_ref"].append(rms(biased, SensorBiasFilter(ref)) / base)
+        out["ratio_noref"].append(rms(biased, SensorBiasFilter(BiasConfig())) / base)
+        out["ratio_none"].append(rms(biased, None) / rms(clean, None))
+    return {k: np.array(v) for k, v in out.items()}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=100, help="seeded runs per noise level")
+    ap.add_argument("--estimators", default="imm,detector,ekf")
+    args = ap.parse_args()
+    model = load_model(ROOT / "identification/obstacle.json", ts_s=2.0)
+    estimators = args.estimators.split(",")
+    t0 = time.perf_counter()
+    with threadpool_limits(1):
+        results = {}
+        for est in estimators:
+            for sigma in SIGMAS:
+                results[est, sigma] = coverage_rows(est, sigma, args.seeds, model)
+        print(f"2-sigma coverage [%] of the tau-step horizontal position errors, {args.seeds} runs per noise level "
+              f"(150 samples, {len(ts.TRUTH_MODELS)} truth models), target {TARGET[0]:g}-{TARGET[1]:g}")
+        head = "  ".join(f"tau={t:<2d}" for t in TAUS)
+        print(f"{'estimator':9s} {'sigma':>5s} | straight {head} | turn     {head} | no turn in hz  "
+              f"{head} | turn in hz     {head} | z all | hdg sp RMS")
+        for (est, sigma), (rows, sp) in results.items():
+            cells = []
+            for cat in ("straight", "turn", "no turn in horizon", "turn in horizon"):
+                cells.append("  ".join(f"{pct(rows, cat, t):6.1f}" for t in TAUS))
+            z = 100.0 * np.mean([r[3] for r in rows])
+            rms_sp = math.sqrt(float(np.mean(np.square(sp))))
+            print(f"{est:9s} {sigma:5.1f} |          {cells[0]} |          {cells[1]} |                "
+                  f"{cells[2]} |                {cells[3]} | {z:5.1f} | {rms_sp:5.2f} deg")
+
+        print("\nThe paper's obstacle (switch -110 -> -70 deg at k = 40), seeds 0 ..", args.seeds - 1)
+        for est in estimators:
+            for sigma in (2.0, 5.0):
+                share, rms_sp = paper_obstacle(est, sigma, args.seeds, model)
+                print(f"  {est:9s} sigma {sigma:4.1f} m: setpoint within 5 deg at k = 45 in {share:5.1f} % of runs; "
+                      f"straight-flight heading-setpoint RMS {rms_sp:.2f} deg")
+
+        b = bias_study(args.seeds, model)
+        print(f"\nSensor bias (IMM, 5 m noise, 2 sensors, [30, -10, 5] m on uav2), {args.seeds} seeds: fused RMS error "
+              f"over the no-bias run's: uav1 declared reference: median {np.median(b['ratio_ref']):.2f}, 90th pct "
+              f"{np.percentile(b['ratio_ref'], 90):.2f}, <= 1.2 in {100 * np.mean(b['ratio_ref'] <= 1.2):.0f} % of "
+              f"seeds; no reference (difference only): median {np.median(b['ratio_noref']):.2f}; no bias estimation: "
+              f"median {np.median(b['ratio_none']):.2f}. No bias: estimate within 3 sigma of 0 on every axis in "
+              f"{100 * np.mean(b['zero_ok']):.0f} % of seeds")
+
+        r0 = np.array([pc.SPEED_MPS, math.radians(pc.HEADING_BEFORE_DEG), pc.Z_M])
+        m = MotionModel(model, NoiseConfig(maneuver_inflation=1.0))
+        s = matched_monte_carlo(m, r0).summary()
+        print(f"\nMatched data, paper EKF: ANEES {s['anees']:.2f} in [{s['nees_lo']:.2f}, {s['nees_hi']:.2f}], "
+              f"ANIS {s['anis']:.2f} in [{s['nis_lo']:.2f}, {s['nis_hi']:.2f}]")
+        cfg = IMMConfig()
+        s = matched_monte_carlo_imm(mode_motions(MotionModel(model, NoiseConfig()), cfg), cfg.Pi,
+                                    np.array(cfg.initial_probabilities), r0).summary()
+        print(f"Matched switching data, IMM: ANEES {s['anees']:.2f} in [{s['nees_lo']:.2f}, {s['nees_hi']:.2f}], "
+              f"ANIS {s['anis']:.2f} in [{s['nis_lo']:.2f}, {s['nis_hi']:.2f}]")
+
+    for est in estimators:
+        cov = {cat: [pct(results[est, s][0], cat, t) for s in SIGMAS for t in TAUS] for cat in ("straight", "turn")}
+        ok = {cat: all(TARGET[0] <= v <= TARGET[1] for v in vals) for cat, vals in cov.items()}
+        print(f"{est}: coverage over 2/5/10 m and tau 1/5/10: straight {min(cov['straight']):.1f}-"
+              f"{max(cov['straight']):.1f} % ({'inside' if ok['straight'] else 'OUTSIDE'} {TARGET[0]:g}-{TARGET[1]:g}), "
+              f"turn {min(cov['turn']):.1f}-{max(cov['turn']):.1f} % ({'inside' if ok['turn'] else 'OUTSIDE'}); "
+              f"{time.perf_counter() - t0:.0f} s")
+
+
+if __name__ == "__main__":
+    main()
