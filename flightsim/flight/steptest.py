@@ -116,7 +116,11 @@ def plan_from_table(t: Table, *, aircraft: str | None = None, rate_hz: float | N
         raise t.error("step", "steps must be in time order")
     # The envelope check needs the airframe's gains: resolve (not fly) it here, so a
     # plan with a bad setpoint fails before anything is flown.
-    envelope = load_gains(aircraft_mod.resolve(name).gains_path).envelope
+    try:
+        source = aircraft_mod.resolve(name)
+    except OSError as exc:  # found by the fuzzing: a name too long for the file system escapes Path.is_file
+        raise t.error("aircraft", f"not a usable aircraft name ({exc.strerror or exc})") from None
+    envelope = load_gains(source.gains_path).envelope
     where = f"{src}: {t.prefix}." if t.prefix else f"{src}: "
     sp = initial
     envelope.check(sp, f"{where}initial")

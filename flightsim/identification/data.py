@@ -118,6 +118,12 @@ def read_steptest_csv(path: str | Path, ts_s: float) -> Record:
     du[:, 1] = np.abs(_wrap(np.diff(np.radians(cols["r_heading_deg"]))))
     change_rows = np.flatnonzero(np.any(du > 1e-5, axis=1)) + 1
     t0 = t[0] if change_rows.size == 0 else t[0] + math.fmod(t[change_rows[0]] - t[0], ts_s)
+    # Every sample instant needs a logged row near it (ts_s >= the row spacing), so a span of more
+    # samples than rows is a gap; checked before the grid is built (found by the fuzzing: a first row
+    # at t = -8.6e9 s asked numpy for a 32 GB grid).
+    n_grid = (t[-1] - t0) / ts_s
+    if not n_grid <= 2 * t.size + 2:
+        raise InputError(src, "t_s", f"the log spans {t[-1] - t[0]:g} s but has only {t.size} rows (a gap in the log)")
     grid = np.arange(t0, t[-1] + 1e-9 * ts_s, ts_s)
     # Nearest logged row at each instant: a snapshot, not an interpolation across a step.
     idx = np.clip(np.searchsorted(t, grid - 0.5 * spacing), 0, len(t) - 1)

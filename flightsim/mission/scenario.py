@@ -124,9 +124,22 @@ class Scenario:
     origin: tuple[float, float, float] = DEFAULT_ORIGIN
 
 
+def _aircraft(t: Table, key: str, name: str) -> aircraft_mod.AircraftSource:
+    """The aircraft ``name``; its errors, and the OS's (a name longer than a file name may be), name ``key``."""
+    try:
+        return aircraft_mod.resolve(name)
+    except InputError as exc:
+        raise t.error(key, str(exc)) from None
+    except OSError as exc:  # found by the fuzzing: ENAMETOOLONG escapes Path.is_file
+        raise t.error(key, f"not a usable aircraft name ({exc.strerror or exc})") from None
+
+
 def _resolve(t: Table, key: str, base: Path) -> Path:
     raw = t.string(key, required=True)
-    found = find_file(raw, base)
+    try:
+        found = find_file(raw, base)
+    except (OSError, ValueError) as exc:  # a name too long for the file system, say
+        raise t.error(key, f"not a usable path: {raw[:60]!r} ({getattr(exc, 'strerror', None) or exc})") from None
     if found is None:
         raise t.error(key, f"file not found: {raw} (looked as given, beside the scenario and in the packaged data)")
     return found
@@ -208,10 +221,7 @@ def _object(t: Table, kind: str, base: Path, ts_s: float) -> ObjectSpec:
     model_envelopes = [(f"model ({model.name})", m_model.envelope or DEFAULT_ENVELOPE)]
     if truth_raw.startswith(JSBSIM_PREFIX):
         name = truth_raw[len(JSBSIM_PREFIX):]
-        try:
-            envelope = load_gains(aircraft_mod.resolve(name).gains_path).envelope
-        except InputError as exc:
-            raise t.error("truth", str(exc)) from None
+        envelope = load_gains(_aircraft(t, "truth", name).gains_path).envelope
         truth = truth_raw
     else:
         tp = _resolve(t, "truth", base) if t.has("truth") else model
@@ -255,10 +265,7 @@ def _object(t: Table, kind: str, base: Path, ts_s: float) -> ObjectSpec:
 def _uav(t: Table, base: Path, ts_s: float) -> UAVSpec:
     uid = t.string("id", required=True)
     name = t.string("aircraft", required=True)
-    try:
-        src = aircraft_mod.resolve(name)
-    except InputError as exc:
-        raise t.error("aircraft", str(exc)) from None
+    src = _aircraft(t, "aircraft", name)
     env = load_gains(src.gains_path).envelope
     model = _resolve(t, "model", base)
     m = _check_model(t, "model", model, ts_s)
