@@ -95,7 +95,15 @@ def min_distance(c1, w1, U1, c2, w2, U2):
     Each step projects onto one ellipsoid the current point of the other; the distance
     decreases monotonically to the minimum (both sets are convex).
     """
-    x = closest_point(c1, w1, U1, c2)
+    return min_distance_from(c1, w1, U1, c2, w2, U2, c2)[0]
+
+
+@njit(cache=True)
+def min_distance_from(c1, w1, U1, c2, w2, U2, start):
+    """:func:`min_distance` started from the point ``start`` (the other ellipsoid's centre cold, or
+    the last closest point of the pair warm: the pair moves little between calls, so a warm start
+    converges in a step or two); returns the distance and the closest point on ellipsoid 1."""
+    x = closest_point(c1, w1, U1, start)
     prev = math.inf
     dcur = math.inf
     for _ in range(200):
@@ -105,18 +113,25 @@ def min_distance(c1, w1, U1, c2, w2, U2):
         if prev - dcur < 1e-9 * max(1.0, dcur):
             break
         prev = dcur
-    return dcur
+    return dcur, x
 
 
 @njit(cache=True)
 def clearance(c1, Q1, w1, U1, c2, Q2, w2, U2):
     """Surface clearance [m] (see :func:`flightsim.geometry.ellipsoid.clearance`) of two ellipsoids
     given with their shape matrices and eigen-decompositions."""
+    return clearance_from(c1, Q1, w1, U1, c2, Q2, w2, U2, c2)[0]
+
+
+@njit(cache=True)
+def clearance_from(c1, Q1, w1, U1, c2, Q2, w2, U2, start):
+    """:func:`clearance` with the distance iteration started from ``start``; also returns the
+    closest point on ellipsoid 1 (the next call's warm start; ``start`` back when they overlap)."""
     d = c2 - c1
     dist = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
     if dist == 0.0:
-        return -math.sqrt(w1.min()) - math.sqrt(w2.min())
+        return -math.sqrt(w1.min()) - math.sqrt(w2.min()), start
     alpha = math.sqrt(max(k_max(Q1, Q2, d), 0.0))
     if alpha <= 1.0:
-        return -dist * (1.0 / max(alpha, 1e-12) - 1.0)
-    return min_distance(c1, w1, U1, c2, w2, U2)
+        return -dist * (1.0 / max(alpha, 1e-12) - 1.0), start
+    return min_distance_from(c1, w1, U1, c2, w2, U2, start)

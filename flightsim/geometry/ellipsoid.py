@@ -169,6 +169,39 @@ def body_clearance(c1, b1: Body, c2, b2: Body) -> float:
     return _k.clearance(c1, b1.Q, b1.w, b1.U, c2, b2.Q, b2.w, b2.U)
 
 
+def body_clearance_from(c1, b1: Body, c2, b2: Body, start) -> tuple[float, np.ndarray]:
+    """:func:`body_clearance` with the distance iteration warm-started at ``start`` (a point near
+    the closest point on ellipsoid 1, e.g. the last one); returns the clearance and the new point."""
+    c1 = np.asarray(c1, dtype=float)
+    c2 = np.asarray(c2, dtype=float)
+    if b1.sphere is not None and b2.sphere is not None:
+        d = c2 - c1
+        return math.sqrt(float(d @ d)) - b1.sphere - b2.sphere, start
+    return _k.clearance_from(c1, b1.Q, b1.w, b1.U, c2, b2.Q, b2.w, b2.U, np.asarray(start, dtype=float))
+
+
+def separation_bound(c1, Q1: np.ndarray, c2, Q2: np.ndarray) -> np.ndarray:
+    """Lower bound of the clearance of many ellipsoid pairs at once [m]: the gap along the centre line.
+
+    With ``u`` the unit vector from ``c1`` to ``c2``, every point of ellipsoid 1 lies within
+    ``sqrt(u^T Q1 u)`` of ``c1`` along ``u`` (the support function), so the clearance is at least
+    ``|d| - sqrt(u^T Q1 u) - sqrt(u^T Q2 u)``; a positive bound proves the pair apart. Tighter
+    than bounding spheres for elongated shapes, and as cheap.
+
+    Parameters
+    ----------
+    c1, c2 : ndarray, shape (..., 3)
+    Q1, Q2 : ndarray, shape (..., 3, 3)
+        Broadcast against each other.
+    """
+    d = np.asarray(c2, dtype=float) - np.asarray(c1, dtype=float)
+    dist = np.sqrt(np.sum(d * d, axis=-1))
+    u = d / np.where(dist > 0.0, dist, 1.0)[..., None]
+    h1 = np.sqrt(np.maximum(np.einsum("...i,...ij,...j->...", u, Q1, u), 0.0))
+    h2 = np.sqrt(np.maximum(np.einsum("...i,...ij,...j->...", u, Q2, u), 0.0))
+    return np.where(dist > 0.0, dist - h1 - h2, -np.inf)
+
+
 def body_intersects(c1, b1: Body, c2, b2: Body) -> bool:
     """:func:`intersects` of two :class:`Body` shapes."""
     d = np.asarray(c2, dtype=float) - np.asarray(c1, dtype=float)

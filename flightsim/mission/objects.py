@@ -28,6 +28,13 @@ class ObjectState:
     setpoints: np.ndarray  # (3,): r_speed_mps, r_heading_rad, r_z_m
 
 
+def discretize(channels, dt_s: float) -> tuple[list, list, list]:
+    """Per channel ``(A, B, C)`` of the zero-order-hold discretization at ``dt_s`` [s]: the
+    ``system`` argument of :class:`ModelObject`, computed once for many objects of one model."""
+    sys_ = [control.ss(control.sample_system(c, float(dt_s), method="zoh")) for c in channels]
+    return ([np.asarray(s.A) for s in sys_], [np.asarray(s.B)[:, 0] for s in sys_], [np.asarray(s.C)[0] for s in sys_])
+
+
 class ModelObject:
     """A target or obstacle moving under continuous-time closed loops.
 
@@ -41,12 +48,9 @@ class ModelObject:
         Internal step [s].
     """
 
-    def __init__(self, channels, position_m, setpoints, dt_s: float = 0.1) -> None:
+    def __init__(self, channels, position_m, setpoints, dt_s: float = 0.1, system=None) -> None:
         self.dt_s = float(dt_s)
-        self._sys = [control.ss(control.sample_system(c, self.dt_s, method="zoh")) for c in channels]
-        self._A = [np.asarray(s.A) for s in self._sys]
-        self._B = [np.asarray(s.B)[:, 0] for s in self._sys]
-        self._C = [np.asarray(s.C)[0] for s in self._sys]
+        self._A, self._B, self._C = system if system is not None else discretize(channels, self.dt_s)
         self._pow_cache: dict[int, list] = {}
         self._p0 = np.asarray(position_m, dtype=float).copy()
         self._r0 = np.asarray(setpoints, dtype=float).copy()

@@ -43,7 +43,7 @@ from flightsim.estimation.noise import NoiseConfig
 from flightsim.estimation.trackfile import PRED_COLUMNS, estimate_rows
 from flightsim.flight.autopilot import Setpoints
 from flightsim.flight.vehicle import FLYING, Vehicle
-from flightsim.geometry.ellipsoid import Body, body_clearance, body_intersects
+from flightsim.geometry.ellipsoid import Body, body_clearance_from, body_intersects, separation_bound
 from flightsim.identification.model import load_model
 from flightsim.mission import sensing
 from flightsim.mission.runfolder import RUNNING, RunFolder
@@ -147,12 +147,25 @@ class Mission:
     """One scenario, built and ready to run (``reset`` is the constructor: build a new one to rerun)."""
 
     def __init__(self, sc: Scenario) -> None:
+        with threadpool_limits(limits=1):  # small matrices: see run()
+            self._build(sc)
+
+    def _build(self, sc: Scenario) -> None:
         self.sc = sc
         self.rng = np.random.default_rng(sc.seed)
         noise_default = NoiseConfig(measurement_m=float(np.mean(sc.sigma_m)))
-        self.classes = {o.id: MotionModel(load_model(o.model, ts_s=sc.ts_s), o.noise or noise_default)
-                        for o in sc.targets + sc.obstacles}
-        self.objects = [TruthObject(o, sc.fdm_rate_hz, sc.ts_s, sc.seed) for o in sc.targets + sc.obstacles]
+        # One motion model per (model file, noise settings): many objects of one class share it.
+        motion: dict = {}
+
+        def motion_model(o):
+            key = (str(o.model), o.noise)
+            if key not in motion:
+                motion[key] = MotionModel(load_model(o.model, ts_s=sc.ts_s), o.noise or noise_default)
+            return motion[key]
+
+        self.classes = {o.id: motion_model(o) for o in sc.targets + sc.obstacles}
+        systems: dict = {}
+        self.objects = [TruthObject(o, sc.fdm_rate_hz, sc.ts_s, sc.seed, systems) for o in sc.targets + sc.obstacles]
         self.target = self.objects[0]
         self.uavs = []
         for u in sc.uavs:
@@ -174,10 +187,15 @@ class Mission:
         self._target_cols = ~self._obstacle
         self._sphere_pair = (np.array([u.safety.is_sphere for u in sc.uavs])[:, None]
                              & np.array([o.body.sphere is not None for o in self.objects])[None, :])
+        self._both_spheres = self._sphere_pair.copy()
         self._sphere_pair &= self._obstacle[None, :]
         #: (N, M) smallest clearance so far, UAV safety ellipsoid to obstacle [m] (inf for targets).
         self._min_clear = np.full((len(self.uavs), len(self.objects)), math.inf)
         self._index = {o.id: j for j, o in enumerate(self.objects)}
+        self._Q_uav = np.array([u.safety.shape() for u in sc.uavs]).reshape(-1, 3, 3)
+        self._Q_obj = np.array([o.Q for o in self.objects]).reshape(-1, 3, 3)
+        #: (N, M, 3) last closest point on each UAV's safety ellipsoid to each object (NaN: none yet).
+        self._closest = np.full((len(self.uavs), len(self.objects), 3), np.nan)
 
     # --- states, read once per instant ---------------------------------------------
 
@@ -259,38 +277,53 @@ class Mission:
             snap = self._arr = (self.t_s, pu, po, dist)
         return snap[1], snap[2], snap[3]
 
-    def _safety_body(self, a: UAVAgent, heading_rad: float) -> Body:
-        return a.safety_body if a.safety_body is not None else Body.of(a.spec.safety.shape(yaw_offset_rad=heading_rad))
+    def _uav_shapes(self, ust) -> np.ndarray:
+        """(N, 3, 3) safety shape matrices now (turned with each UAV's heading unless a sphere) [m^2]."""
+        Qs = self._Q_uav.copy()
+        for i, a in enumerate(self.uavs):
+            if a.safety_body is None:
+                Qs[i] = a.spec.safety.shape(yaw_offset_rad=ust[i].heading_rad)
+        return Qs
 
     def _contacts(self, t_s: float, near: np.ndarray | None = None) -> None:
         """Interception and collision at this instant; min clearances and peak bank.
 
-        Broad phase first: the (N, M) centre distances less both bounding radii are a lower
-        bound of every pair's clearance, so the exact ellipsoid tests run only for pairs that
-        may touch and the clearance only where it could beat the pair's minimum so far.
-        ``near`` (N, M) limits the instant's checks to those pairs (the fine steps between log
-        samples, where only pairs that could touch need looking at).
+        Broad phase first: the gap along each pair's centre line (:func:`separation_bound`) is a
+        lower bound of its clearance, so the exact ellipsoid tests run only for pairs that may
+        touch, and the exact clearance only where it could beat the pair's minimum so far (warm
+        started from the pair's last closest point). ``near`` (N, M) limits the instant's checks
+        to those pairs (the fine steps between log samples, where only pairs that could touch
+        need looking at).
         """
         ust, _ = self._states()
         pu, po, dist = self._arrays()
-        gap = dist - self._r_uav[:, None] - self._r_obj[None, :]
         for a, s in zip(self.uavs, ust):
             a.peak_bank_deg = max(a.peak_bank_deg, abs(math.degrees(s.roll_rad)))
-        live = np.ones_like(gap, dtype=bool) if near is None else near
+        live = np.ones(dist.shape, dtype=bool) if near is None else near
+        ii, jj = np.nonzero(live)
+        if ii.size == 0:
+            return
+        Qu = self._uav_shapes(ust)
+        bound = np.full(dist.shape, np.inf)
+        bound[ii, jj] = separation_bound(pu[ii], Qu[ii], po[jj], self._Q_obj[jj])
+        sp = live & self._both_spheres  # closed form, to the last bit
+        bound[sp] = (dist - self._r_uav[:, None] - self._r_obj[None, :])[sp]
         # Sphere pairs: the bound is the clearance itself.
-        upd = live & self._sphere_pair & (gap < self._min_clear)
-        self._min_clear[upd] = gap[upd]
-        # Ellipsoid pairs where the exact clearance could set a new minimum, or that may touch.
-        exact = live & (~self._sphere_pair & self._obstacle[None, :] & (gap < self._min_clear))
-        maybe = live & (gap <= 0.0)
+        upd = live & self._sphere_pair & (bound < self._min_clear)
+        self._min_clear[upd] = bound[upd]
+        # Ellipsoid pairs where the exact clearance could set a new minimum, and pairs that may touch.
+        exact = live & ~self._sphere_pair & self._obstacle[None, :] & (bound < self._min_clear)
+        maybe = live & (bound <= 0.0)
         bodies: dict[int, Body] = {}
         for i, j in zip(*np.nonzero(exact | maybe)):
             a, o = self.uavs[i], self.objects[j]
             ba = bodies.get(i)
             if ba is None:
-                ba = bodies[i] = self._safety_body(a, ust[i].heading_rad)
+                ba = bodies[i] = a.safety_body if a.safety_body is not None else Body.of(Qu[i])
             if exact[i, j]:
-                self._min_clear[i, j] = min(self._min_clear[i, j], body_clearance(pu[i], ba, po[j], o.body))
+                start = self._closest[i, j] if np.isfinite(self._closest[i, j, 0]) else po[j]
+                c, self._closest[i, j] = body_clearance_from(pu[i], ba, po[j], o.body, start)
+                self._min_clear[i, j] = min(self._min_clear[i, j], c)
             if maybe[i, j]:
                 touching = body_intersects(pu[i], ba, po[j], o.body)
                 if touching and o.id not in a.contact:

@@ -10,14 +10,18 @@ from flightsim.flight.autopilot import Setpoints
 from flightsim.flight.vehicle import FLYING, Vehicle
 from flightsim.geometry.ellipsoid import Body
 from flightsim.identification.model import load_model
-from flightsim.mission.objects import ModelObject
+from flightsim.mission.objects import ModelObject, discretize
 from flightsim.mission.scenario import JSBSIM_PREFIX, ObjectSpec
 
 
 class TruthObject:
     """A target or obstacle as it really moves: its truth model or a JSBSim aircraft, on its schedule."""
 
-    def __init__(self, spec: ObjectSpec, fdm_rate_hz: float, ts_s: float, seed: int = 0) -> None:
+    def __init__(self, spec: ObjectSpec, fdm_rate_hz: float, ts_s: float, seed: int = 0,
+                 systems: dict | None = None) -> None:
+        """``systems``: a cache of discretized truth models shared by the objects of one mission
+        (path -> :func:`~flightsim.mission.objects.discretize` result), so that many objects of one
+        model are discretized once."""
         self.spec = spec
         self.id, self.kind = spec.id, spec.kind
         self.dt_s = 1.0 / fdm_rate_hz
@@ -30,8 +34,12 @@ class TruthObject:
                                    seed=seed, rate_hz=fdm_rate_hz)
             self.vehicle.set_setpoints(Setpoints(*r0))
         else:
-            m = load_model(spec.truth, ts_s=ts_s)
-            self.model = ModelObject([ch.continuous for ch in m.channels], spec.position_m, r0, dt_s=self.dt_s)
+            systems = {} if systems is None else systems
+            system = systems.get(spec.truth)
+            if system is None:
+                m = load_model(spec.truth, ts_s=ts_s)
+                system = systems[spec.truth] = discretize([ch.continuous for ch in m.channels], self.dt_s)
+            self.model = ModelObject(None, spec.position_m, r0, dt_s=self.dt_s, system=system)
         self._next = 1
         self.Q = spec.shape.shape()
         self.radii = spec.shape.radii

@@ -1,0 +1,66 @@
+"""The mission's broad phase changes no result: clearances and contacts against a brute-force pass."""
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from flightsim.geometry.ellipsoid import clearance, intersects
+from flightsim.mission.runner import Mission
+from flightsim.mission.scenario import load_scenario
+from flightsim.resources import data_root
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from scale import fleet_scenario  # noqa: E402  (the benchmark's generator: rotated ellipsoids, turns)
+
+
+@pytest.fixture(scope="module")
+def fleet_run(tmp_path_factory):
+    text = fleet_scenario(3, 9, seed=4, duration_s=40.0)
+    sc = load_scenario(data_root() / "scenarios" / "fleet-test.toml", text)
+    out = tmp_path_factory.mktemp("fleet") / "run"
+    summary = Mission(sc).run(out, progress=False)
+    return sc, summary, pd.read_csv(out / "trajectories.csv"), pd.read_csv(out / "events.csv", keep_default_na=False)
+
+
+def test_minimum_clearances_equal_a_brute_force_pass_over_the_log(fleet_run):
+    sc, summary, traj, _ = fleet_run
+    shapes = {o.id: o.shape.shape() for o in sc.obstacles}
+    rotated = sum(not o.shape.is_sphere for o in sc.obstacles)
+    assert rotated >= 3  # the case the broad phase could get wrong
+    for u in sc.uavs:
+        tu = traj[traj.id == u.id]
+        pu, hu = tu[["x_m", "y_m", "z_m"]].to_numpy(float), np.radians(tu.heading_deg.to_numpy(float))
+        Qu = [u.safety.shape(yaw_offset_rad=h) for h in hu]
+        for oid, Qo in shapes.items():
+            po = traj[traj.id == oid][["x_m", "y_m", "z_m"]].to_numpy(float)
+            d = np.linalg.norm(po - pu, axis=1)
+            near = np.argsort(d)[:40]  # the minimum is among the closest centres (radii differ by < 100 m)
+            brute = min(clearance(pu[k], Qu[k], po[k], Qo) for k in near)
+            got = summary["uavs"][u.id]["min_clearance_m"][oid]
+            # the run sees every log sample (and finer steps near contact): never above the log's minimum;
+            # the log rounds positions to 1 mm
+            assert got <= brute + 0.01
+            assert got >= brute - 2.0  # between log samples a pair closes at most ~50 m/s x 0.05 s
+
+
+def test_contacts_equal_a_brute_force_pass_over_the_log(fleet_run):
+    sc, summary, traj, events = fleet_run
+    # every intercept event is a real contact, and no logged sample shows an unreported contact
+    Qt = sc.targets[0].shape.shape()
+    for u in sc.uavs:
+        tu = traj[traj.id == u.id].reset_index(drop=True)
+        pu = tu[["x_m", "y_m", "z_m"]].to_numpy(float)
+        pt = traj[traj.id == sc.targets[0].id][["x_m", "y_m", "z_m"]].to_numpy(float)
+        touching = [intersects(pu[k], u.safety.shape(), pt[k], Qt) for k in range(len(tu))]
+        t_int = summary["uavs"][u.id]["intercept_time_s"]
+        if any(touching):
+            first = tu.t_s[touching.index(True)]
+            assert t_int is not None and t_int <= first + 1e-9
+        ev = events[(events.event == "intercept") & (events.id == u.id)]
+        assert len(ev) == (0 if t_int is None else 1)
+    assert summary["collisions"] == int((events.event == "collision").sum())
