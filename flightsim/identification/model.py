@@ -66,10 +66,10 @@ class ModelEnvelope:
     def problem(self, speed_mps: float, z_m: float) -> tuple[str, str] | None:
         """``(field, problem)`` for a setpoint outside the envelope, else None."""
         if not self.speed_min_mps <= speed_mps <= self.speed_max_mps:
-            return "speed_mps", (f"{speed_mps:g} m/s outside the model's envelope [{self.speed_min_mps:g}, "
+            return "speed_mps", (f"{speed_mps:g} m/s outside the envelope [{self.speed_min_mps:g}, "
                                  f"{self.speed_max_mps:g}] m/s")
         if not self.z_min_m <= z_m <= self.z_max_m:
-            return "z_m", f"{z_m:g} m outside the model's envelope [{self.z_min_m:g}, {self.z_max_m:g}] m"
+            return "z_m", f"{z_m:g} m outside the envelope [{self.z_min_m:g}, {self.z_max_m:g}] m"
         return None
 
 

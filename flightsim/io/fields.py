@@ -171,9 +171,9 @@ class Table:
         if isinstance(value, bool) or not isinstance(value, int):
             raise self.error(key, f"expected an integer, got {_short(value)}")
         if min is not None and value < min:
-            raise self.error(key, f"must be >= {min}, got {value}")
+            raise self.error(key, f"must be >= {min}, got {_short(value)}")
         if max is not None and value > max:
-            raise self.error(key, f"must be <= {max}, got {value}")
+            raise self.error(key, f"must be <= {max}, got {_short(value)}")
         return value
 
     def string(self, key: str, default: str | None = None, *, required: bool = False) -> str:

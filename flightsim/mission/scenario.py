@@ -402,5 +402,5 @@ def check_no_overlap(source: str, uavs, targets, obstacles) -> None:
         if intersects(a[3], a[4], b[3], b[4], a[5], b[5]):
             dist = float(np.linalg.norm(np.asarray(b[3]) - np.asarray(a[3])))
             raise InputError(source, f"{b[1]}.position_m",
-                             f"{b[0]} {b[2]!r}'s {b[6]} overlaps {a[0]} {a[2]!r}'s {a[6]} ({a[1]}) at t = 0 "
+                             f"{b[0]} {b[2]!r} ({b[6]}) overlaps {a[0]} {a[2]!r} ({a[6]}, {a[1]}) at t = 0 "
                              f"(centres {dist:.4g} m apart): move one of them")
