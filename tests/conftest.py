@@ -2,7 +2,11 @@ import math
 import os
 
 import pytest
-from hypothesis import settings
+
+try:  # a test dependency (tests/test_fuzz.py); the other tests run without it
+    from hypothesis import settings
+except ImportError:  # pragma: no cover
+    settings = None
 
 from flightsim.flight.autopilot import Setpoints
 from flightsim.flight.vehicle import Vehicle
@@ -10,11 +14,12 @@ from flightsim.flight.vehicle import Vehicle
 # Fuzzing (tests/test_fuzz.py): a fixed, derandomized budget in CI; more, and random, in the nightly profile
 # (python benchmarks/fuzz.py). FLIGHTSIM_FUZZ_EXAMPLES overrides the number of examples per fuzz test.
 _FUZZ_EXAMPLES = int(os.environ.get("FLIGHTSIM_FUZZ_EXAMPLES", "0"))
-settings.register_profile("ci", derandomize=True, max_examples=_FUZZ_EXAMPLES or 300, deadline=None,
-                          database=None, print_blob=True)
-settings.register_profile("nightly", derandomize=False, max_examples=_FUZZ_EXAMPLES or 5000, deadline=None,
-                          print_blob=True)
-settings.load_profile(os.environ.get("FLIGHTSIM_HYPOTHESIS_PROFILE", "ci"))
+if settings is not None:
+    settings.register_profile("ci", derandomize=True, max_examples=_FUZZ_EXAMPLES or 300, deadline=None,
+                              database=None, print_blob=True)
+    settings.register_profile("nightly", derandomize=False, max_examples=_FUZZ_EXAMPLES or 5000, deadline=None,
+                              print_blob=True)
+    settings.load_profile(os.environ.get("FLIGHTSIM_HYPOTHESIS_PROFILE", "ci"))
 
 CRUISE = {"uav": 22.0, "c172p": 50.0}
 

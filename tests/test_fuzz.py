@@ -300,8 +300,32 @@ def folder(tmp_path_factory):
     return tmp_path_factory.mktemp("fuzz")
 
 
+# The paper's case 1 with every optional table: an origin, the planner's weights, an obstacle's noise.
+SCENARIO_EXTRA = """
+[origin]
+lat_deg = 46.78
+lon_deg = -71.27
+alt_m = 50.0
+
+[obstacle.noise]
+setpoint_speed_mps = 0.3
+max_gap_s = 20.0
+gate_open_after = 3
+"""
+SCENARIO_PLANNER = ("h_c = 5\nh_p = 10\nlambda_speed_per_mps2 = 2.0\nlambda_heading_per_rad2 = 50.0\nlambda_z_per_m2 = 0.2\n"
+                    "k1 = 10.0\nk2 = 1.0\ndr_speed_mps = 2.0\ndr_heading_deg = 30.0\ndr_z_m = 10.0\n")
+
+
+def _scenario_documents():
+    full = (ROOT / "scenarios/paper-case-1.toml").read_text().replace("[planner]\n", "[planner]\n" + SCENARIO_PLANNER)
+    raw = (full + SCENARIO_EXTRA).encode()
+    base = tomllib.loads(raw.decode())
+    return st.one_of(toml_documents("scenarios/paper-case-1.toml"), mutated_doc(base).map(lambda d: to_toml(d).encode()),
+                     mutated_doc(base).map(lambda d: to_toml(d).encode()), mutated_bytes(raw))
+
+
 @FUZZ
-@given(doc=toml_documents("scenarios/paper-case-1.toml"))
+@given(doc=_scenario_documents())
 def test_scenario_loader(folder, doc):
     p = folder / "scenario.toml"
     p.write_bytes(doc)
