@@ -159,15 +159,19 @@ class TCU:
                 del self.tracks[oid]
         terms, preds = [], {}
         Q_safe = c.safety.shape()
+        d_pred = dist.predict(c.h_p, self.ts_s)
         for rep in obstacles:
             pred = self._track(rep, t_s)
             if pred is None:
                 continue
             preds[rep.object_id] = pred
             E = minkowski_outer(rep.shape.shape(), Q_safe)
+            M = pred.cov_m2 + E
+            if not self._may_matter(pred.position_m, M, d_pred):
+                continue
             det_e = float(np.linalg.det(E))
             k1_i = c.k1 * det_e ** (1.0 / 6.0) * math.sqrt(det_e)
-            terms.append(ObstacleTerm(pred.position_m, pred.cov_m2 + E, k1_i))
+            terms.append(ObstacleTerm(pred.position_m, M, k1_i))
         y_free, phi = self.internal.responses(c.h_c, c.h_p)
         th = self.internal.outputs[1]
         r_prev = self.internal.r_applied.copy()
@@ -178,7 +182,7 @@ class TCU:
             sensor_Qinv = np.linalg.inv(c.sensor.shape(yaw_offset_rad=th))
         problem = PlanningProblem(
             ts_s=self.ts_s, h_c=c.h_c, h_p=c.h_p, y_free=y_free, phi=phi, p0_m=self.internal.position_m.copy(),
-            dist_m=dist.predict(c.h_p, self.ts_s), r_prev=r_prev,
+            dist_m=d_pred, r_prev=r_prev,
             r_lo=np.array([c.speed_range_mps[0], th - c.heading_span_rad, c.z_range_m[0]]),
             r_hi=np.array([c.speed_range_mps[1], th + c.heading_span_rad, c.z_range_m[1]]),
             dr_lo=-np.asarray(c.dr_max), dr_hi=np.asarray(c.dr_max), lam=np.asarray(c.lam),
@@ -186,6 +190,30 @@ class TCU:
             sensor_center_m=sensor_center, sensor_Qinv=sensor_Qinv,
             speed_lo_mps=c.speed_range_mps[0], speed_hi_mps=c.speed_range_mps[1])
         return problem, preds, None if target_pred is None else target_pred.position_m, dist
+
+    #: An obstacle term is left out of the planning problem when its eq. 27 potential is below
+    #: exp(-PRUNE_EXPONENT) of its weight everywhere the UAV can reach within the horizon: at
+    #: exp(-60) ~ 1e-26 neither it nor its gradient changes a cost of order one in double precision.
+    PRUNE_EXPONENT = 60.0
+
+    def _may_matter(self, centers_m: np.ndarray, M_m2: np.ndarray, d_pred_m: np.ndarray) -> bool:
+        """Whether an obstacle's potential (eq. 27) can be felt anywhere the UAV can be over the horizon.
+
+        At step tau the predicted UAV position is ``p0 + ts sum_(j<tau) s_j [cos, sin] + d(tau)``
+        (eq. 24), so horizontally it is within ``tau ts v_max`` of ``p0 + d(tau)``, with ``v_max``
+        1.5 times the fastest speed the bounds allow (the internal model's speed response may
+        overshoot its setpoint). The exponent of eq. 27, ``chi^T (k2 M)^-1 chi / 2``, is at least
+        ``|chi_xy|^2 / (2 k2 tr M)``; an obstacle whose bound exceeds :attr:`PRUNE_EXPONENT` at
+        every step contributes nothing (with many obstacles shared by a large fleet, most do not).
+        """
+        c = self.config
+        tau = np.arange(1, c.h_p + 1)
+        v_max = 1.5 * max(c.speed_range_mps[1], abs(float(self.internal.outputs[0])))
+        reach = tau * self.ts_s * v_max
+        rel = centers_m[:, :2] - (self.internal.position_m[:2] + d_pred_m[:, :2])
+        gap = np.maximum(np.sqrt(np.sum(rel * rel, axis=1)) - reach, 0.0)
+        expo = gap * gap / (2.0 * c.k2 * np.trace(M_m2, axis1=1, axis2=2))
+        return bool(np.min(expo) <= self.PRUNE_EXPONENT)
 
     def step(self, t_s: float, uav_position_m, target: ObjectReport | None = None,
              obstacles: list[ObjectReport] | tuple = ()) -> PlanRecord:
