@@ -137,7 +137,7 @@ def main() -> None:
               f"(150 samples, {len(ts.TRUTH_MODELS)} truth models), target {TARGET[0]:g}-{TARGET[1]:g}")
         head = "  ".join(f"tau={t:<2d}" for t in TAUS)
         print(f"{'estimator':9s} {'sigma':>5s} | straight {head} | turn     {head} | no turn in hz  "
-              f"{head} | turn in hz     {head} | z all | hdg sp RMS")
+              f"{head} | turn in hz     {head} | z all | hdg setpoint RMS, median |err|")
         for (est, sigma), (rows, sp) in results.items():
             cells = []
             for cat in ("straight", "turn", "no turn in horizon", "turn in horizon"):
@@ -145,7 +145,7 @@ def main() -> None:
             z = 100.0 * np.mean([r[3] for r in rows])
             rms_sp = math.sqrt(float(np.mean(np.square(sp))))
             print(f"{est:9s} {sigma:5.1f} |          {cells[0]} |          {cells[1]} |                "
-                  f"{cells[2]} |                {cells[3]} | {z:5.1f} | {rms_sp:5.2f} deg")
+                  f"{cells[2]} |                {cells[3]} | {z:5.1f} | {rms_sp:5.2f}, {np.median(np.abs(sp)):4.2f} deg")
 
         print("\nThe paper's obstacle (switch -110 -> -70 deg at k = 40), seeds 0 ..", args.seeds - 1)
         for est in estimators:

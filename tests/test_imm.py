@@ -187,6 +187,22 @@ def test_steady_mode_dominates_straight_flight_and_the_manoeuvre_mode_turns():
     assert len(seen) >= 10 and np.mean(seen) >= 0.9, (len(seen), np.mean(seen))
 
 
+def test_imm_rejects_every_outlier_of_a_faulty_sensor():
+    """The paper's obstacle with 5 % of measurements 20 sigma off, 10 seeds: the IMM gates on its most
+    uncertain mode (the manoeuvre mode), and still no outlier gets through and hardly a good
+    measurement is lost (30 seeds: none through, 0.07 good ones lost per run)."""
+    from flightsim.estimation import paper_case as pc
+
+    m = motion(pc.SIGMA_M)
+    for seed in range(10):
+        run = pc.fly_obstacle(seed, 110, outliers=0.05)
+        est, tr = pc.track_obstacle(run, m, n=100, estimator="imm")
+        rej = np.array([bool(est[k].report.rejected[0]) if k in est else k * TS in tr.discarded for k in range(100)])
+        bad = run.outlier[:100]
+        assert np.all(rej[bad]), seed
+        assert np.sum(rej & ~bad) <= 2, seed
+
+
 # --- sensor biases ---------------------------------------------------------------------
 
 def _two_sensor_rms(seed, bias, cfg, sigma=5.0, n=80):

@@ -144,10 +144,14 @@ class SensorBiasFilter:
         """Measurements with their estimated bias removed, and the (3 m, 3 m) covariance of the corrections.
 
         The covariance is ``None`` when nothing is corrected (no source with a bias to apply).
-        Measurements carrying a course are returned unchanged (the bias is a position one).
+        A sample with a course-carrying measurement is returned unchanged: its stacked
+        rows are not three per measurement (a cooperative object's own report needs no
+        registration).
         """
-        idx = [self.sources.index(m.source) if m.source in self.sources and self._applied(m.source)
-               and m.heading_rad is None else -1 for m in measurements]
+        if any(m.heading_rad is not None for m in measurements):
+            return list(measurements), None
+        idx = [self.sources.index(m.source) if m.source in self.sources and self._applied(m.source) else -1
+               for m in measurements]
         if all(i < 0 for i in idx):
             return list(measurements), None
         out = []
@@ -156,8 +160,7 @@ class SensorBiasFilter:
             if i < 0:
                 out.append(m)
                 continue
-            out.append(Measurement(m.t_s, m.position_m - self.b[3 * i:3 * i + 3], m.cov_m2, m.source,
-                                   m.heading_rad, m.heading_sigma_rad))
+            out.append(Measurement(m.t_s, m.position_m - self.b[3 * i:3 * i + 3], m.cov_m2, m.source))
             for c, j in enumerate(idx):
                 if j >= 0:
                     R[3 * a:3 * a + 3, 3 * c:3 * c + 3] = self.P[3 * i:3 * i + 3, 3 * j:3 * j + 3]

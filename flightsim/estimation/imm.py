@@ -8,9 +8,9 @@ filter (:class:`~flightsim.estimation.ekf.ObjectEKF`: state equation (13), Jacob
 ``W_nl``, and a Markov chain on the modes (transition matrix ``Pi``,
 ``Pi[i, j] = P(mode j at k+1 | mode i at k)``). Each TCU sample:
 
-1. **gate** every measurement against the *mixture*'s prior (its moment-matched
-   mean and covariance, which hold the spread between the modes), with the EKF's
-   chi-square gate and reopening rules;
+1. **gate** every measurement against the prior of the mode whose predicted position
+   is the most uncertain (a measurement is an outlier only if no mode explains it),
+   with the EKF's chi-square gate and reopening rules;
 2. **update** each mode's EKF with the accepted measurements; the mode
    probabilities follow Bayes: ``mu_j(k) = c_j L_j / sum_i c_i L_i`` with ``L_j`` the
    Gaussian likelihood of the stacked innovation of mode ``j``;
@@ -28,15 +28,16 @@ here is written on the project's EKF and checked against filterpy's on a linear 
 (``tests/test_imm.py``).
 
 **Prediction (eqs. 16-20) on the mixed state, with mode probabilities propagated over
-the horizon.** The modes share the state equation ``f`` and differ only in the
-covariance of ``omega_r``; so the mixture's predicted mean is ``f`` iterated on the
+the horizon.** The modes share the state equation ``f`` and differ only in their
+noise covariances (``omega_r``, ``omega_G``, ``omega_n``); so the mixture's predicted mean is ``f`` iterated on the
 mixed ``x(k+1|k)`` (to first order; eq. 17), and the spread between the modes' means
 is already inside the mixed ``P(k+1|k)``. Over the horizon the object may switch
 modes: the probability of mode ``j`` at ``k+tau`` is ``c Pi^(tau-1)``, and since the
 process noises are zero-mean and independent of the mode sequence, the covariance of
 their sum over a random mode sequence is the sum of the *probability-weighted*
 covariances ``W(tau) = sum_j P(mode j at k+tau) W_nl,j``. Eq. (20)'s recursion is run
-once with this ``W(tau)``. Running eqs. (16)-(20) per mode and combining would cost
+once with this ``W(tau)``; a mode's ``W_nl`` may hold a prediction-only setpoint walk
+(:class:`IMMMode` ``horizon_*``) on top of the filter's. Running eqs. (16)-(20) per mode and combining would cost
 one prediction per mode (the prediction is 2/3 of the estimator's time, see
 ``benchmarks/estimation.py``) and would freeze each mode over the horizon, which is the
 opposite of what the object does.
@@ -282,7 +283,13 @@ class ObjectIMM:
     def _set_prior(self) -> None:
         self._x_prior, self._P_prior = combine(self.mu, [f.x_prior for f in self.filters],
                                                [f.P_prior for f in self.filters])
-        self._gater.set_prior(self._x_prior, self._P_prior)
+        # The gate rejects what no mode can explain: it uses the mode whose predicted position
+        # is the most uncertain (the manoeuvre mode, once it has been predicted). Gating on the
+        # mixture instead rejects the first samples of a sharp turn while the steady mode
+        # dominates, and the reopening that follows comes too late.
+        S = self.motion.S
+        j = int(np.argmax([np.trace(S @ f.P_prior @ S.T) for f in self.filters]))
+        self._gater.set_prior(self.filters[j].x_prior, self.filters[j].P_prior)
 
     @property
     def x_prior(self) -> np.ndarray:
@@ -302,19 +309,23 @@ class ObjectIMM:
         return tuple(float(v) for v in self.mu)
 
     def nis(self, m: Measurement, R_extra: np.ndarray | None = None) -> float:
-        """NIS of ``m`` against the mixture's prior."""
+        """NIS of ``m`` against the gate's prior (the most uncertain mode's)."""
         return self._gater.nis(m, R_extra)
 
     def update(self, measurements: list[Measurement], R_extra: np.ndarray | None = None) -> UpdateReport:
         """Steps 1-3: gate on the mixture, update each mode, Bayes on the mode probabilities, combine."""
         nis, rejected, reopened = self._gater.gate(measurements, R_extra)
         if reopened:
-            # The gate reopened on a manoeuvre it did not foresee: every mode's setpoints widen as
-            # the EKF's do, and the manoeuvre is credited to the mode that explains it (the likelihoods).
-            infl = self.motion.noise.reopen_inflation
+            # The gate reopened on a manoeuvre no mode foresaw: every mode's setpoint covariance
+            # grows by two samples of the widest mode's walk at 2 sigma (additively: multiplying an
+            # already wide manoeuvre covariance, as the single EKF does, lets the linearization of
+            # eq. 12 break down and the heading spin), and the likelihoods credit the mode that
+            # explains the measurement.
+            i_r = self.motion.i_r
+            widest = max((f.motion.W_l[i_r, i_r] for f in self.filters), key=np.trace)
             for f in self.filters:
                 P = f.P_prior.copy()
-                P[f.motion.i_r, f.motion.i_r] *= infl
+                P[i_r, i_r] += 8.0 * widest
                 f.set_prior(f.x_prior, P)
         used = [m for m, r in zip(measurements, rejected) if not r]
         if used:

@@ -75,16 +75,18 @@ def fly_obstacle(seed: int, n: int = 110, outliers: float = 0.0, sigma_m: float 
     return ObstacleRun(np.array(truth), np.array(zs), np.array(bad))
 
 
-def track_obstacle(run: ObstacleRun, motion, h_p: int = 10, sigma_m: float = SIGMA_M, n: int | None = None):
+def track_obstacle(run: ObstacleRun, motion, h_p: int = 10, sigma_m: float = SIGMA_M, n: int | None = None,
+                   **track_options):
     """Run a :class:`~flightsim.estimation.track.Track` over ``run``'s measurements.
 
+    ``track_options`` go to the Track (``estimator``, ``imm``, ``start``, ``bias``).
     Returns ``(estimates, track)``: the estimate of each sample by index (samples
     before the track starts are absent) and the track itself.
     """
     from flightsim.estimation.ekf import Measurement
     from flightsim.estimation.track import Track
 
-    tr = Track(motion, "obstacle")
+    tr = Track(motion, "obstacle", **track_options)
     cov = np.eye(3) * sigma_m**2
     est = {}
     for k in range(n if n is not None else len(run.meas_m)):
