@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -134,6 +135,35 @@ def _aircraft(t: Table, key: str, name: str) -> aircraft_mod.AircraftSource:
         raise t.error(key, f"not a usable aircraft name ({exc.strerror or exc})") from None
 
 
+def _stamp(src: aircraft_mod.AircraftSource) -> tuple:
+    out = []
+    for p in (src.xml_path, src.gains_path):
+        try:
+            st = Path(p).stat()
+            out.append((st.st_mtime_ns, st.st_size))
+        except OSError:
+            out.append(None)
+    return tuple(out)
+
+
+_AIRFRAMES: dict[tuple[str, str], tuple] = {}
+
+
+def _airframe(t: Table, key: str, name: str) -> tuple[aircraft_mod.AircraftSource, object]:
+    """The aircraft ``name`` and its autopilot's envelope, cached per name and aircraft search path while its
+    XML and gains files are unchanged (resolving parses the XML: 5 ms a UAV, most of a scenario's load)."""
+    ck = (name, os.environ.get(aircraft_mod.SEARCH_ENV, ""))
+    hit = _AIRFRAMES.get(ck)
+    if hit is not None and hit[2] == _stamp(hit[0]):
+        return hit[0], hit[1]
+    src = _aircraft(t, key, name)
+    env = load_gains(src.gains_path).envelope
+    if len(_AIRFRAMES) > 64:
+        _AIRFRAMES.clear()
+    _AIRFRAMES[ck] = (src, env, _stamp(src))
+    return src, env
+
+
 def _resolve(t: Table, key: str, base: Path) -> Path:
     raw = t.string(key, required=True)
     try:
@@ -221,7 +251,7 @@ def _object(t: Table, kind: str, base: Path, ts_s: float) -> ObjectSpec:
     model_envelopes = [(f"model ({model.name})", m_model.envelope or DEFAULT_ENVELOPE)]
     if truth_raw.startswith(JSBSIM_PREFIX):
         name = truth_raw[len(JSBSIM_PREFIX):]
-        envelope = load_gains(_aircraft(t, "truth", name).gains_path).envelope
+        envelope = _airframe(t, "truth", name)[1]
         truth = truth_raw
     else:
         tp = _resolve(t, "truth", base) if t.has("truth") else model
@@ -265,8 +295,7 @@ def _object(t: Table, kind: str, base: Path, ts_s: float) -> ObjectSpec:
 def _uav(t: Table, base: Path, ts_s: float) -> UAVSpec:
     uid = t.string("id", required=True)
     name = t.string("aircraft", required=True)
-    src = _aircraft(t, "aircraft", name)
-    env = load_gains(src.gains_path).envelope
+    _, env = _airframe(t, "aircraft", name)
     model = _resolve(t, "model", base)
     m = _check_model(t, "model", model, ts_s)
     if m.meta.get("declared_ts_s", 0.0) == 0.0:
