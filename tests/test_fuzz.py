@@ -473,3 +473,48 @@ def test_origin_validation(origin):
         assert "\n" not in str(exc)
     else:
         assert -90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0 and -500.0 <= alt <= 10000.0
+
+
+CAMPAIGN_BASE = """
+name = "fuzz"
+seed = 2008
+replicates = 2
+seed_scope = "replicate"
+scenarios = ["scenarios/paper-case-1.toml"]
+
+[[sweep]]
+path = "measurement.sigma_m"
+values = [2.0, 5.0]
+"""
+
+
+def _campaign_runs(doc: bytes) -> int:
+    """How many scenarios a campaign document expands to (0 if it does not parse)."""
+    try:
+        d = tomllib.loads(doc.decode())
+    except (ValueError, RecursionError):
+        return 0
+    n = d.get("replicates", 1)
+    n = n if isinstance(n, int) and not isinstance(n, bool) else 1
+    scen = d.get("scenarios")
+    n *= max(1, len(scen) if isinstance(scen, list) else 1)
+    sweeps = d.get("sweep")
+    for sw in sweeps if isinstance(sweeps, list) else []:
+        vals = sw.get("values") if isinstance(sw, dict) else None
+        n *= max(1, len(vals) if isinstance(vals, list) else 1)
+    return n
+
+
+@FUZZ
+@given(doc=st.one_of(mutated_doc(tomllib.loads(CAMPAIGN_BASE)).map(lambda d: to_toml(d).encode()),
+                     mutated_bytes(CAMPAIGN_BASE.encode())))
+def test_campaign_loader(folder, doc):
+    """Campaign files (flightsim.study.campaign), kept to small expansions: the loader validates every run."""
+    from hypothesis import assume
+
+    from flightsim.study.campaign import load_campaign
+
+    assume(_campaign_runs(doc) <= 16)  # a million replicates is a valid campaign, not a fuzz case
+    p = folder / "campaign.toml"
+    p.write_bytes(doc)
+    _loads_or_input_error(load_campaign, p)
