@@ -62,8 +62,10 @@ def _identify(args: argparse.Namespace) -> int:
     from flightsim.identification.identify import HOLDOUT, identify
     from flightsim.identification.model import save_model
 
-    if args.ts_s is not None and not args.ts_s > 0:
-        raise InputError("flightsim identify", "--ts-s", f"must be > 0, got {args.ts_s:g}")
+    from flightsim.identification.identify import check_ts_s
+
+    if args.ts_s is not None:
+        check_ts_s(args.ts_s)
     out = Path(args.out)
     _check_output_file(out, "--out")
     if args.plan:
@@ -74,7 +76,7 @@ def _identify(args: argparse.Namespace) -> int:
         plan = load_identification_plan(args.plan)
         data_dir = Path(args.data_dir) if args.data_dir else out.parent / "data" / plan.name
         print(f"flying {len(plan.tests)} step tests of {plan.aircraft} ({plan.source})")
-        model, _, est, val = identify_plan(plan, data_dir, relative_to=out.parent, ts_s=args.ts_s)
+        model, _, est, val = identify_plan(plan, data_dir, relative_to=out.parent, ts_s=args.ts_s, force=args.force)
     else:
         if not args.data:
             raise InputError("flightsim identify", "DATA", "give step-test CSV files, or --plan PLAN.toml")
@@ -82,7 +84,8 @@ def _identify(args: argparse.Namespace) -> int:
         est = records_from(args.data, ts_s)
         val = records_from(args.validate or [], ts_s)
         model, _ = identify(est, val or None, name=args.name or out.stem, airframe=args.airframe or "",
-                            max_order=args.max_order, max_delay=args.max_delay, relative_to=out.parent)
+                            max_order=args.max_order, max_delay=args.max_delay, relative_to=out.parent,
+                            force=args.force)
     save_model(model, out)
     print(f"{model.name}: G(z) at ts = {model.ts_s:g} s, {model.n_states} states -> {out}")
     for ch in model.channels:
@@ -104,14 +107,11 @@ def _identify(args: argparse.Namespace) -> int:
 
 
 def _track(args: argparse.Namespace) -> int:
-    from flightsim.estimation.motion import MotionModel
     from flightsim.estimation.noise import NoiseConfig, load_noise
-    from flightsim.estimation.track import Track
-    from flightsim.estimation.trackfile import read_measurements, run_track
+    from flightsim.estimation.trackfile import check_horizon, track_file
     from flightsim.identification.model import load_model
 
-    if args.horizon < 1:
-        raise InputError("flightsim track", "--horizon", f"must be >= 1, got {args.horizon}")
+    check_horizon(args.horizon)
     noise = load_noise(args.noise) if args.noise else NoiseConfig()
     if args.sigma_m is not None:
         if not args.sigma_m > 0:
@@ -119,9 +119,10 @@ def _track(args: argparse.Namespace) -> int:
         noise = replace(noise, measurement_m=args.sigma_m)
     _check_output_file(args.out, "--out", inputs=[args.meas, args.model, args.noise])
     model = load_model(args.model, ts_s=args.ts_s)
-    samples = read_measurements(args.meas, model.ts_s, noise.measurement_m)
-    res = run_track(samples, Track(MotionModel(model, noise), "track"), args.horizon, args.out)
-    print(f"{args.meas}: {res['measurements']} measurements over {res['samples']} samples of {model.ts_s:g} s, "
+    res = track_file(args.meas, args.out, model, noise, horizon=args.horizon, object_id=args.object)
+    objects = res.get("objects")
+    what = f"{len(objects)} object(s), " if objects else ""
+    print(f"{args.meas}: {what}{res['measurements']} measurements over {res['samples']} samples of {model.ts_s:g} s, "
           f"{res['rejected']} rejected, {res['tracks']} track(s) -> {res['rows']} rows in {args.out}")
     return 0
 
@@ -306,6 +307,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--max-order", type=int, default=3, choices=(1, 2, 3), help="largest order tried (data files)")
     p.add_argument("--max-delay", type=int, default=2, choices=(0, 1, 2), help="largest delay tried (data files)")
     p.add_argument("--data-dir", help="where --plan writes its CSVs (default: data/NAME/ beside --out)")
+    p.add_argument("--force", action="store_true",
+                   help="write a channel whose fit is implausible (validation fit or DC gain; see "
+                   "flightsim.identification.identify) instead of refusing it")
     p.set_defaults(func=_identify)
 
     p = add("track", "estimate and predict a recorded object track with the EKF",
@@ -313,9 +317,11 @@ def _parser() -> argparse.ArgumentParser:
             "estimate and the predicted positions with their standard deviations.",
             "  flightsim track runs/paper-case-2/measurements.csv --model identification/obstacle.json \\\n"
             "      --horizon 10 --out runs/track.csv")
-    p.add_argument("meas", help="measurements CSV: t_s, x_m, y_m, z_m [, sigma_x_m, sigma_y_m, sigma_z_m]")
+    p.add_argument("meas", help="measurements CSV: t_s, x_m, y_m, z_m [, sigma_x_m, sigma_y_m, sigma_z_m] "
+                   "[, object_id]: with object_id (a run's measurements.csv) each object is tracked apart")
     p.add_argument("--model", required=True, help="the object's model file (identification/NAME.json)")
     p.add_argument("--horizon", type=int, default=10, help="prediction steps h_p")
+    p.add_argument("--object", help="track only this object_id of a multi-object file")
     p.add_argument("--out", required=True, help="predictions CSV to write")
     p.add_argument("--noise", help="noise and gating settings of the object class (TOML)")
     p.add_argument("--sigma-m", type=float, help="measurement standard deviation for rows without sigma columns")

@@ -152,7 +152,7 @@ def test_a_killed_run_leaves_a_folder_the_study_tools_read_and_call_incomplete(t
     (lambda d: None, ["steptest", "{plan}", "--out", "{d}"], "names a folder"),
     (lambda d: None, ["track", "{d}/m.csv", "--model", "{obst}", "--out", "{d}/nope/p.csv"], "does not exist"),
     (lambda d: None, ["plot", "{d}"], "not a run folder"),
-    (lambda d: None, ["identify", "{d}/a.csv", "--out", "{d}/m.json", "--ts-s", "0"], "--ts-s: must be > 0"),
+    (lambda d: None, ["identify", "{d}/a.csv", "--out", "{d}/m.json", "--ts-s", "0"], "--ts-s: the TCU period must be > 0"),
     (lambda d: None, ["init", "{d}"], "not an empty folder"),
 ])
 def test_file_problems_are_one_line_errors_naming_the_path(tmp_path, capsys, make, argv, expect):

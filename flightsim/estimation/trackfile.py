@@ -235,7 +235,7 @@ def run_track(samples: list[list[Measurement]], track: Track, horizon: int, out_
     n_rows = n_rej = n_meas = 0
     started = 1
     with open(out_csv, "w", newline="") as fh:
-        w = csv.writer(fh)
+        w = csv.writer(fh, lineterminator="\n")
         w.writerow(PRED_COLUMNS)
         for k, ms in enumerate(samples):
             n_meas += len(ms)
@@ -260,7 +260,7 @@ def run_tracks(groups: dict[str, list[list[Measurement]]], motion: MotionModel, 
     per: dict[str, dict] = {}
     n_rows = 0
     with open(out_csv, "w", newline="") as fh:
-        w = csv.writer(fh)
+        w = csv.writer(fh, lineterminator="\n")
         w.writerow((OBJECT_COLUMN,) + PRED_COLUMNS)
         for oid, samples in groups.items():
             track = Track(motion, oid)

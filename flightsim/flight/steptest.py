@@ -166,7 +166,7 @@ def run_steptest(plan: StepPlan, out_csv: str | Path, vehicle: Vehicle | None = 
     sp = plan.initial
     n = 0
     with open(out_csv, "w", newline="") as fh:
-        w = csv.writer(fh)
+        w = csv.writer(fh, lineterminator="\n")
         w.writerow(COLUMNS)
         for k in range(n_samples + 1):
             t = k * plan.sample_s
