@@ -1,48 +1,72 @@
 """Planner speed and quality against a reference: the same problems in CasADi + IPOPT.
 
-A fixed, seeded set of planning problems (:func:`problems`) is built the way the TCU
-builds them: the UAV's identified G(z) as internal model at a random speed, heading
-and altitude, a disturbance ramp, a target 1-3 km away on a predicted straight
-track, and 0-3 obstacles (150-400 m radius) placed near the way to it with predicted
-tracks whose variance grows along the horizon. Horizons: (h_c, h_p) = (3, 10),
-(5, 10) and (5, 20); at least 40 problems are (5, 20) with three obstacles.
+Two sets of planning problems (paper section 4.4, eqs. 25-35):
 
-Each problem is solved by the project's planner (:class:`flightsim.planning.mpc.Planner`,
-multi-start SLSQP with exact gradients) and by IPOPT on the same formulation written
-in CasADi (exact Hessian by automatic differentiation; one solver per problem shape,
-the data passed as parameters), both warm started from the same shifted plan. Times
-are wall times of the solve calls only. Costs are compared with the project's own
-cost function on each solution, and IPOPT's solution is checked for feasibility.
+* **synthetic** (:func:`problems`): a fixed, seeded set built the way the TCU builds
+  them: the UAV's identified G(z) as internal model at a random speed, heading and
+  altitude, a disturbance ramp, a target 1-3 km away on a predicted straight track, and
+  0-3 obstacles (150-400 m radius) near the way to it with predicted tracks whose
+  variance grows along the horizon; (h_c, h_p) = (3, 10), (5, 10) and (5, 20).
+* **recorded** (``benchmarks/data/planner_problems.npz``): problems captured from real
+  missions by ``--record`` (every :class:`PlanningProblem` the TCUs handed to the solver,
+  with the plan of the sample before for the warm start): both paper cases, paper case
+  2 with a third UAV, and two generated fleets of :mod:`benchmarks.scale` (8 UAVs among
+  16 and 3 UAVs among 64 obstacles: rotated spheres, prolate and oblate ellipsoids,
+  several known at once). A seeded, stratified selection (problems with obstacles first)
+  is stored, a few hundred in all.
 
-Prints median, p95 and max solve times of both, the share of problems where the
-project's cost is within 1e-3 relative of IPOPT's or better, and last
+Each problem is solved by the project's planner (:class:`flightsim.planning.mpc.Planner`)
+and by IPOPT on the same formulation written in CasADi (exact Hessian by automatic
+differentiation; one solver per problem shape, the data passed as parameters), both
+warm started from the same shifted plan and timed in turn, so that a ratio is measured
+under the same load. Costs are compared with the project's own cost function on each
+solution; IPOPT's solution counts only if feasible. ``cost-ok`` is the share of problems
+where the planner returned ``optimal`` with a cost within 1e-3 relative of IPOPT's or
+better. ``--slsqp`` also times the planner's SLSQP path (the solver before the SQP of
+:mod:`flightsim.planning.sqp`) on the same problems.
 
-    planner p95 ratio R cost-ok F
+``--loaded`` starts a second process burning a CPU for the whole measurement (the
+machine has two cores); ``--missions`` also flies the shipped scenarios and reports
+the planner's solve times in them (from each run's ``summary.json``). BLAS runs single
+threaded throughout (threadpoolctl), as in the mission loop.
 
-(target R <= 0.5 with F >= 0.99). CasADi is a benchmark-only dependency
-(``pip install casadi``).
+Last line (the figures of issue 13 over both sets together)::
 
-    python benchmarks/planner.py [--n 120] [--seed 7]
+    planner p95 ratio R median M ms p95 P ms max X ms cost-ok C
+
+with R the planner's p95 over IPOPT's p95 (target R <= 0.5, P <= 3 M, X <= 10 M,
+C >= 0.99). CasADi is a benchmark-only dependency (``pip install casadi``)::
+
+    python benchmarks/planner.py [--n 120] [--seed 7] [--loaded] [--missions] [--slsqp]
+    python benchmarks/planner.py --record          # re-capture the recorded set
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import json
 import math
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from flightsim.geometry.ellipsoid import Ellipsoid, minkowski_outer
 from flightsim.identification.model import load_model
-from flightsim.planning.mpc import Planner, shifted
+from flightsim.planning.mpc import OPTIMAL, Planner, PlannerConfig, shifted
 from flightsim.planning.problem import ObstacleTerm, PlanningProblem
 from flightsim.planning.tcu import TCUConfig
 from flightsim.planning.uav_model import DisturbanceEstimate, InternalModel
 
 ROOT = Path(__file__).resolve().parents[1]
 SHAPES = [(3, 10, 0), (3, 10, 1), (5, 10, 2), (5, 20, 1), (5, 20, 3)]
+RECORDED = ROOT / "benchmarks" / "data" / "planner_problems.npz"
+SHIPPED = ("paper-case-1.toml", "paper-case-2.toml")
 
 
 def problems(n: int, seed: int) -> list[tuple[PlanningProblem, np.ndarray]]:
@@ -98,6 +122,154 @@ def problems(n: int, seed: int) -> list[tuple[PlanningProblem, np.ndarray]]:
         prev[:, 1] += rng.uniform(-0.2, 0.2) * np.minimum(1, np.arange(h_c))
         out.append((prob, prev))
     return out
+
+
+# --- recorded problems ------------------------------------------------------------------
+
+_VEC = ("p0_m", "r_prev", "r_lo", "r_hi", "dr_lo", "dr_hi", "lam")  # (3,) each
+_SCAL = ("ts_s", "k2", "speed_lo_mps", "speed_hi_mps", "eps_m")
+
+
+def save_problems(path: Path, items: list[tuple[str, PlanningProblem, np.ndarray | None]]) -> None:
+    """Store ``(source, problem, prev_plan)`` compactly: one flat float array walked by
+    :func:`load_problems` (an npz entry per problem would cost more in zip headers than the
+    data), the internal model's ``phi`` stored once per distinct value, ``M`` by its six
+    upper entries (it is symmetric)."""
+    sources = sorted({s for s, _, _ in items})
+    phis: list[np.ndarray] = []
+    meta, flat = [], []
+    iu = np.triu_indices(3)
+    for src, p, prev in items:
+        pid = next((j for j, f in enumerate(phis) if f.shape == p.phi.shape and np.array_equal(f, p.phi)), None)
+        if pid is None:
+            phis.append(np.asarray(p.phi, dtype=float))
+            pid = len(phis) - 1
+        flags = (p.target_m is not None) | ((p.sensor_Qinv is not None) << 1) | ((prev is not None) << 2)
+        meta.append([p.h_c, p.h_p, len(p.obstacles), pid, flags, sources.index(src)])
+        parts = [np.array([getattr(p, k) for k in _SCAL], dtype=float)] + [np.asarray(getattr(p, k), float) for k in _VEC]
+        parts += [p.y_free, p.dist_m]
+        if p.target_m is not None:
+            parts.append(p.target_m)
+        if p.sensor_Qinv is not None:
+            parts += [p.sensor_center_m, p.sensor_Qinv]
+        if prev is not None:
+            parts.append(np.asarray(prev, float).reshape(p.h_c, 3))
+        for ob in p.obstacles:
+            parts += [ob.position_m, ob.M_m2[:, iu[0], iu[1]], [ob.k1]]
+        flat.append(np.concatenate([np.ravel(np.asarray(a, dtype=float)) for a in parts]))
+    np.savez_compressed(path, meta=np.array(meta, dtype=np.int32), data=np.concatenate(flat),
+                        phi=np.concatenate([f.ravel() for f in phis]),
+                        phi_shape=np.array([f.shape for f in phis], dtype=np.int32), sources=np.array(sources))
+
+
+def load_problems(path: Path = RECORDED) -> list[tuple[str, PlanningProblem, np.ndarray | None]]:
+    """The problems :func:`save_problems` stored, as ``(source, problem, prev_plan)``."""
+    z = np.load(path)
+    phis, o = [], 0
+    for shp in z["phi_shape"]:
+        k = int(np.prod(shp))
+        phis.append(z["phi"][o:o + k].reshape(shp))
+        o += k
+    data, sources, pos, out = z["data"], [str(s) for s in z["sources"]], 0, []
+    iu = np.triu_indices(3)
+
+    def take(*shape):
+        nonlocal pos
+        k = int(np.prod(shape))
+        a = data[pos:pos + k].reshape(shape).copy()
+        pos += k
+        return a
+
+    for h_c, h_p, n_obs, pid, flags, src in z["meta"]:
+        kw = dict(zip(_SCAL, take(len(_SCAL)).tolist()))
+        kw.update({k: take(3) for k in _VEC})
+        kw.update(h_c=int(h_c), h_p=int(h_p), phi=phis[pid], y_free=take(h_p + 1, 3), dist_m=take(h_p, 3))
+        if flags & 1:
+            kw["target_m"] = take(h_p, 3)
+        if flags & 2:
+            kw["sensor_center_m"], kw["sensor_Qinv"] = take(3), take(3, 3)
+        prev = take(h_c, 3) if flags & 4 else None
+        obs = []
+        for _ in range(n_obs):
+            position = take(h_p, 3)
+            up = take(h_p, 6)
+            M = np.empty((h_p, 3, 3))
+            M[:, iu[0], iu[1]] = up
+            M[:, iu[1], iu[0]] = up
+            obs.append(ObstacleTerm(position, M, float(take(1)[0])))
+        out.append((sources[src], PlanningProblem(obstacles=tuple(obs), **kw), prev))
+    return out
+
+
+def mission_scenarios() -> dict:
+    """The missions problems are recorded from: name -> loaded scenario."""
+    from flightsim.mission.scenario import load_scenario
+    from flightsim.resources import data_root
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from scale import fleet_scenario
+
+    sdir = data_root() / "scenarios"
+    case2 = (sdir / "paper-case-2.toml").read_text()
+    # A third UAV behind and south of the other two, on a course that meets the obstacle's
+    # turned track: three TCUs sharing one obstacle over the links.
+    uav3 = """
+[[uav]]
+id = "uav3"
+aircraft = "uav"
+model = "identification/uav.json"
+position_m = [-300.0, -2300.0, -420.0]
+heading_deg = 30.0
+speed_mps = 22.0
+safety_radii_m = [10.0, 10.0, 10.0]
+sensor_radii_m = [550.0, 550.0, 550.0]
+comm_radii_m = [1500.0, 1500.0, 1500.0]
+"""
+    i = case2.index("[[target]]")
+    case3 = case2[:i].replace('name = "paper-case-2"', 'name = "paper-case-2-3uav"') + uav3 + "\n" + case2[i:]
+    return {
+        "paper-case-1": load_scenario(sdir / "paper-case-1.toml"),
+        "paper-case-2": load_scenario(sdir / "paper-case-2.toml"),
+        "paper-case-2-3uav": load_scenario(sdir / "paper-case-2-3uav.toml", case3),
+        "fleet-8x16": load_scenario(sdir / "fleet-8x16.toml", fleet_scenario(8, 16, seed=3, duration_s=120.0)),
+        "fleet-3x64": load_scenario(sdir / "fleet-3x64.toml", fleet_scenario(3, 64, seed=5, duration_s=120.0)),
+    }
+
+
+def record(path: Path, with_obstacles: int, without: int, seed: int) -> None:
+    """Fly :func:`mission_scenarios`, capture every problem handed to ``Planner.solve`` (the
+    method is wrapped for the flight only) and store a seeded selection per mission:
+    ``with_obstacles`` problems with at least one known obstacle, ``without`` others."""
+    from flightsim.mission.runner import Mission
+
+    rng = np.random.default_rng(seed)
+    items = []
+    orig = Planner.solve
+    for name, sc in mission_scenarios().items():
+        got: list = []
+
+        def capture(self, problem, prev_plan=None, _got=got):
+            _got.append((problem, None if prev_plan is None else np.array(prev_plan, dtype=float)))
+            return orig(self, problem, prev_plan)
+
+        Planner.solve = capture
+        try:
+            with tempfile.TemporaryDirectory() as d:
+                t0 = time.perf_counter()
+                s = Mission(sc).run(Path(d) / "run", progress=False)
+        finally:
+            Planner.solve = orig
+        obs = [g for g in got if g[0].obstacles]
+        free = [g for g in got if not g[0].obstacles]
+        pick = [obs[i] for i in sorted(rng.choice(len(obs), min(with_obstacles, len(obs)), replace=False))] + \
+               [free[i] for i in sorted(rng.choice(len(free), min(without, len(free)), replace=False))]
+        n_max = max((len(g[0].obstacles) for g in got), default=0)
+        print(f"{name}: {len(got)} problems ({len(obs)} with obstacles, up to {n_max} at once), kept {len(pick)}; "
+              f"mission {s['status']}, {s['collisions']} collisions, {time.perf_counter() - t0:.0f} s", flush=True)
+        items += [(name, p, prev) for p, prev in pick]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    save_problems(path, items)
+    print(f"{len(items)} problems -> {path} ({path.stat().st_size / 1e3:.0f} kB)")
 
 
 class IpoptReference:
@@ -207,38 +379,125 @@ class IpoptReference:
         return np.asarray(sol["x"]).reshape(-1), dt, ok
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--n", type=int, default=120)
-    ap.add_argument("--seed", type=int, default=7)
-    args = ap.parse_args()
-    probs = problems(args.n, args.seed)
-    planner = Planner()
-    ref = IpoptReference()
-    # Build (and JIT-warm) one solver per shape before timing.
-    for p, prev in probs[: len(SHAPES) * 3]:
-        ref.solve(p, shifted(prev, p))
-        planner.solve(p, prev)
-    t_ours, t_ref, ok, statuses = [], [], [], []
-    for p, prev in probs:
+# --- measurement ------------------------------------------------------------------------
+
+@contextlib.contextmanager
+def cpu_burner(on: bool):
+    """A second process spinning on one core while the block runs (``--loaded``)."""
+    if not on:
+        yield
+        return
+    proc = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        time.sleep(0.5)
+        yield
+    finally:
+        proc.kill()
+        proc.wait()
+
+
+def measure(items, planner: Planner, ref: IpoptReference, slsqp: Planner | None = None) -> dict:
+    """Solve every ``(problem, prev)`` by the planner, IPOPT (and the SLSQP path), in turn."""
+    t_ours, t_ref, t_sl, ok, sl_ok, n_fb = [], [], [], [], [], 0
+    for p, prev in items:
         R0 = shifted(prev, p)
         res = planner.solve(p, prev)
         Rr, dt, ref_ok = ref.solve(p, R0)
         t_ours.append(res.solve_s)
         t_ref.append(dt)
-        statuses.append(res.status)
+        n_fb += res.status != OPTIMAL
         c_ours = p.cost(res.R.reshape(-1))
-        ref_feasible = ref_ok and p.violation(Rr) <= 1e-5
-        c_ref = p.cost(Rr) if ref_feasible else math.inf
-        ok.append(res.status == "optimal" and c_ours <= c_ref * (1 + 1e-3) + 1e-9)
-    t_ours, t_ref = np.array(t_ours) * 1e3, np.array(t_ref) * 1e3
-    for name, t in (("planner", t_ours), ("ipopt  ", t_ref)):
-        print(f"{name} solve ms: median {np.median(t):6.2f}  p95 {np.percentile(t, 95):6.2f}  max {t.max():6.2f}")
-    n_fb = sum(s != "optimal" for s in statuses)
-    print(f"{len(probs)} problems ({sum(p.h_c == 5 and p.h_p == 20 and len(p.obstacles) == 3 for p, _ in probs)} "
-          f"with h_c = 5, h_p = 20, 3 obstacles); planner fallbacks: {n_fb}")
-    print(f"cost within 1e-3 of IPOPT or better: {np.mean(ok):.1%}")
-    print(f"planner p95 ratio {np.percentile(t_ours, 95) / np.percentile(t_ref, 95):.2f} cost-ok {np.mean(ok):.3f}")
+        c_ref = p.cost(Rr) if ref_ok and p.violation(Rr) <= 1e-5 else math.inf
+        ok.append(res.status == OPTIMAL and c_ours <= c_ref * (1 + 1e-3) + 1e-9)
+        if slsqp is not None:
+            rs = slsqp.solve(p, prev)
+            t_sl.append(rs.solve_s)
+            c_sl = p.cost(rs.R.reshape(-1)) if rs.status == OPTIMAL else math.inf
+            sl_ok.append(res.status == OPTIMAL and c_ours <= c_sl * (1 + 1e-3) + 1e-9)
+    out = {"ours": np.array(t_ours) * 1e3, "ref": np.array(t_ref) * 1e3, "ok": np.array(ok), "fallbacks": n_fb}
+    if slsqp is not None:
+        out["slsqp"], out["slsqp_ok"] = np.array(t_sl) * 1e3, np.array(sl_ok)
+    return out
+
+
+def stats(t: np.ndarray) -> str:
+    med = np.median(t)
+    return (f"median {med:6.2f}  p95 {np.percentile(t, 95):6.2f} ({np.percentile(t, 95) / med:4.1f}x)  "
+            f"max {t.max():6.2f} ({t.max() / med:4.1f}x)")
+
+
+def report(name: str, m: dict) -> None:
+    n = len(m["ours"])
+    print(f"[{name}] {n} problems, planner fallbacks {m['fallbacks']}")
+    print(f"  planner ms: {stats(m['ours'])}")
+    print(f"  ipopt   ms: {stats(m['ref'])}")
+    if "slsqp" in m:
+        print(f"  slsqp   ms: {stats(m['slsqp'])}   planner cost within 1e-3 of SLSQP's or better: "
+              f"{m['slsqp_ok'].mean():.1%}")
+    print(f"  p95 ratio to IPOPT {np.percentile(m['ours'], 95) / np.percentile(m['ref'], 95):.3f}  "
+          f"cost within 1e-3 of IPOPT or better: {m['ok'].mean():.1%}", flush=True)
+
+
+def mission_tails(loaded: bool) -> None:
+    """Fly the shipped scenarios and print the planner's solve times in each (``summary.json``)."""
+    from flightsim.mission.runner import Mission
+    from flightsim.mission.scenario import load_scenario
+    from flightsim.resources import data_root
+
+    for name in SHIPPED:
+        sc = load_scenario(data_root() / "scenarios" / name)
+        with tempfile.TemporaryDirectory() as d, cpu_burner(loaded):
+            s = Mission(sc).run(Path(d) / "run", progress=False)
+        pl = s["planner"]
+        med = pl["solve_ms_median"]
+        print(f"[mission {name}{' loaded' if loaded else ''}] {pl['solves']} solves, fallbacks {pl['fallbacks']}: "
+              f"median {med:.2f}  p95 {pl['solve_ms_p95']:.2f} ({pl['solve_ms_p95'] / med:.1f}x)  "
+              f"max {pl['solve_ms_max']:.2f} ({pl['solve_ms_max'] / med:.1f}x) ms; mission {s['status']} "
+              f"{s.get('mission_time_s')} s, {s['collisions']} collisions", flush=True)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=120, help="synthetic problems")
+    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--loaded", action="store_true", help="a second process burns a CPU meanwhile")
+    ap.add_argument("--missions", action="store_true", help="also the planner's times in the shipped scenarios")
+    ap.add_argument("--slsqp", action="store_true", help="also time the SLSQP path on the same problems")
+    ap.add_argument("--no-recorded", action="store_true", help="the synthetic set only")
+    ap.add_argument("--record", action="store_true", help="re-capture the recorded set and stop")
+    ap.add_argument("--record-obstacles", type=int, default=50, help="kept per mission, with obstacles")
+    ap.add_argument("--record-free", type=int, default=10, help="kept per mission, without")
+    args = ap.parse_args()
+    with threadpool_limits(limits=1):
+        if args.record:
+            record(RECORDED, args.record_obstacles, args.record_free, args.seed)
+            return
+        sets = {"synthetic": [(p, prev) for p, prev in problems(args.n, args.seed)]}
+        if not args.no_recorded:
+            sets["recorded"] = [(p, prev) for _, p, prev in load_problems(RECORDED)]
+        planner = Planner()
+        slsqp = Planner(PlannerConfig(method="slsqp")) if args.slsqp else None
+        ref = IpoptReference()
+        # Build (and JIT-warm) one IPOPT solver per shape before timing.
+        for items in sets.values():
+            for p, prev in items:
+                key = (p.h_c, p.h_p, len(p.obstacles), p.target_m is not None)
+                if key not in ref._solvers:
+                    ref.solve(p, shifted(prev, p))
+                    planner.solve(p, prev)
+                    if slsqp is not None:
+                        slsqp.solve(p, prev)
+        res = {}
+        with cpu_burner(args.loaded):
+            for name, items in sets.items():
+                res[name] = measure(items, planner, ref, slsqp)
+                report(name + (" loaded" if args.loaded else ""), res[name])
+        if args.missions:
+            mission_tails(args.loaded)
+        allm = {k: np.concatenate([r[k] for r in res.values()]) for k in ("ours", "ref", "ok")}
+        t = allm["ours"]
+        print(f"planner p95 ratio {np.percentile(t, 95) / np.percentile(allm['ref'], 95):.3f} median {np.median(t):.2f} ms "
+              f"p95 {np.percentile(t, 95):.2f} ms max {t.max():.2f} ms cost-ok {allm['ok'].mean():.3f}")
 
 
 if __name__ == "__main__":

@@ -6,9 +6,11 @@ Each sample:
    setpoints held, and, when an obstacle's potential is felt along the warm path (it
    is not convex), headings turned left and right of the current one and one pointing
    at the predicted target; every start is clipped into eqs. 32-33;
-2. each start is run a few iterations of SciPy's SLSQP with the exact gradients of
-   the problem, preconditioned by a Gauss-Newton Hessian (:meth:`Planner._solve_from`);
-   the most promising are then solved to convergence;
+2. each start is run a few iterations of the tailored SQP of :mod:`flightsim.planning.sqp`
+   (exact Hessian of the Lagrangian, interior-point QP, all compiled), or with
+   ``method="slsqp"`` of SciPy's SLSQP with the exact gradients of the problem,
+   preconditioned by a Gauss-Newton Hessian (:meth:`Planner._solve_from`); the most
+   promising are then solved to convergence;
 3. the best **feasible** result (eqs. 32-35 within :data:`FEAS_TOL`) is kept;
 4. if none is feasible: the previous plan shifted by one sample, or on the first
    sample the current setpoints held, clipped into eqs. 32-33; the status says which
@@ -26,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize
 
+from flightsim.planning import sqp
 from flightsim.planning.problem import PlanningProblem
 
 FEAS_TOL = 1e-6
@@ -39,16 +42,24 @@ class PlannerConfig:
 
     Attributes
     ----------
+    method : str
+        ``"sqp"``: the compiled SQP of :mod:`flightsim.planning.sqp` (the default);
+        ``"slsqp"``: SciPy's SLSQP, the solver before it (kept as a reference).
     max_iter : int
-        SLSQP iterations per start (0 forces every start to fail: tests of the fallback).
+        Iterations per start (0 forces every start to fail: tests of the fallback).
     ftol : float
         SLSQP's stopping tolerance on the cost relative to its value at the start.
+    sqp_ftol : float
+        The SQP's: its QP's predicted decrease of the cost relative to its value at the start.
     extra_starts : bool
         Add the turned and target-pointing starts when obstacles are known.
     turn_deg : float
         Heading offset of the extra starts.
     screen_iter : int
-        Iterations every start gets before the best are finished (0: finish all).
+        SLSQP iterations every start gets before the best are finished (0: finish all).
+    sqp_screen_iter : int
+        The same for the SQP: one iteration (one QP on the exact Hessian, a real-time
+        iteration) already ranks the starts as well as three of SLSQP.
     finish_best : int
         How many screened starts must converge (feasible) before the others are skipped.
     near_share : float
@@ -56,11 +67,14 @@ class PlannerConfig:
         of the cost along the warm start's path.
     """
 
+    method: str = "sqp"
     max_iter: int = 100
     ftol: float = 1e-7
+    sqp_ftol: float = 1e-9
     extra_starts: bool = True
     turn_deg: float = 45.0
     screen_iter: int = 3
+    sqp_screen_iter: int = 1
     finish_best: int = 1
     near_share: float = 1e-4
 
@@ -84,6 +98,10 @@ class PlanResult:
     solve_s : float
         Wall time of the solve [s].
     message : str
+    violation : float
+        How far the returned plan is from eqs. 32-35 (0 when ``optimal``).
+    iterations : int
+        Solver iterations over all starts (the work of the solve, free of the machine's load).
     """
 
     R: np.ndarray
@@ -95,6 +113,7 @@ class PlanResult:
     solve_s: float
     message: str = ""
     violation: float = 0.0
+    iterations: int = 0
 
 
 def clip_plan(problem: PlanningProblem, R: np.ndarray) -> np.ndarray:
@@ -125,6 +144,10 @@ class Planner:
 
     def __init__(self, config: PlannerConfig | None = None) -> None:
         self.config = config or PlannerConfig()
+        if self.config.method not in ("sqp", "slsqp"):
+            raise ValueError(f"unknown planner method {self.config.method!r} (sqp or slsqp)")
+        if self.config.method == "sqp":
+            sqp.warm_up()
 
     def starts(self, problem: PlanningProblem, warm: np.ndarray) -> list[np.ndarray]:
         out = [clip_plan(problem, warm), clip_plan(problem, np.tile(problem.r_prev, problem.h_c))]
@@ -170,6 +193,15 @@ class Planner:
         (eq. 33) become linear constraints in ``u``; only those reachable within the
         increment limits of eq. 32 are kept, the others cannot bind.
         """
+        if self.config.method == "sqp":
+            out = sqp.solve(problem, R0, max_iter, self.config.sqp_ftol, speed, FEAS_TOL)
+            self._iterations += out.iterations
+            if not np.all(np.isfinite(out.R)):
+                return R0, math.inf, False, out.message
+            viol = problem.violation(out.R)
+            # Screening runs stop at their iteration limit: a success there is a feasible point.
+            ok = (out.status == sqp.CONVERGED or (out.status == sqp.MAX_ITER and max_iter < self.config.max_iter))
+            return out.R, viol, ok and viol <= FEAS_TOL, out.message
         T, f0 = precond if precond is not None else self._preconditioner(problem, R0)
         lo, hi = problem.bounds()
         steps = np.repeat(np.arange(1, problem.h_c + 1), 3)
@@ -194,6 +226,7 @@ class Planner:
         res = minimize(f, np.zeros(problem.n), jac=True, method="SLSQP",
                        constraints=[{"type": "ineq", "fun": c, "jac": cj}],
                        options={"maxiter": max_iter, "ftol": self.config.ftol})
+        self._iterations += int(res.nit)
         R = R0 + T @ res.x
         if not np.all(np.isfinite(R)):
             return R0, math.inf, False, str(res.message)
@@ -212,14 +245,16 @@ class Planner:
         warm = shifted(prev_plan, problem)
         starts = self.starts(problem, warm) if cfg.max_iter > 0 else []
         best, msgs, n_ok = None, [], 0
-        if len(starts) > 2 and cfg.screen_iter > 0:
+        self._iterations = 0
+        screen_iter = cfg.sqp_screen_iter if cfg.method == "sqp" else cfg.screen_iter
+        if len(starts) > 2 and screen_iter > 0:
             screened = []
             # One preconditioner (at the warm start) serves every screening run: only the
             # ranking matters there, and the finishing run computes its own.
-            pre = self._preconditioner(problem, starts[0])
+            pre = self._preconditioner(problem, starts[0]) if cfg.method == "slsqp" else None
             for R0 in starts:
                 # Screening leaves out the speed bounds (eq. 35), rarely active: a smaller QP.
-                R, viol, ok, msg = self._solve_from(problem, R0, cfg.screen_iter, speed=False, precond=pre)
+                R, viol, ok, msg = self._solve_from(problem, R0, screen_iter, speed=False, precond=pre)
                 screened.append((viol > 1e-3, problem.cost(R), R))
             screened.sort(key=lambda t: (t[0], t[1]))
             candidates, wanted = [R for _, _, R in screened], cfg.finish_best
@@ -247,4 +282,4 @@ class Planner:
         return PlanResult(best.reshape(problem.h_c, 3), float(sum(terms.values())), terms, status,
                           len(starts), n_ok, time.perf_counter() - t0,
                           "; ".join(sorted(set(msgs))) if msgs else "no solver run (max_iter = 0)",
-                          problem.violation(best))
+                          problem.violation(best), self._iterations)
