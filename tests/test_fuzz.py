@@ -110,7 +110,8 @@ keys = st.one_of(st.sampled_from(["id", "name", "t_s", "speed_mps", "z_m", "num"
                                   "channels", "speed", "heading", "altitude", "uav", "target", "obstacle",
                                   "setpoint", "initial", "step", "estimation", "validation", "noise"]), text)
 values = st.one_of(st.sampled_from(SPECIAL_NUMBERS + SPECIAL_STRINGS),
-                   st.recursive(scalars, lambda c: st.one_of(st.lists(c, max_size=4), st.dictionaries(keys, c, max_size=4)),
+                   st.recursive(scalars,
+                                lambda c: st.one_of(st.lists(c, max_size=4), st.dictionaries(keys, c, max_size=4)),
                                 max_leaves=12))
 random_tables = st.dictionaries(keys, values, max_size=8)
 SCALES = [-1.0, 0.0, 1e-12, 1e-3, 0.5, 1.5, 10.0, 1e3, 1e9, 1e300]
@@ -183,7 +184,8 @@ def mutated_bytes(draw, base: bytes) -> bytes:
     if op == "random":
         return draw(st.binary(max_size=256))
     if op == "nonutf8":
-        return base[:i] + draw(st.sampled_from([b"\xff", b"\xfe\xff", b"\xc3\x28", b"\x80", b"\xed\xa0\x80"])) + base[i:]
+        bad = draw(st.sampled_from([b"\xff", b"\xfe\xff", b"\xc3\x28", b"\x80", b"\xed\xa0\x80"]))
+        return base[:i] + bad + base[i:]
     lines = base.split(b"\n")
     k = draw(st.integers(0, max(0, len(lines) - 1)))
     action = draw(st.sampled_from(["dup", "drop", "swap"]))
@@ -312,7 +314,8 @@ setpoint_speed_mps = 0.3
 max_gap_s = 20.0
 gate_open_after = 3
 """
-SCENARIO_PLANNER = ("h_c = 5\nh_p = 10\nlambda_speed_per_mps2 = 2.0\nlambda_heading_per_rad2 = 50.0\nlambda_z_per_m2 = 0.2\n"
+SCENARIO_PLANNER = ("h_c = 5\nh_p = 10\nlambda_speed_per_mps2 = 2.0\nlambda_heading_per_rad2 = 50.0\n"
+                    "lambda_z_per_m2 = 0.2\n"
                     "k1 = 10.0\nk2 = 1.0\ndr_speed_mps = 2.0\ndr_heading_deg = 30.0\ndr_z_m = 10.0\n")
 
 
@@ -320,7 +323,8 @@ def _scenario_documents():
     full = (ROOT / "scenarios/paper-case-1.toml").read_text().replace("[planner]\n", "[planner]\n" + SCENARIO_PLANNER)
     raw = (full + SCENARIO_EXTRA).encode()
     base = tomllib.loads(raw.decode())
-    return st.one_of(toml_documents("scenarios/paper-case-1.toml"), mutated_doc(base).map(lambda d: to_toml(d).encode()),
+    return st.one_of(toml_documents("scenarios/paper-case-1.toml"),
+                     mutated_doc(base).map(lambda d: to_toml(d).encode()),
                      mutated_doc(base).map(lambda d: to_toml(d).encode()), mutated_bytes(raw))
 
 
@@ -442,7 +446,8 @@ def test_generic_csv_reader(folder, doc):
 
 
 @FUZZ
-@given(doc=st.one_of(random_tables.map(lambda d: to_toml(d).encode()), random_tables.map(lambda d: json.dumps(d).encode()),
+@given(doc=st.one_of(random_tables.map(lambda d: to_toml(d).encode()),
+                     random_tables.map(lambda d: json.dumps(d).encode()),
                      st.binary(max_size=200), st.just(b"a = " + b"[" * 5000 + b"]" * 5000),
                      st.just(b"[" * 100000 + b"]" * 100000), st.just(b'{"a": ' + b"1" * 5000 + b"}"),
                      st.just(b"a = " + b"7" * 5000)),

@@ -216,7 +216,8 @@ def test_a_model_without_an_envelope_gets_the_documented_default(tmp_path):
     refused(write(tmp_path, text.replace("speed_mps = 60.0", "speed_mps = 150.0")), "target[0].setpoint[0].speed_mps",
             "[0, 100]")
     # the truth's envelope counts too: the shipped truth allows 30 m/s
-    only_model = scenario_text(target_speed=60.0).replace('model = "identification/target.json"', 'model = "plain.json"')
+    only_model = scenario_text(target_speed=60.0).replace('model = "identification/target.json"',
+                                                          'model = "plain.json"')
     refused(write(tmp_path, only_model), "target[0].setpoint[0].speed_mps", "truth (target-truth.json)")
     d["envelope"] = {"speed_min_mps": 10.0, "speed_max_mps": 5.0, "z_min_m": -100.0, "z_max_m": 0.0}
     (tmp_path / "bad-env.json").write_text(json.dumps(d))
