@@ -43,7 +43,7 @@ class _Help(argparse.RawDescriptionHelpFormatter):
 def _steptest(args: argparse.Namespace) -> int:
     from flightsim.flight.steptest import load_plan, run_steptest
 
-    plan = load_plan(args.plan)
+    plan = load_plan(_data_file(args.plan))
     _check_output_file(args.out, "--out")
     res = run_steptest(plan, args.out)
     if args.plot:
@@ -73,7 +73,7 @@ def _identify(args: argparse.Namespace) -> int:
 
         if args.data or args.validate:
             raise InputError("flightsim identify", "--plan", "give either --plan or data files, not both")
-        plan = load_identification_plan(args.plan)
+        plan = load_identification_plan(_data_file(args.plan))
         data_dir = Path(args.data_dir) if args.data_dir else out.parent / "data" / plan.name
         print(f"flying {len(plan.tests)} step tests of {plan.aircraft} ({plan.source})")
         model, _, est, val = identify_plan(plan, data_dir, relative_to=out.parent, ts_s=args.ts_s, force=args.force)
@@ -97,10 +97,16 @@ def _identify(args: argparse.Namespace) -> int:
     off = model.meta["provenance"]["off_grid_setpoint_changes"]
     if off:
         print(f"  note: {off} setpoint change(s) fall between TCU samples (they act as fractional delays)")
+    segs = [(r, 0) for r in val] if val else [(r, round(r.n * (1.0 - HOLDOUT))) for r in est]
+    if args.reference:
+        from flightsim.identification.model import load_model
+        from flightsim.identification.reference import compare_models, table
+
+        ref = load_model(_data_file(args.reference), ts_s=model.ts_s)
+        print(table(compare_models(model, ref, segs), str(out), args.reference))
     if args.plot:
         from flightsim.study.plots import plot_identification
 
-        segs = [(r, 0) for r in val] if val else [(r, round(r.n * (1.0 - HOLDOUT))) for r in est]
         plot_identification(model, est, segs, args.plot)
         print(f"  figure -> {args.plot}")
     return 0
@@ -118,7 +124,7 @@ def _track(args: argparse.Namespace) -> int:
             raise InputError("flightsim track", "--sigma-m", f"must be > 0, got {args.sigma_m}")
         noise = replace(noise, measurement_m=args.sigma_m)
     _check_output_file(args.out, "--out", inputs=[args.meas, args.model, args.noise])
-    model = load_model(args.model, ts_s=args.ts_s)
+    model = load_model(_data_file(args.model), ts_s=args.ts_s)
     res = track_file(args.meas, args.out, model, noise, horizon=args.horizon, object_id=args.object)
     objects = res.get("objects")
     what = f"{len(objects)} object(s), " if objects else ""
@@ -127,16 +133,30 @@ def _track(args: argparse.Namespace) -> int:
     return 0
 
 
+def _data_file(arg: str | None) -> str | None:
+    """A data file named on the command line: as given, else in the packaged data (a model file
+    named ``identification/NAME.json`` works from any folder, as in a scenario)."""
+    from flightsim.resources import find_file
+
+    if arg is None:
+        return None
+    found = find_file(arg)
+    return str(found) if found is not None else arg
+
+
 def _check_output_file(out: str | Path, option: str, inputs=()) -> None:
-    """Refuse, before any work, an output file that cannot be written or would overwrite an input."""
+    """Before any work: refuse an output file that would overwrite an input or cannot be written,
+    and create its folder (as ``run --out`` does)."""
     p = Path(out)
     if p.is_dir():
         raise InputError(str(p), None, f"{option} names a folder; give a file name")
-    if not p.parent.is_dir() and str(p.parent) != "":
-        raise InputError(str(p), None, f"{option}: the folder {p.parent} does not exist")
     for i in inputs:
         if i is not None and Path(i).exists() and p.exists() and p.resolve() == Path(i).resolve():
             raise InputError(str(p), None, f"{option} is also an input file: it would be overwritten")
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(str(p), None, f"{option}: cannot create its folder {p.parent}: {exc.strerror or exc}") from None
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -307,6 +327,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--max-order", type=int, default=3, choices=(1, 2, 3), help="largest order tried (data files)")
     p.add_argument("--max-delay", type=int, default=2, choices=(0, 1, 2), help="largest delay tried (data files)")
     p.add_argument("--data-dir", help="where --plan writes its CSVs (default: data/NAME/ beside --out)")
+    p.add_argument("--reference", metavar="MODEL.json",
+                   help="also score this model (e.g. the shipped identification/NAME.json) on the same validation data")
     p.add_argument("--force", action="store_true",
                    help="write a channel whose fit is implausible (validation fit or DC gain; see "
                    "flightsim.identification.identify) instead of refusing it")

@@ -148,9 +148,9 @@ def test_a_killed_run_leaves_a_folder_the_study_tools_read_and_call_incomplete(t
     (lambda d: (d / "sc").mkdir(), ["run", "{d}/sc", "--out", "{d}/r"], "is a folder"),
     (lambda d: (d / "f").write_text("x"), ["run", "{case2}", "--out", "{d}/f", "--quiet"], "not a folder"),
     (lambda d: (d / "f").write_text("x"), ["run", "{case2}", "--out", "{d}/f/sub", "--quiet"], "{d}/f/sub"),
-    (lambda d: None, ["steptest", "{plan}", "--out", "{d}/missing/x.csv"], "does not exist"),
+    (lambda d: (d / "f").write_text("x"), ["steptest", "{plan}", "--out", "{d}/f/x.csv"], "cannot create its folder"),
     (lambda d: None, ["steptest", "{plan}", "--out", "{d}"], "names a folder"),
-    (lambda d: None, ["track", "{d}/m.csv", "--model", "{obst}", "--out", "{d}/nope/p.csv"], "does not exist"),
+    (lambda d: None, ["track", "{d}/m.csv", "--model", "{obst}", "--out", "{d}/nope/p.csv"], "{d}/m.csv: file not found"),
     (lambda d: None, ["plot", "{d}"], "not a run folder"),
     (lambda d: None, ["identify", "{d}/a.csv", "--out", "{d}/m.json", "--ts-s", "0"], "--ts-s: the TCU period must be > 0"),
     (lambda d: None, ["init", "{d}"], "not an empty folder"),
@@ -195,3 +195,26 @@ def test_runfolder_refuses_a_file_as_folder(tmp_path):
     f.write_text("x")
     with pytest.raises(InputError, match="not a folder"):
         RunFolder(f).__enter__()
+
+
+def test_the_readme_walkthrough_writes_only_under_runs():
+    text = (ROOT / "README.md").read_text()
+    block = text.split("## Walkthrough", 1)[1].split("```bash", 1)[1].split("```", 1)[0]
+    cmds = [ln for ln in block.replace("\\\n", " ").splitlines() if ln.startswith("flightsim ")]
+    assert len(cmds) >= 8
+    for c in cmds:
+        words = c.split()
+        for opt in ("--out", "--csv", "--plot", "--data-dir"):
+            if opt in words:
+                assert words[words.index(opt) + 1].startswith("runs/"), c
+        if words[1] == "export":  # writes beside the run
+            assert words[2].startswith("runs/"), c
+
+
+def test_command_line_data_files_are_found_in_the_package_from_any_folder(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", "--out", "r", "--quiet", "--no-plots"]) == 0
+    assert main(["track", "r/measurements.csv", "--model", "identification/obstacle.json", "--object", "obstacle",
+                 "--out", "t/obstacle.csv"]) == 0
+    rows = (tmp_path / "t/obstacle.csv").read_bytes()
+    assert b"\r" not in rows and rows.startswith(b"object_id,t_s,tau,")
