@@ -400,12 +400,9 @@ def _parser() -> argparse.ArgumentParser:
             "  flightsim init study && cd study && flightsim run scenarios/paper-case-1.toml --out runs/c1")
     p.add_argument("dir", help="folder to create (must not exist or be empty)")
     p.set_defaults(func=_init)
-    try:
-        from flightsim.study import campaign_cli
-    except ImportError:  # the campaign layer needs dask; every other command works without it
-        campaign_cli = None
-    if campaign_cli is not None:
-        campaign_cli.register(sub)
+    from flightsim.study import campaign_cli  # imports dask only when a campaign runs
+
+    campaign_cli.register(sub)
     return parser
 
 
