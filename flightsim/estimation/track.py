@@ -27,8 +27,9 @@ Options beyond the paper (all off by default, so a default :class:`Track` is the
   ``speed_range_mps``, heading uniform, climb rate ``climb_rate_mps``); the second
   initializes the filter from the two (as above, from the first and last of two);
   the third must agree with the line through the first two (the three-sample test
-  above, the guard against starting on an outlier). Until it does the track is
-  unconfirmed (:attr:`Estimate.confirmed` false); if it does not, the oldest sample is
+  above, the guard against starting on an outlier), and the filter is then restarted
+  from the three as above. Until then the track is unconfirmed
+  (:attr:`Estimate.confirmed` false); if the third does not agree, the oldest sample is
   discarded (:attr:`Track.discarded`) and the filter restarted from the last two, so a
   start on an outlier lasts at most two samples;
 * ``bias``: sensor biases estimated from simultaneous measurements by several sources
@@ -328,11 +329,10 @@ class Track:
                 return None
             self._initialize()  # restart from the last two
             return self._started(t_s, len(measurements), h_p)
+        # Confirmed: the filter restarts from the agreeing triple (first and last sample, twice
+        # the baseline of the provisional two-sample start: half its velocity error; at 10 m
+        # of noise a two-sample heading can be off by 90 deg and the EKF would not recover).
         self.confirmed = True
-        if first:
-            # The filter started from the first two takes the agreeing third as an ordinary update.
-            self._window.clear()
-            return self._update(t_s, measurements, corrected, R_extra, h_p)
         self._initialize()
         self._window.clear()
         return self._started(t_s, len(measurements), h_p)
