@@ -398,13 +398,19 @@ def cpu_burner(on: bool):
 
 def measure(items, planner: Planner, ref: IpoptReference, slsqp: Planner | None = None) -> dict:
     """Solve every ``(problem, prev)`` by the planner, IPOPT (and the SLSQP path), in turn."""
-    t_ours, t_ref, t_sl, ok, sl_ok, n_fb = [], [], [], [], [], 0
+    t_ours, t_ref, t_sl, ok, sl_ok, n_fb, c_ours_t, c_ref_t, iters = [], [], [], [], [], 0, [], [], []
     for p, prev in items:
         R0 = shifted(prev, p)
+        c0 = time.thread_time()
         res = planner.solve(p, prev)
+        c1 = time.thread_time()
         Rr, dt, ref_ok = ref.solve(p, R0)
+        c2 = time.thread_time()
         t_ours.append(res.solve_s)
         t_ref.append(dt)
+        c_ours_t.append(c1 - c0)
+        c_ref_t.append(c2 - c1)
+        iters.append(res.iterations)
         n_fb += res.status != OPTIMAL
         c_ours = p.cost(res.R.reshape(-1))
         c_ref = p.cost(Rr) if ref_ok and p.violation(Rr) <= 1e-5 else math.inf
@@ -414,7 +420,8 @@ def measure(items, planner: Planner, ref: IpoptReference, slsqp: Planner | None 
             t_sl.append(rs.solve_s)
             c_sl = p.cost(rs.R.reshape(-1)) if rs.status == OPTIMAL else math.inf
             sl_ok.append(res.status == OPTIMAL and c_ours <= c_sl * (1 + 1e-3) + 1e-9)
-    out = {"ours": np.array(t_ours) * 1e3, "ref": np.array(t_ref) * 1e3, "ok": np.array(ok), "fallbacks": n_fb}
+    out = {"ours": np.array(t_ours) * 1e3, "ref": np.array(t_ref) * 1e3, "ok": np.array(ok), "fallbacks": n_fb,
+           "ours_cpu": np.array(c_ours_t) * 1e3, "ref_cpu": np.array(c_ref_t) * 1e3, "iters": np.array(iters, float)}
     if slsqp is not None:
         out["slsqp"], out["slsqp_ok"] = np.array(t_sl) * 1e3, np.array(sl_ok)
     return out
@@ -431,6 +438,10 @@ def report(name: str, m: dict) -> None:
     print(f"[{name}] {n} problems, planner fallbacks {m['fallbacks']}")
     print(f"  planner ms: {stats(m['ours'])}")
     print(f"  ipopt   ms: {stats(m['ref'])}")
+    # The same solves in CPU time of the thread (the solver's own work, without the waits a
+    # loaded machine's scheduler adds) and in iterations.
+    print(f"  planner cpu ms: {stats(m['ours_cpu'])}   iterations: {stats(m['iters'])}")
+    print(f"  ipopt   cpu ms: {stats(m['ref_cpu'])}")
     if "slsqp" in m:
         print(f"  slsqp   ms: {stats(m['slsqp'])}   planner cost within 1e-3 of SLSQP's or better: "
               f"{m['slsqp_ok'].mean():.1%}")
@@ -494,7 +505,10 @@ def main() -> None:
                 report(name + (" loaded" if args.loaded else ""), res[name])
         if args.missions:
             mission_tails(args.loaded)
-        allm = {k: np.concatenate([r[k] for r in res.values()]) for k in ("ours", "ref", "ok")}
+        allm = {k: np.concatenate([r[k] for r in res.values()]) for k in ("ours", "ref", "ok", "ours_cpu", "ref_cpu")}
+        c = allm["ours_cpu"]
+        print(f"cpu: planner p95 ratio {np.percentile(c, 95) / np.percentile(allm['ref_cpu'], 95):.3f} "
+              f"median {np.median(c):.2f} ms p95 {np.percentile(c, 95):.2f} ms max {c.max():.2f} ms")
         t = allm["ours"]
         print(f"planner p95 ratio {np.percentile(t, 95) / np.percentile(allm['ref'], 95):.3f} median {np.median(t):.2f} ms "
               f"p95 {np.percentile(t, 95):.2f} ms max {t.max():.2f} ms cost-ok {allm['ok'].mean():.3f}")

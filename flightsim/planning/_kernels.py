@@ -152,6 +152,24 @@ def constraints(y, P, Jx, Jy, Jz, dr, dr_lo, dr_hi, has_sensor, sc, sQ, speed, s
     return g, J
 
 
+@njit(cache=True)
+def clip_plan(R, r_prev, dr_lo, dr_hi, r_lo, r_hi):
+    """Project a flat plan (n,) into eqs. 33 then 32 step by step, non-finite entries replaced by
+    ``r_prev`` (the loop of :func:`flightsim.planning.mpc.clip_plan`, without numpy's per-call cost)."""
+    n = R.shape[0]
+    out = np.empty(n)
+    for i in range(n // 3):
+        for c in range(3):
+            prev = r_prev[c] if i == 0 else out[3 * (i - 1) + c]
+            v = R[3 * i + c]
+            if not np.isfinite(v):
+                v = r_prev[c]
+            v = min(max(v, prev + dr_lo[c]), prev + dr_hi[c])
+            v = min(max(v, r_lo[c]), r_hi[c])
+            out[3 * i + c] = v
+    return out
+
+
 _WARM = False
 
 
@@ -167,4 +185,5 @@ def warm_up() -> None:
                                         np.ones((1, hp)))
     constraints(y, P, Jx, Jy, Jz, dr, -np.ones(3), np.ones(3), True, z(3), np.eye(3), True, 1.0, 2.0, 1.0,
                 z((3 * (hp + 1), n)), True)
+    clip_plan(z(n), z(3), -np.ones(3), np.ones(3), -np.ones(3), np.ones(3))
     _WARM = True

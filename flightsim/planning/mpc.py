@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize
 
-from flightsim.planning import sqp
+from flightsim.planning import _kernels, sqp
 from flightsim.planning.problem import PlanningProblem
 
 FEAS_TOL = 1e-6
@@ -118,14 +118,9 @@ class PlanResult:
 
 def clip_plan(problem: PlanningProblem, R: np.ndarray) -> np.ndarray:
     """Project a plan into eqs. 33 (bounds) then 32 (increments), step by step; no NaN."""
-    r = np.array(R, dtype=float).reshape(problem.h_c, 3)
-    r = np.where(np.isfinite(r), r, problem.r_prev)
-    prev = problem.r_prev
-    for i in range(problem.h_c):
-        r[i] = np.clip(r[i], prev + problem.dr_lo, prev + problem.dr_hi)
-        r[i] = np.clip(r[i], problem.r_lo, problem.r_hi)
-        prev = r[i]
-    return r.reshape(-1)
+    pre = problem._pre()
+    r = np.ascontiguousarray(np.asarray(R, dtype=float).reshape(-1)[:problem.n])
+    return _kernels.clip_plan(r, pre["r_prev"], pre["dr_lo"], pre["dr_hi"], pre["r_lo"], pre["r_hi"])
 
 
 def shifted(prev_plan: np.ndarray | None, problem: PlanningProblem) -> np.ndarray:
@@ -198,7 +193,9 @@ class Planner:
             self._iterations += out.iterations
             if not np.all(np.isfinite(out.R)):
                 return R0, math.inf, False, out.message
-            viol = problem.violation(out.R)
+            # The SQP's own measure of eqs. 32, 34 (and 35 with ``speed``) at its last iterate, which
+            # is inside eq. 33 by construction: problem.violation(out.R) less a second evaluation.
+            viol = out.violation
             # Screening runs stop at their iteration limit: a success there is a feasible point.
             ok = (out.status == sqp.CONVERGED or (out.status == sqp.MAX_ITER and max_iter < self.config.max_iter))
             return out.R, viol, ok and viol <= FEAS_TOL, out.message

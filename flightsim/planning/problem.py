@@ -106,6 +106,12 @@ class PlanningProblem:
                    else np.zeros(3)),
             "sQ": (np.ascontiguousarray(self.sensor_Qinv, dtype=float) if self.sensor_Qinv is not None
                    else np.zeros((3, 3))),
+            # Contiguous float copies of the small vectors, for the compiled solver and clip_plan.
+            **{k: np.ascontiguousarray(getattr(self, k), dtype=float)
+               for k in ("r_prev", "dr_lo", "dr_hi", "r_lo", "r_hi", "p0_m", "y_free", "dist_m")},
+            "lo": np.tile(np.asarray(self.r_lo, dtype=float), self.h_c),
+            "hi": np.tile(np.asarray(self.r_hi, dtype=float), self.h_c),
+            "rng": np.tile(np.maximum(np.asarray(self.dr_hi, float) - np.asarray(self.dr_lo, float), 1e-9), self.h_c),
         }
         if self.obstacles:
             M = np.stack([ob.M_m2 for ob in self.obstacles])  # (o, h_p, 3, 3)
@@ -208,9 +214,10 @@ class PlanningProblem:
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Eq. 33 as bounds on ``R``, shape (n,) each."""
-        return np.tile(self.r_lo, self.h_c), np.tile(self.r_hi, self.h_c)
+        pre = self._pre()
+        return pre["lo"].copy(), pre["hi"].copy()
 
     def violation(self, R: np.ndarray) -> float:
         """Largest violation of eqs. 32-35 at ``R`` (0 if feasible), relative to each constraint's scale."""
-        lo, hi = self.bounds()
-        return float(max(0.0, np.max(lo - R), np.max(R - hi), -np.min(self.constraints(R))))
+        pre = self._pre()
+        return float(max(0.0, np.max(pre["lo"] - R), np.max(R - pre["hi"]), -np.min(self.constraints(R))))

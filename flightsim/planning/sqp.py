@@ -722,16 +722,13 @@ def solve(problem: PlanningProblem, R0: np.ndarray, max_iter: int = 50, ftol: fl
     ``ftol`` bounds the QP's predicted decrease of ``j / max(1, |j(R0)|)`` at the end.
     """
     pre = problem._pre()
-    lo, hi = problem.bounds()
-    rng = np.tile(np.maximum(problem.dr_hi - problem.dr_lo, 1e-9), problem.h_c)
     R, status, it, viol, n_eval = _sqp(
-        np.ascontiguousarray(R0, dtype=float), lo, hi, rng, np.ascontiguousarray(problem.y_free, dtype=float),
-        pre["phi2"], np.asarray(problem.p0_m, float), np.ascontiguousarray(problem.dist_m, dtype=float),
-        float(problem.ts_s), np.asarray(problem.r_prev, float), pre["lam3"], pre["target"],
+        np.ascontiguousarray(R0, dtype=float), pre["lo"], pre["hi"], pre["rng"], pre["y_free"], pre["phi2"],
+        pre["p0_m"], pre["dist_m"], float(problem.ts_s), pre["r_prev"], pre["lam3"], pre["target"],
         problem.target_m is not None, float(problem.eps_m), pre["O"], pre["Minv"], pre["coef"],
-        np.asarray(problem.dr_lo, float), np.asarray(problem.dr_hi, float), problem.sensor_Qinv is not None,
-        pre["sc"], pre["sQ"], bool(speed and pre["has_speed"]), float(problem.speed_lo_mps), pre["speed_hi"],
-        int(max_iter), float(ftol), float(feas_tol))
+        pre["dr_lo"], pre["dr_hi"], problem.sensor_Qinv is not None, pre["sc"], pre["sQ"],
+        bool(speed and pre["has_speed"]), float(problem.speed_lo_mps), pre["speed_hi"], int(max_iter), float(ftol),
+        float(feas_tol))
     return SQPResult(R, int(status), int(it), float(viol), int(n_eval))
 
 
