@@ -64,3 +64,20 @@ def test_contacts_equal_a_brute_force_pass_over_the_log(fleet_run):
         ev = events[(events.event == "intercept") & (events.id == u.id)]
         assert len(ev) == (0 if t_int is None else 1)
     assert summary["collisions"] == int((events.event == "collision").sum())
+
+
+def test_uav_separations_equal_a_brute_force_pass_over_the_log(fleet_run):
+    sc, summary, traj, events = fleet_run
+    ids = [u.id for u in sc.uavs]
+    pos = {i: traj[traj.id == i][["x_m", "y_m", "z_m"]].to_numpy(float) for i in ids}
+    seps = summary["min_uav_separation_m"]
+    assert len(seps) == len(ids) * (len(ids) - 1) // 2
+    for a in range(len(ids)):
+        for b in range(a + 1, len(ids)):
+            brute = float(np.min(np.linalg.norm(pos[ids[a]] - pos[ids[b]], axis=1)))
+            got = seps[f"{min(ids[a], ids[b])}/{max(ids[a], ids[b])}"]
+            assert brute - 2.0 <= got <= brute + 0.01
+    n_events = int((events.event == "uav_collision").sum())
+    assert summary["uav_collisions"] == n_events
+    r = sum(u.safety.radii[1] for u in sc.uavs[:2])
+    assert (n_events > 0) == (min(seps.values()) < r)  # spheres: contact iff closer than the radii's sum

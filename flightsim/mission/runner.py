@@ -192,6 +192,12 @@ class Mission:
         #: (N, M) smallest clearance so far, UAV safety ellipsoid to obstacle [m] (inf for targets).
         self._min_clear = np.full((len(self.uavs), len(self.objects)), math.inf)
         self._index = {o.id: j for j, o in enumerate(self.objects)}
+        n = len(self.uavs)
+        self._uu_pairs = np.triu(np.ones((n, n), dtype=bool), k=1)
+        #: (N, N) smallest centre distance so far between two UAVs [m] (upper triangle).
+        self._min_sep = np.full((n, n), math.inf)
+        self._uav_contact: set[tuple[int, int]] = set()
+        self.uav_collisions = 0
         self._Q_uav = np.array([u.safety.shape() for u in sc.uavs]).reshape(-1, 3, 3)
         self._Q_obj = np.array([o.Q for o in self.objects]).reshape(-1, 3, 3)
         #: (N, M, 3) last closest point on each UAV's safety ellipsoid to each object (NaN: none yet).
@@ -341,8 +347,40 @@ class Mission:
             if a.contact:
                 a.contact = {oid for oid in a.contact if maybe[i, self._index[oid]] or not live[i, self._index[oid]]}
 
-    def _near(self, horizon_s: float) -> np.ndarray:
-        """(N, M) pairs whose ellipsoids could meet within ``horizon_s``."""
+    def _uav_contacts(self, t_s: float, near: np.ndarray | None = None) -> None:
+        """UAV-UAV contact (their safety ellipsoids meet) and minimum separation (centre distance).
+
+        Like :meth:`_contacts`: every pair at log samples, only ``near`` (N, N, upper triangle)
+        pairs at the fine steps between them.
+        """
+        n = len(self.uavs)
+        if n < 2:
+            return
+        ust, _ = self._states()
+        pu = self._arrays()[0]
+        pairs = self._uu_pairs if near is None else near
+        ii, jj = np.nonzero(pairs)
+        if ii.size == 0:
+            return
+        d = np.sqrt(np.sum((pu[ii] - pu[jj]) ** 2, axis=1))
+        better = d < self._min_sep[ii, jj]
+        self._min_sep[ii[better], jj[better]] = d[better]
+        cand = d <= self._r_uav[ii] + self._r_uav[jj]
+        touching_now = set()
+        for i, j in zip(ii[cand], jj[cand]):
+            a, b = self.uavs[i], self.uavs[j]
+            ba, bb = (u.safety_body if u.safety_body is not None
+                      else Body.of(u.spec.safety.shape(yaw_offset_rad=ust[k].heading_rad)) for u, k in ((a, i), (b, j)))
+            if body_intersects(pu[i], ba, pu[j], bb):
+                touching_now.add((i, j))
+                if (i, j) not in self._uav_contact:
+                    self.uav_collisions += 1
+                    self._event(t_s, "uav_collision", *sorted((a.spec.id, b.spec.id)))
+        checked = set(zip(ii.tolist(), jj.tolist()))
+        self._uav_contact = {p for p in self._uav_contact if p not in checked} | touching_now
+
+    def _near(self, horizon_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """(N, M) UAV-object and (N, N) UAV-UAV pairs whose ellipsoids could meet within ``horizon_s``."""
         ust, ost = self._states()
         _, _, dist = self._arrays()
         v_u = np.array([math.sqrt(s.vn_mps**2 + s.ve_mps**2 + s.vd_mps**2) for s in ust])
@@ -353,14 +391,18 @@ class Mission:
         for i, a in enumerate(self.uavs):
             if a.intercept_s is not None:  # intercepted once is enough: flying around it later needs no fine steps
                 near[i, self._target_cols] = False
-        return near
+        pu = self._arrays()[0]
+        duu = np.sqrt(np.sum((pu[:, None, :] - pu[None, :, :]) ** 2, axis=2))
+        gap_uu = duu - self._r_uav[:, None] - self._r_uav[None, :]
+        near_uu = np.triu(gap_uu <= (v_u[:, None] + v_u[None, :] + 20.0) * horizon_s + 1.0, k=1)
+        return near, near_uu
 
     def _advance(self, n_steps: int) -> str:
         """Integrate ``n_steps`` FDM steps; returns a vehicle status other than flying, or FLYING."""
         dt = 1.0 / self.sc.fdm_rate_hz
         done = 0
-        near = self._near(n_steps * dt)
-        fine = bool(near.any())
+        near, near_uu = self._near(n_steps * dt)
+        fine = bool(near.any() or near_uu.any())
         while done < n_steps:
             # Split at the next scheduled setpoint change of any object.
             nxt = min(o.next_change_s() for o in self.objects)
@@ -382,8 +424,10 @@ class Mission:
                 o.apply_schedule(self.t_s)
             if done == n_steps:
                 self._contacts(self.t_s)
+                self._uav_contacts(self.t_s)
             elif fine:
                 self._contacts(self.t_s, near)
+                self._uav_contacts(self.t_s, near_uu)
         return FLYING
 
     # --- logging and the whole run ---------------------------------------------------
@@ -441,6 +485,7 @@ class Mission:
                 # with another process on the machine far more (issue 13).
                 with _signals_as_interrupt(), threadpool_limits(limits=1):
                     self._contacts(0.0)
+                    self._uav_contacts(0.0)
                     for _ in range(n_samples):
                         self._sample()
                         for _ in range(steps_ts // steps_log):
@@ -490,7 +535,10 @@ class Mission:
         return {
             "scenario": self.sc.name, "scenario_file": Path(self.sc.source).name, "seed": self.sc.seed,
             "status": status, "ts_s": self.sc.ts_s, "h_p": self.uavs[0].tcu.config.h_p if self.uavs else None,
-            "mission_time_s": mission_time, "collisions": self.collisions,
+            "mission_time_s": mission_time, "collisions": self.collisions, "uav_collisions": self.uav_collisions,
+            "min_uav_separation_m": {"/".join(sorted((a.spec.id, b.spec.id))): round(float(self._min_sep[i, j]), 3)
+                                     for i, a in enumerate(self.uavs) for j, b in enumerate(self.uavs)
+                                     if j > i and math.isfinite(self._min_sep[i, j])},
             "uavs": {a.spec.id: {"intercept_time_s": None if a.intercept_s is None else round(a.intercept_s, 3),
                                  "min_clearance_m": {o.id: round(float(self._min_clear[i, j]), 3)
                                                      for j, o in sorted(enumerate(self.objects), key=lambda jo: jo[1].id)
