@@ -69,7 +69,7 @@ def test_flightsim_run_writes_the_figures_too(tmp_path):
 def test_predictions_log_agrees_with_flightsim_track(runs, tmp_path):
     d = runs[2]
     meas = pd.read_csv(d / "measurements.csv")
-    m = meas[(meas.uav_id == "uav1") & (meas.object_id == "target")]
+    m = meas[(meas.object_id == "target") & meas.received_by.str.split().map(lambda r: "uav1" in r)]
     mfile = tmp_path / "m.csv"
     m[["t_s", "x_m", "y_m", "z_m", "sigma_x_m", "sigma_y_m", "sigma_z_m"]].to_csv(mfile, index=False)
     out = tmp_path / "p.csv"

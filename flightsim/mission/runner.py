@@ -56,8 +56,10 @@ TRAJ_COLUMNS = ("t_s", "id", "kind", "x_m", "y_m", "z_m", "speed_xy_mps", "headi
                 "r_heading_deg", "r_z_m", "airspeed_mps", "roll_deg")
 EVENT_COLUMNS = ("t_s", "event", "id", "other_id")
 PREDICTION_COLUMNS = ("uav_id", "object_id") + PRED_COLUMNS
-MEASUREMENT_COLUMNS = ("uav_id", "object_id", "t_s", "x_m", "y_m", "z_m", "sigma_x_m", "sigma_y_m", "sigma_z_m",
-                       "source")
+#: One row per measurement, however many TCUs received it (a group shares one measurement; rows per
+#: receiver would grow as N^2 with the fleet): ``source`` measured it, ``received_by`` got it.
+MEASUREMENT_COLUMNS = ("t_s", "object_id", "x_m", "y_m", "z_m", "sigma_x_m", "sigma_y_m", "sigma_z_m", "source",
+                       "received_by")
 
 
 def _wrap_deg(a_rad: float) -> float:
@@ -97,13 +99,14 @@ class MissionLog:
     def trajectories(self, rows: list[list[str]]) -> None:
         self._traj.writerows(rows)
 
-    def tcu_sample(self, uav_id: str, reports, estimates: dict) -> None:
-        """What one TCU received this sample, and its estimates and predictions of every object."""
-        for rep in reports:
-            for m in rep.measurements:
-                sd = np.sqrt(np.diag(m.cov_m2))
-                self._meas.writerow([uav_id, rep.object_id, f"{m.t_s:.3f}", *(f"{v:.6f}" for v in m.position_m),
-                                     *(f"{v:.6f}" for v in sd), m.source])
+    def measurements(self, object_id: str, m: Measurement, received_by: list[str]) -> None:
+        """One measurement, once, with the UAVs whose TCUs received it (space-separated ids)."""
+        sd = np.sqrt(np.diag(m.cov_m2))
+        self._meas.writerow([f"{m.t_s:.3f}", object_id, *(f"{v:.6f}" for v in m.position_m), *(f"{v:.6f}" for v in sd),
+                             m.source, " ".join(received_by)])
+
+    def predictions(self, uav_id: str, estimates: dict) -> None:
+        """One TCU's estimates and predictions of every object it tracks this sample."""
         for oid, (tr, est) in sorted(estimates.items()):
             for row in estimate_rows(tr, est):
                 self._pred.writerow([uav_id, oid, *row])
@@ -253,11 +256,16 @@ class Mission:
         tgt_pos = self.target.state()[0]
         tgt_meas = Measurement(t, self._measure(tgt_pos), R, "mission manager")
         target_report = ObjectReport(self.target.id, self.target.id, (tgt_meas,), self.target.spec.shape)
+        if self.log is not None:
+            self.log.measurements(self.target.id, tgt_meas, ids)
+            for a in self.uavs:  # each measurement once, with the UAVs it reached (its own and its group)
+                for oid, m in own[a.spec.id].items():
+                    self.log.measurements(oid, m, [u for u in ids if any(x is m for x in known[u].get(oid, ()))])
         for a, s in zip(self.uavs, ust):
             reports = [ObjectReport(oid, oid, tuple(ms), shapes[oid]) for oid, ms in known[a.spec.id].items()]
             rec = a.tcu.step(t, self._measure(s.position_m), target_report, reports)
             if self.log is not None:
-                self.log.tcu_sample(a.spec.id, [target_report, *reports], a.tcu.estimates)
+                self.log.predictions(a.spec.id, a.tcu.estimates)
             a.solve_ms.append(rec.plan.solve_s * 1e3)
             if rec.plan.status != OPTIMAL:
                 a.fallbacks += 1
