@@ -244,7 +244,14 @@ class Planner:
         best, msgs, n_ok = None, [], 0
         self._iterations = 0
         screen_iter = cfg.sqp_screen_iter if cfg.method == "sqp" else cfg.screen_iter
-        if len(starts) > 2 and screen_iter > 0:
+        if cfg.method == "sqp" and starts:
+            # The same screening and finishing as below, in one compiled call (no Python per start).
+            R, found, n_ok, self._iterations, st = sqp.multistart(
+                problem, np.array(starts), screen_iter, cfg.max_iter, cfg.finish_best, cfg.sqp_ftol, FEAS_TOL)
+            best = R if found else None
+            msgs = [sqp.MESSAGES[int(s)] for s in st if s >= 0]
+            candidates = []
+        elif len(starts) > 2 and screen_iter > 0:
             screened = []
             # One preconditioner (at the warm start) serves every screening run: only the
             # ranking matters there, and the finishing run computes its own.

@@ -687,6 +687,84 @@ def _sqp(R0, lo, hi, rng, y_free, phi2, p0, dist, ts, r_prev, lam3, target, has_
     return R, status, it, viol, n_eval
 
 
+@njit(cache=True)
+def _multistart(starts, screen_iter, max_iter, finish_best, lo, hi, rng, y_free, phi2, p0, dist, ts, r_prev, lam3,
+                target, has_target, eps, O, Minv, coef, dr_lo, dr_hi, has_sensor, sc, sQ, speed, slo, shi, ftol,
+                feas_tol):
+    """The planner's multi-start (:meth:`flightsim.planning.mpc.Planner.solve`) in one compiled call.
+
+    With more than two starts each gets ``screen_iter`` iterations without eq. 35, and they
+    are finished in order (those within 1e-3 of feasible first, then by cost) until
+    ``finish_best`` converge feasible; with two or fewer (no obstacle felt: the problem is
+    smooth) they are finished in turn until one does. Returns ``(R, found, n_ok, iterations,
+    statuses)``, ``statuses[i]`` the finishing status of start ``i`` (-1: not finished).
+    """
+    k, n = starts.shape
+    statuses = np.full(k, -1, dtype=np.int64)
+    total = 0
+    cand = starts.copy()
+    order = np.arange(k)
+    wanted = 1
+    if k > 2 and screen_iter > 0:
+        keys = np.empty(k)
+        bad = np.empty(k, dtype=np.bool_)
+        for i in range(k):
+            R, st, it, viol, ne = _sqp(starts[i], lo, hi, rng, y_free, phi2, p0, dist, ts, r_prev, lam3, target,
+                                       has_target, eps, O, Minv, coef, dr_lo, dr_hi, has_sensor, sc, sQ, False, slo,
+                                       shi, screen_iter, ftol, feas_tol)
+            total += it
+            cand[i] = R
+            bad[i] = viol > 1e-3
+            e = _kernels.evaluate(R, y_free, phi2, p0, dist, ts, r_prev, lam3, target, has_target, eps, O, Minv,
+                                  coef)
+            keys[i] = e[6] + e[7] + e[8]
+        # within 1e-3 of feasible (eqs. 32, 34) first, then cheapest; stable, like Python's sort
+        order = np.argsort(keys, kind="mergesort")
+        good_first = np.empty(k, dtype=np.int64)
+        c = 0
+        for flag in (False, True):
+            for j in order:
+                if bad[j] == flag:
+                    good_first[c] = j
+                    c += 1
+        order = good_first
+        wanted = finish_best
+    best = np.empty(n)
+    best_f = np.inf
+    found = False
+    n_ok = 0
+    for j in order:
+        R, st, it, viol, ne = _sqp(cand[j], lo, hi, rng, y_free, phi2, p0, dist, ts, r_prev, lam3, target,
+                                   has_target, eps, O, Minv, coef, dr_lo, dr_hi, has_sensor, sc, sQ, speed, slo, shi,
+                                   max_iter, ftol, feas_tol)
+        total += it
+        statuses[j] = st
+        if st == CONVERGED and viol <= feas_tol:
+            n_ok += 1
+            e = _kernels.evaluate(R, y_free, phi2, p0, dist, ts, r_prev, lam3, target, has_target, eps, O, Minv,
+                                  coef)
+            f = e[6] + e[7] + e[8]
+            if not found or f < best_f:
+                best[:] = R
+                best_f = f
+                found = True
+            if n_ok >= wanted:
+                break
+    return best, found, n_ok, total, statuses
+
+
+def multistart(problem: PlanningProblem, starts: np.ndarray, screen_iter: int, max_iter: int, finish_best: int,
+               ftol: float = 1e-9, feas_tol: float = 1e-6):
+    """:func:`_multistart` on ``problem`` from ``starts`` (shape (k, n), inside eq. 33)."""
+    pre = problem._pre()
+    return _multistart(
+        np.ascontiguousarray(starts, dtype=float), int(screen_iter), int(max_iter), int(finish_best), pre["lo"],
+        pre["hi"], pre["rng"], pre["y_free"], pre["phi2"], pre["p0_m"], pre["dist_m"], float(problem.ts_s),
+        pre["r_prev"], pre["lam3"], pre["target"], problem.target_m is not None, float(problem.eps_m), pre["O"],
+        pre["Minv"], pre["coef"], pre["dr_lo"], pre["dr_hi"], problem.sensor_Qinv is not None, pre["sc"], pre["sQ"],
+        bool(pre["has_speed"]), float(problem.speed_lo_mps), pre["speed_hi"], float(ftol), float(feas_tol))
+
+
 @dataclass(frozen=True, slots=True)
 class SQPResult:
     """Outcome of :func:`solve`.
@@ -753,4 +831,5 @@ def warm_up() -> None:
                         sensor_center_m=np.zeros(3), sensor_Qinv=np.eye(3) * 1e-6, speed_lo_mps=17.0,
                         speed_hi_mps=32.0)
     solve(p, np.tile(p.r_prev, h_c), max_iter=2)
+    multistart(p, np.tile(p.r_prev, (3, h_c)), 1, 2, 1)
     _WARM = True
