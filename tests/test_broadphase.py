@@ -81,3 +81,30 @@ def test_uav_separations_equal_a_brute_force_pass_over_the_log(fleet_run):
     assert summary["uav_collisions"] == n_events
     r = sum(u.safety.radii[1] for u in sc.uavs[:2])
     assert (n_events > 0) == (min(seps.values()) < r)  # spheres: contact iff closer than the radii's sum
+
+
+def test_a_fleet_of_model_objects_moves_as_each_object_alone():
+    from flightsim.identification.model import load_model
+    from flightsim.mission.objects import ModelFleet, ModelObject, discretize
+
+    m = load_model(data_root() / "identification/obstacle-truth.json", ts_s=2.0)
+    system = discretize([c.continuous for c in m.channels], 1 / 120)
+    rng = np.random.default_rng(0)
+    fleet, alone = ModelFleet(system, 1 / 120), []
+    for _ in range(5):
+        p, r = rng.uniform(-1000, 1000, 3), [rng.uniform(10, 16), rng.uniform(-3, 3), -400.0]
+        alone.append(ModelObject(None, p, r, dt_s=1 / 120, system=system))
+        fleet.add(p, r)
+    for step in range(150):
+        n = int(rng.integers(1, 13))
+        if step % 37 == 0:
+            i, r = int(rng.integers(5)), [rng.uniform(10, 16), rng.uniform(-3, 3), -380.0]
+            alone[i].set_setpoints(r)
+            fleet.set_setpoints(i, r)
+        for o in alone:
+            o.advance(n / 120)
+        fleet.advance(n / 120)
+    for i, o in enumerate(alone):
+        a, b = o.state(), fleet.state(i)
+        np.testing.assert_allclose(b.position_m, a.position_m, atol=1e-8)
+        assert b.heading_rad == pytest.approx(a.heading_rad, abs=1e-12) and b.speed_mps == pytest.approx(a.speed_mps)

@@ -117,3 +117,73 @@ class ModelObject:
         y = self._outputs()
         return ObjectState(self.t_s, np.array([self._xy[0], self._xy[1], y[2]]), float(y[0]), float(y[1]),
                            self.r.copy())
+
+
+class ModelFleet:
+    """Many objects of one model, advanced together (the mission's obstacles and targets).
+
+    The same arithmetic as :class:`ModelObject`, on stacked states: with dozens of objects
+    the per-object numpy overhead is most of the cost, and one call per interval for the
+    whole fleet removes it.
+
+    Parameters
+    ----------
+    system : tuple
+        :func:`discretize` of the shared model at ``dt_s``.
+    dt_s : float
+        Internal step [s].
+    """
+
+    def __init__(self, system, dt_s: float) -> None:
+        self.dt_s = float(dt_s)
+        self._proto = ModelObject(None, np.zeros(3), np.zeros(3), dt_s=self.dt_s, system=system)
+        self._A, self._B, self._C = system
+        self._x: list[np.ndarray] = [np.zeros((0, A.shape[0])) for A in self._A]
+        self.r = np.zeros((0, 3))
+        self._xy = np.zeros((0, 2))
+        self.t_s = 0.0
+        self._y: np.ndarray | None = None
+
+    def add(self, position_m, setpoints) -> int:
+        """A new member settled on ``setpoints`` at ``position_m``; returns its index."""
+        r = np.asarray(setpoints, dtype=float)
+        for c, (A, B) in enumerate(zip(self._A, self._B)):
+            x0 = np.linalg.solve(np.eye(A.shape[0]) - A, B * r[c])
+            self._x[c] = np.vstack([self._x[c], x0])
+        self.r = np.vstack([self.r, r])
+        self._xy = np.vstack([self._xy, np.asarray(position_m, dtype=float)[:2]])
+        self._y = None
+        return len(self.r) - 1
+
+    def set_setpoints(self, i: int, setpoints) -> None:
+        self.r[i] = np.asarray(setpoints, dtype=float)
+
+    def advance(self, duration_s: float) -> None:
+        """Every member flies ``duration_s`` (a whole number of ``dt_s``) on its setpoints."""
+        n = round(duration_s / self.dt_s)
+        if n < 0 or abs(n * self.dt_s - duration_s) > 1e-9 * max(1.0, duration_s):
+            raise ValueError(f"duration {duration_s} s is not a whole number of {self.dt_s} s steps")
+        if n == 0:
+            return
+        ys = []
+        for c, (CA, CS, An, Sn) in enumerate(self._proto._powers(n)):
+            x, r = self._x[c], self.r[:, c:c + 1]
+            ys.append(x @ CA.T + r * CS[None, :])  # (K, n + 1)
+            self._x[c] = x @ An.T + r * Sn[None, :]
+        s, th = ys[0], ys[1]
+        vx, vy = s * np.cos(th), s * np.sin(th)
+        self._xy = self._xy + 0.5 * self.dt_s * np.column_stack([np.sum(vx[:, :-1] + vx[:, 1:], axis=1),
+                                                                 np.sum(vy[:, :-1] + vy[:, 1:], axis=1)])
+        self.t_s += n * self.dt_s
+        self._y = None
+
+    def outputs(self) -> np.ndarray:
+        """(K, 3) speed [m/s], heading [rad], z [m] of every member now."""
+        if self._y is None:
+            self._y = np.column_stack([x @ C for x, C in zip(self._x, self._C)])
+        return self._y
+
+    def state(self, i: int) -> ObjectState:
+        y = self.outputs()[i]
+        return ObjectState(self.t_s, np.array([self._xy[i, 0], self._xy[i, 1], y[2]]), float(y[0]), float(y[1]),
+                           self.r[i].copy())

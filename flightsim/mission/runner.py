@@ -47,7 +47,8 @@ from flightsim.geometry.ellipsoid import Body, body_clearance_from, body_interse
 from flightsim.identification.model import load_model
 from flightsim.mission import sensing
 from flightsim.mission.runfolder import RUNNING, RunFolder
-from flightsim.mission.scenario import Scenario, UAVSpec
+from flightsim.mission.objects import ModelFleet, discretize
+from flightsim.mission.scenario import JSBSIM_PREFIX, Scenario, UAVSpec
 from flightsim.mission.truth import TruthObject
 from flightsim.planning.mpc import OPTIMAL
 from flightsim.planning.tcu import TCU, ObjectReport, TCUConfig
@@ -168,7 +169,15 @@ class Mission:
 
         self.classes = {o.id: motion_model(o) for o in sc.targets + sc.obstacles}
         systems: dict = {}
-        self.objects = [TruthObject(o, sc.fdm_rate_hz, sc.ts_s, sc.seed, systems) for o in sc.targets + sc.obstacles]
+        specs = sc.targets + sc.obstacles
+        # Objects that share a truth model move as one fleet (one call per interval for all of them).
+        shared = [t for t in dict.fromkeys(o.truth for o in specs if not o.truth.startswith(JSBSIM_PREFIX))
+                  if sum(o.truth == t for o in specs) > 1]
+        dt = 1.0 / sc.fdm_rate_hz
+        for t in shared:
+            systems[t] = discretize([ch.continuous for ch in load_model(t, ts_s=sc.ts_s).channels], dt)
+        self._fleets = {t: ModelFleet(systems[t], dt) for t in shared}
+        self.objects = [TruthObject(o, sc.fdm_rate_hz, sc.ts_s, sc.seed, systems, self._fleets) for o in specs]
         self.target = self.objects[0]
         self.uavs = []
         for u in sc.uavs:
@@ -421,6 +430,8 @@ class Mission:
                 if st != FLYING:
                     self._event(self.t_s + chunk * dt, "vehicle_failure", a.spec.id, st)
                     return st
+            for f in self._fleets.values():
+                f.advance(chunk * dt)
             for o in self.objects:
                 st = o.advance(chunk)
                 if st != FLYING:

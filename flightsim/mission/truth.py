@@ -10,7 +10,7 @@ from flightsim.flight.autopilot import Setpoints
 from flightsim.flight.vehicle import FLYING, Vehicle
 from flightsim.geometry.ellipsoid import Body
 from flightsim.identification.model import load_model
-from flightsim.mission.objects import ModelObject, discretize
+from flightsim.mission.objects import ModelFleet, ModelObject, discretize
 from flightsim.mission.scenario import JSBSIM_PREFIX, ObjectSpec
 
 
@@ -18,10 +18,12 @@ class TruthObject:
     """A target or obstacle as it really moves: its truth model or a JSBSim aircraft, on its schedule."""
 
     def __init__(self, spec: ObjectSpec, fdm_rate_hz: float, ts_s: float, seed: int = 0,
-                 systems: dict | None = None) -> None:
+                 systems: dict | None = None, fleets: dict | None = None) -> None:
         """``systems``: a cache of discretized truth models shared by the objects of one mission
         (path -> :func:`~flightsim.mission.objects.discretize` result), so that many objects of one
-        model are discretized once."""
+        model are discretized once. ``fleets``: truth model path -> :class:`ModelFleet` for models
+        that several objects share; such an object is a member of its fleet, which the mission
+        advances once for all of them (this object's :meth:`advance` then does nothing)."""
         self.spec = spec
         self.id, self.kind = spec.id, spec.kind
         self.dt_s = 1.0 / fdm_rate_hz
@@ -29,6 +31,8 @@ class TruthObject:
         r0 = np.array([first.speed_mps, first.heading_rad, first.z_m])
         self.vehicle: Vehicle | None = None
         self.model: ModelObject | None = None
+        self.fleet: ModelFleet | None = None
+        self.slot = -1
         if spec.truth.startswith(JSBSIM_PREFIX):
             self.vehicle = Vehicle(spec.truth[len(JSBSIM_PREFIX):], spec.position_m, first.heading_rad, first.speed_mps,
                                    seed=seed, rate_hz=fdm_rate_hz)
@@ -39,7 +43,11 @@ class TruthObject:
             if system is None:
                 m = load_model(spec.truth, ts_s=ts_s)
                 system = systems[spec.truth] = discretize([ch.continuous for ch in m.channels], self.dt_s)
-            self.model = ModelObject(None, spec.position_m, r0, dt_s=self.dt_s, system=system)
+            fleet = (fleets or {}).get(spec.truth)
+            if fleet is not None:
+                self.fleet, self.slot = fleet, fleet.add(spec.position_m, r0)
+            else:
+                self.model = ModelObject(None, spec.position_m, r0, dt_s=self.dt_s, system=system)
         self._next = 1
         self.Q = spec.shape.shape()
         self.radii = spec.shape.radii
@@ -53,6 +61,8 @@ class TruthObject:
             c = self.spec.schedule[self._next]
             if self.vehicle is not None:
                 self.vehicle.set_setpoints(Setpoints(c.speed_mps, c.heading_rad, c.z_m))
+            elif self.fleet is not None:
+                self.fleet.set_setpoints(self.slot, [c.speed_mps, c.heading_rad, c.z_m])
             else:
                 self.model.set_setpoints([c.speed_mps, c.heading_rad, c.z_m])
             self._next += 1
@@ -60,7 +70,8 @@ class TruthObject:
     def advance(self, n_steps: int) -> str:
         if self.vehicle is not None:
             return self.vehicle.advance(n_steps)
-        self.model.advance(n_steps * self.dt_s)
+        if self.model is not None:
+            self.model.advance(n_steps * self.dt_s)
         return FLYING
 
     def state(self) -> tuple[np.ndarray, float, float]:
@@ -68,5 +79,5 @@ class TruthObject:
         if self.vehicle is not None:
             s = self.vehicle.state()
             return s.position_m, s.speed_xy_mps, s.heading_rad
-        s = self.model.state()
+        s = self.model.state() if self.model is not None else self.fleet.state(self.slot)
         return s.position_m, s.speed_mps, s.heading_rad
