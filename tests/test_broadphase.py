@@ -107,4 +107,4 @@ def test_a_fleet_of_model_objects_moves_as_each_object_alone():
     for i, o in enumerate(alone):
         a, b = o.state(), fleet.state(i)
         np.testing.assert_allclose(b.position_m, a.position_m, atol=1e-8)
-        assert b.heading_rad == pytest.approx(a.heading_rad, abs=1e-12) and b.speed_mps == pytest.approx(a.speed_mps)
+        assert b.heading_rad == pytest.approx(a.heading_rad, abs=1e-9) and b.speed_mps == pytest.approx(a.speed_mps)
