@@ -8,7 +8,8 @@ on, 2 m noise. Reported per (N, M): milliseconds of mission-loop wall time per
 UAV-simulated-second (``Mission.run`` only; building the FDMs is start-up), collisions with
 obstacles, and planner fallbacks.
 
-Last line: ``scale ratio R collisions C`` with R the cost per UAV-sim-second at the largest
+Then the shape ratio: one fleet flown with its rotated ellipsoids and again with spheres of the
+same volumes. Last line: ``scale ratio R collisions C`` with R the cost per UAV-sim-second at the largest
 (N, M) over that at the smallest, and C the total of obstacle collisions over every fleet.
 
     python benchmarks/scale.py                       # N in 2 8 32 64, M in 1 16 64
@@ -147,6 +148,8 @@ def main() -> None:
     ap.add_argument("--m", type=int, nargs="+", default=[1, 16, 64])
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--duration-s", type=float, default=120.0)
+    ap.add_argument("--shape-case", type=int, nargs=2, default=[8, 16], metavar=("N", "M"),
+                    help="fleet flown twice, with ellipsoids and with equal-volume spheres")
     args = ap.parse_args()
     res = {}
     print(f"{'N':>3} {'M':>3}  {'ms/UAV-s':>9}  {'coll':>4}  {'uav-coll':>8}  {'fallbk':>6}  {'p95 ms':>7}  wall s")
@@ -156,6 +159,12 @@ def main() -> None:
             res[n, m] = r
             print(f"{n:3d} {m:3d}  {r['ms']:9.2f}  {r['collisions']:4d}  {r['uav_collisions']:8d}  {r['fallbacks']:6d}  "
                   f"{r['p95']:7.2f}  {r['wall_s']:.1f}", flush=True)
+    # The same fleet with every obstacle an equal-volume sphere: what exact ellipsoid tests cost.
+    n_s, m_s = args.shape_case
+    ell = measure(n_s, m_s, args.seed, args.duration_s)
+    sph = measure(n_s, m_s, args.seed, args.duration_s, spheres=True)
+    print(f"shape ratio {ell['ms'] / sph['ms']:.2f} (rotated ellipsoids {ell['ms']:.2f} ms vs equal-volume spheres "
+          f"{sph['ms']:.2f} ms per UAV-s at N = {n_s}, M = {m_s})")
     lo, hi = (min(args.n), min(args.m)), (max(args.n), max(args.m))
     c = sum(r["collisions"] for r in res.values())
     print(f"scale ratio {res[hi]['ms'] / res[lo]['ms']:.2f} collisions {c}")
