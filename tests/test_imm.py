@@ -153,11 +153,13 @@ def _pooled_coverage(estimator, seeds, sigma=5.0):
 def test_imm_predictions_are_calibrated_in_straight_flight_and_better_than_the_detector_in_turns():
     """20 seeded synthetic truths that are not the database model (5 m noise), tau = 1 and 10.
 
-    Pooled, the 2-sigma coverage in straight flight (including predictions whose horizon
-    a turn enters) is 92-97 % over 100 seeds (``benchmarks/estimation_coverage.py``); 20
-    seeds hold about 2,000 correlated samples per figure, so the band is widened to
-    88-99 %. In the 20 s after a turn starts the IMM covers 80-88 % against the
-    detector's 62-73 %; 20 seeds must show at least a 5-point gap.
+    Over 100 seeds (``benchmarks/estimation_coverage.py``) the IMM's 2-sigma coverage at
+    5 m is 99.2 % (tau = 1) and 94.8 % (tau = 10) in straight flight (including
+    predictions whose horizon a turn enters), 91.1 % and 91.7 % in the 20 s after a turn
+    starts, against the detector's 70.1 % and 70.0 %. 20 seeds hold about 2,000
+    correlated samples per figure, so the straight band is widened to 88-99 % (pooled
+    over both taus: 97 % over 100 seeds) and the turn test asks only for a 5-point gap
+    over the detector (21 points over 100 seeds).
     """
     seeds = range(20)
     s_imm, t_imm = _pooled_coverage("imm", seeds)
