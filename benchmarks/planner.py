@@ -450,21 +450,36 @@ def report(name: str, m: dict) -> None:
 
 
 def mission_tails(loaded: bool) -> None:
-    """Fly the shipped scenarios and print the planner's solve times in each (``summary.json``)."""
+    """Fly the shipped scenarios and print the planner's solve times in each: wall time (what
+    ``summary.json`` reports) and the thread's CPU time per solve (``Planner.solve`` wrapped
+    for the flight only, as ``--record`` does)."""
     from flightsim.mission.runner import Mission
     from flightsim.mission.scenario import load_scenario
     from flightsim.resources import data_root
 
+    orig = Planner.solve
     for name in SHIPPED:
         sc = load_scenario(data_root() / "scenarios" / name)
-        with tempfile.TemporaryDirectory() as d, cpu_burner(loaded):
-            s = Mission(sc).run(Path(d) / "run", progress=False)
+        cpu: list[float] = []
+
+        def timed(self, problem, prev_plan=None, _cpu=cpu):
+            c0 = time.thread_time()
+            res = orig(self, problem, prev_plan)
+            _cpu.append(time.thread_time() - c0)
+            return res
+
+        Planner.solve = timed
+        try:
+            with tempfile.TemporaryDirectory() as d, cpu_burner(loaded):
+                s = Mission(sc).run(Path(d) / "run", progress=False)
+        finally:
+            Planner.solve = orig
         pl = s["planner"]
         med = pl["solve_ms_median"]
         print(f"[mission {name}{' loaded' if loaded else ''}] {pl['solves']} solves, fallbacks {pl['fallbacks']}: "
-              f"median {med:.2f}  p95 {pl['solve_ms_p95']:.2f} ({pl['solve_ms_p95'] / med:.1f}x)  "
-              f"max {pl['solve_ms_max']:.2f} ({pl['solve_ms_max'] / med:.1f}x) ms; mission {s['status']} "
-              f"{s.get('mission_time_s')} s, {s['collisions']} collisions", flush=True)
+              f"wall ms median {med:.2f}  p95 {pl['solve_ms_p95']:.2f} ({pl['solve_ms_p95'] / med:.1f}x)  "
+              f"max {pl['solve_ms_max']:.2f} ({pl['solve_ms_max'] / med:.1f}x); cpu ms {stats(np.array(cpu) * 1e3)}; "
+              f"mission {s['status']} {s.get('mission_time_s')} s, {s['collisions']} collisions", flush=True)
 
 
 def main() -> None:

@@ -7,7 +7,8 @@ Each sample:
    is not convex), headings turned left and right of the current one and one pointing
    at the predicted target; every start is clipped into eqs. 32-33;
 2. each start is run a few iterations of the tailored SQP of :mod:`flightsim.planning.sqp`
-   (exact Hessian of the Lagrangian, interior-point QP, all compiled), or with
+   (exact Hessian of the Lagrangian, dual active-set QP, l1 line search; the whole
+   multi-start in one compiled call: :func:`flightsim.planning.sqp.multistart`), or with
    ``method="slsqp"`` of SciPy's SLSQP with the exact gradients of the problem,
    preconditioned by a Gauss-Newton Hessian (:meth:`Planner._solve_from`); the most
    promising are then solved to convergence;

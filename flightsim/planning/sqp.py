@@ -14,17 +14,20 @@ Each iteration at the plan ``R`` (shape (n,), ``n = 3 h_c``):
    previous QP; its eigenvalues are then made positive (the obstacle potential is not
    convex) so that every QP is strictly convex;
 3. the QP ``min 1/2 d^T H d + grad^T d`` subject to the linearized eqs. 32, 34, 35 and the
-   bounds of eq. 33, solved by a dense primal-dual interior point method with Mehrotra's
-   predictor-corrector (:func:`qp_ipm`): about a dozen Newton steps of size ``n`` whatever
-   the active set, so a solve's time hardly varies from one sample to the next; rows
-   with a few non-zeros (increments, bounds) cost a few flops, not ``n^2``;
+   bounds of eq. 33, solved by the dual active-set method of Goldfarb and Idnani
+   (:func:`qp_dual_active_set`), first tried on the last iteration's active set (near
+   convergence it no longer changes, and one linear solve settles the QP); a dense
+   primal-dual interior point method (:func:`qp_ipm`) is kept as its cross-check in the
+   tests;
 4. a backtracking line search on the l1 merit function ``j / j0 + nu sum max(0, -g_i)``
    (the bounds of eq. 33 hold at every iterate).
 
 It stops when the QP's predicted decrease is below ``ftol`` (relative to the cost at the
 start) at a point feasible within :data:`flightsim.planning.mpc.FEAS_TOL`. Everything
-runs inside one compiled function: no Python call per iteration (the SLSQP path spends
-most of its time in those).
+runs inside one compiled function, and so does the planner's multi-start
+(:func:`multistart`): no Python call per iteration or per start (the SLSQP path spends
+most of its time in those). A screening run of one iteration from each start is a
+real-time iteration in the sense of Diehl et al. (one QP on the exact Hessian).
 """
 
 from __future__ import annotations
