@@ -176,8 +176,12 @@ def _figure(plan: dict, df: pd.DataFrame, table: pd.DataFrame, pairs: pd.DataFra
     uavs = plan["uav_ids"]
     groups = list(df.groupby(["scenario", *axes], sort=False))
     labels = [_point_label(k if isinstance(k, tuple) else (k,), axes).replace(" ", "\n") for k, _ in groups]
-    n_panels = 4 if not pairs.empty else 3
-    fig, ax = plt.subplots(1, n_panels, figsize=(max(3.6, 0.75 * len(groups) + 1.2) * n_panels, 4.4), dpi=90)
+    w = max(3.6, 0.75 * len(groups) + 1.2)  # room for each sweep point's label
+    if pairs.empty:
+        fig, ax = plt.subplots(1, 3, figsize=(3 * w, 3.8), dpi=90)
+    else:  # 2 x 2: the paired differences get a panel as wide as the others
+        fig, axs = plt.subplots(2, 2, figsize=(2 * w, 7.2), dpi=90)
+        ax = axs.ravel()
     pos = np.arange(1, len(groups) + 1)
     times = [g[g.status == "completed"].mission_time_s.dropna().to_numpy(float) for _, g in groups]
     clear_cols = [f"{u}_min_clearance_m" for u in uavs]
