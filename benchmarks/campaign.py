@@ -13,6 +13,11 @@ Both timings cover ``run_campaign`` whole: dispatch, runs, result collection, ta
 ``campaign efficiency E`` with E = T_serial / (workers * T_parallel) (target E >= 0.90 with 2
 workers on 2 cores).
 
+On a machine shared with other work the wall-clock E means little (two processes get two
+shares of an oversubscribed CPU, so E can exceed 1), so the CPU seconds are printed too: the
+serial process's against the Dask workers' and their mission processes' (from /proc), whose
+ratio is the campaign machinery's overhead whatever the load.
+
     python benchmarks/campaign.py [--runs 24] [--workers 2]
 """
 
@@ -31,6 +36,16 @@ from flightsim.study import campaign_worker as cw
 from flightsim.study.campaign import _local_cluster, load_campaign, run_campaign
 
 
+def cpu_s() -> float:
+    """CPU seconds of this Dask worker and of its mission processes (run on each worker)."""
+    total = time.process_time()
+    tick = os.sysconf("SC_CLK_TCK")
+    for p in list(cw._idle):
+        fields = Path(f"/proc/{p.proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
+        total += (int(fields[11]) + int(fields[12])) / tick  # utime, stime
+    return total
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=24, help="missions (even: half of each paper case)")
@@ -42,18 +57,20 @@ def main() -> None:
         f.write_text(f'name = "bench"\nseed = 24\nreplicates = {args.runs // 2}\n'
                      f'scenarios = ["{sc / "paper-case-1.toml"}", "{sc / "paper-case-2.toml"}"]\n')
         c = load_campaign(f)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         serial = run_campaign(c, Path(tmp) / "serial", workers=0, progress=False)
-        t_serial = time.perf_counter() - t0
+        t_serial, cpu_serial = time.perf_counter() - t0, time.process_time() - c0
         t0 = time.perf_counter()
         cluster = _local_cluster(args.workers)
         with Client(cluster) as client:
             workers = list(client.scheduler_info()["workers"])
             wait([client.submit(cw.warm, workers=[w], pure=False, key=f"warm-{i}") for i, w in enumerate(workers)])
             t_start = time.perf_counter() - t0
+            c0 = sum(client.run(cpu_s).values()) + time.process_time()
             t0 = time.perf_counter()
             par = run_campaign(c, Path(tmp) / "parallel", client=client, progress=False)
             t_par = time.perf_counter() - t0
+            cpu_par = sum(client.run(cpu_s).values()) + time.process_time() - c0
         cluster.close()
         same = (Path(tmp) / "serial" / "campaign.csv").read_bytes() == (Path(tmp) / "parallel" / "campaign.csv"
                                                                           ).read_bytes()
@@ -63,6 +80,8 @@ def main() -> None:
     print(f"serial in-process            {t_serial:8.1f} s  ({t_serial / len(c.runs):.2f} s per mission)")
     print(f"LocalCluster({args.workers}) start + warm  {t_start:8.1f} s  (not counted)")
     print(f"LocalCluster({args.workers}) campaign      {t_par:8.1f} s")
+    print(f"CPU seconds: serial {cpu_serial:.1f}, cluster (workers, mission processes, client) {cpu_par:.1f}: "
+          f"ratio {cpu_serial / cpu_par:.2f}")
     print(f"load average at the end: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} cores")
     print(f"campaign efficiency {t_serial / (args.workers * t_par):.2f}")
 
