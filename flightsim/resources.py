@@ -34,11 +34,17 @@ def data_root() -> Path:
 
 def find_file(raw: str | Path, base: Path | None = None) -> Path | None:
     """The first existing file among ``raw``, ``base / raw`` and ``data_root() / raw``; None if none is."""
-    p = Path(raw)
+    try:
+        p = Path(raw)
+    except TypeError:
+        return None
     cands = [p] if p.is_absolute() else [p, *([base / p] if base is not None else []), data_root() / p]
     for c in cands:
-        if c.is_file():
-            return c
+        try:
+            if c.is_file():
+                return c
+        except (OSError, ValueError):  # a name too long for the file system, or with a NUL: no such file
+            continue
     return None
 
 

@@ -102,8 +102,9 @@ def resolve(name: str) -> AircraftSource:
     AircraftError
         Unknown name, missing gains file, or an XML file that is not an aircraft.
     """
-    if not re.fullmatch(r"[A-Za-z0-9_.-]+", name or ""):
-        raise AircraftError("aircraft", None, f"invalid aircraft name {name!r}")
+    if not re.fullmatch(r"[A-Za-z0-9_.-]+", name or "") or len(name) > 200:
+        shown = name if len(name or "") <= 60 else f"{name[:60]}..."
+        raise AircraftError("aircraft", None, f"invalid aircraft name {shown!r}")
     for d in search_dirs():
         folder = d / name
         gains = folder / "autopilot.toml"
