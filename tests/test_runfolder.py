@@ -218,3 +218,15 @@ def test_command_line_data_files_are_found_in_the_package_from_any_folder(tmp_pa
                  "--out", "t/obstacle.csv"]) == 0
     rows = (tmp_path / "t/obstacle.csv").read_bytes()
     assert b"\r" not in rows and rows.startswith(b"object_id,t_s,tau,")
+
+
+def test_a_name_too_long_for_the_file_system_is_a_one_line_error(tmp_path, capsys):
+    from flightsim.resources import find_file
+
+    assert find_file("a" * 300) is None
+    c = tmp_path / "c.toml"
+    c.write_text(f'name = "c"\nseed = 1\nreplicates = 1\nscenarios = ["{"a" * 300}.toml"]\n'
+                 '[[sweep]]\npath = "cooperation"\nvalues = [true]\n')
+    assert main(["campaign", "check", str(c)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith(f"flightsim: error: {c}") and "Traceback" not in err
