@@ -29,6 +29,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 from distributed import Client, wait
 
 from flightsim.resources import data_root
@@ -36,14 +37,20 @@ from flightsim.study import campaign_worker as cw
 from flightsim.study.campaign import _local_cluster, load_campaign, run_campaign
 
 
-def cpu_s() -> float:
+def cpu_s() -> tuple[float, float]:
     """CPU seconds of this Dask worker and of its mission processes (run on each worker)."""
-    total = time.process_time()
     tick = os.sysconf("SC_CLK_TCK")
+    missions = 0.0
     for p in list(cw._idle):
         fields = Path(f"/proc/{p.proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
-        total += (int(fields[11]) + int(fields[12])) / tick  # utime, stime
-    return total
+        missions += (int(fields[11]) + int(fields[12])) / tick  # utime, stime
+    return time.process_time(), missions
+
+
+def _cluster_cpu(client) -> np.ndarray:
+    """(Dask workers, mission processes, this process with the scheduler and the client) CPU seconds."""
+    per = np.array(list(client.run(cpu_s).values()))
+    return np.array([per[:, 0].sum(), per[:, 1].sum(), time.process_time()])
 
 
 def main() -> None:
@@ -66,11 +73,12 @@ def main() -> None:
             workers = list(client.scheduler_info()["workers"])
             wait([client.submit(cw.warm, workers=[w], pure=False, key=f"warm-{i}") for i, w in enumerate(workers)])
             t_start = time.perf_counter() - t0
-            c0 = sum(client.run(cpu_s).values()) + time.process_time()
+            c0 = _cluster_cpu(client)
             t0 = time.perf_counter()
             par = run_campaign(c, Path(tmp) / "parallel", client=client, progress=False)
             t_par = time.perf_counter() - t0
-            cpu_par = sum(client.run(cpu_s).values()) + time.process_time() - c0
+            cpu_parts = _cluster_cpu(client) - c0
+            cpu_par = cpu_parts.sum()
         cluster.close()
         same = (Path(tmp) / "serial" / "campaign.csv").read_bytes() == (Path(tmp) / "parallel" / "campaign.csv"
                                                                           ).read_bytes()
@@ -80,8 +88,9 @@ def main() -> None:
     print(f"serial in-process            {t_serial:8.1f} s  ({t_serial / len(c.runs):.2f} s per mission)")
     print(f"LocalCluster({args.workers}) start + warm  {t_start:8.1f} s  (not counted)")
     print(f"LocalCluster({args.workers}) campaign      {t_par:8.1f} s")
-    print(f"CPU seconds: serial {cpu_serial:.1f}, cluster (workers, mission processes, client) {cpu_par:.1f}: "
-          f"ratio {cpu_serial / cpu_par:.2f}")
+    print(f"CPU seconds: serial {cpu_serial:.1f}; cluster {cpu_par:.1f} = mission processes {cpu_parts[1]:.1f} + "
+          f"Dask workers {cpu_parts[0]:.1f} + scheduler and client {cpu_parts[2]:.1f}; "
+          f"serial / cluster {cpu_serial / cpu_par:.2f}")
     print(f"load average at the end: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} cores")
     print(f"campaign efficiency {t_serial / (args.workers * t_par):.2f}")
 
