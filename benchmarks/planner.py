@@ -37,7 +37,7 @@ Last line (the figures of issue 13 over both sets together)::
 with R the planner's p95 over IPOPT's p95 (target R <= 0.5, P <= 3 M, X <= 10 M,
 C >= 0.99). CasADi is a benchmark-only dependency (``pip install casadi``)::
 
-    python benchmarks/planner.py [--n 120] [--seed 7] [--loaded] [--missions] [--slsqp]
+    python benchmarks/planner.py [--n 120] [--seed 7] [--loaded] [--missions [--all-missions]] [--slsqp]
     python benchmarks/planner.py --record          # re-capture the recorded set
 """
 
@@ -449,17 +449,21 @@ def report(name: str, m: dict) -> None:
           f"cost within 1e-3 of IPOPT or better: {m['ok'].mean():.1%}", flush=True)
 
 
-def mission_tails(loaded: bool) -> None:
-    """Fly the shipped scenarios and print the planner's solve times in each: wall time (what
-    ``summary.json`` reports) and the thread's CPU time per solve (``Planner.solve`` wrapped
-    for the flight only, as ``--record`` does)."""
+def mission_tails(loaded: bool, recorded_too: bool = False) -> None:
+    """Fly the shipped scenarios (and with ``recorded_too`` the missions of the recorded set)
+    and print the planner's solve times in each: wall time (what ``summary.json`` reports)
+    and the thread's CPU time per solve (``Planner.solve`` wrapped for the flight only, as
+    ``--record`` does)."""
     from flightsim.mission.runner import Mission
     from flightsim.mission.scenario import load_scenario
     from flightsim.resources import data_root
 
     orig = Planner.solve
-    for name in SHIPPED:
-        sc = load_scenario(data_root() / "scenarios" / name)
+    scenarios = {name: load_scenario(data_root() / "scenarios" / name) for name in SHIPPED}
+    if recorded_too:
+        scenarios.update({k: v for k, v in mission_scenarios().items() if not k.startswith("paper-case-") or
+                          k.endswith("3uav")})
+    for name, sc in scenarios.items():
         cpu: list[float] = []
 
         def timed(self, problem, prev_plan=None, _cpu=cpu):
@@ -482,12 +486,15 @@ def mission_tails(loaded: bool) -> None:
               f"mission {s['status']} {s.get('mission_time_s')} s, {s['collisions']} collisions", flush=True)
 
 
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=120, help="synthetic problems")
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--loaded", action="store_true", help="a second process burns a CPU meanwhile")
     ap.add_argument("--missions", action="store_true", help="also the planner's times in the shipped scenarios")
+    ap.add_argument("--all-missions", action="store_true",
+                    help="with --missions, also in the 3-UAV case and the fleets the recorded set comes from")
     ap.add_argument("--slsqp", action="store_true", help="also time the SLSQP path on the same problems")
     ap.add_argument("--no-recorded", action="store_true", help="the synthetic set only")
     ap.add_argument("--record", action="store_true", help="re-capture the recorded set and stop")
@@ -519,7 +526,7 @@ def main() -> None:
                 res[name] = measure(items, planner, ref, slsqp)
                 report(name + (" loaded" if args.loaded else ""), res[name])
         if args.missions:
-            mission_tails(args.loaded)
+            mission_tails(args.loaded, args.all_missions)
         allm = {k: np.concatenate([r[k] for r in res.values()]) for k in ("ours", "ref", "ok", "ours_cpu", "ref_cpu")}
         c = allm["ours_cpu"]
         print(f"cpu: planner p95 ratio {np.percentile(c, 95) / np.percentile(allm['ref_cpu'], 95):.3f} "
