@@ -64,6 +64,7 @@ def main() -> None:
         f.write_text(f'name = "bench"\nseed = 24\nreplicates = {args.runs // 2}\n'
                      f'scenarios = ["{sc / "paper-case-1.toml"}", "{sc / "paper-case-2.toml"}"]\n')
         c = load_campaign(f)
+        cw.warm_up()  # the serial process warm too, as the mission processes are when they report ready
         t0, c0 = time.perf_counter(), time.process_time()
         serial = run_campaign(c, Path(tmp) / "serial", workers=0, progress=False)
         t_serial, cpu_serial = time.perf_counter() - t0, time.process_time() - c0

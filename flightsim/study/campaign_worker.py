@@ -217,13 +217,29 @@ def run_task(task: dict, timeout_s: float | None, isolate: bool) -> dict:
     else:
         try:
             res = execute(task)
-        except Exception as exc:
+        except Exception as exc:  # noqa: BLE001 - fault isolation: any failure of a run is recorded, not raised
             res = _failure(exc, out)
     res["task_wall_s"] = round(time.perf_counter() - t0, 3)
     marker = {"run_id": task["run_id"], "scenario_sha256": task["sha256"], "status": res["status"],
               "reason": res.get("reason", ""), "task_wall_s": res["task_wall_s"]}
     (out / MARKER).write_text(json.dumps(marker, indent=2) + "\n")  # written last: its presence means finished
     return res
+
+
+def warm_up() -> None:
+    """Fly a 4 s paper-case mission into a throw-away folder: JSBSim's aircraft vetted and loaded,
+    the compiled kernels read from their cache, the models cached. Every process pays this once
+    at its first mission anyway; a mission process pays it before it says it is ready, so that
+    no run's wall time (or ``--timeout-s``) includes it."""
+    import tempfile
+
+    from flightsim.mission.scenario import load_scenario
+    from flightsim.resources import default_scenario
+
+    path = default_scenario()
+    text = path.read_text(encoding="utf-8").replace("duration_s = 400.0", "duration_s = 4.0")
+    with tempfile.TemporaryDirectory(prefix="flightsim-warm-") as d:
+        fly(load_scenario(path, text), Path(d) / "run")
 
 
 def _serve() -> None:
@@ -233,15 +249,16 @@ def _serve() -> None:
     devnull = os.open(os.devnull, os.O_WRONLY)
     os.dup2(devnull, 1)
     sys.stdout = sys.stderr
-    import flightsim.mission.runner  # noqa: F401  (the imports are paid here, once)
-    import flightsim.mission.scenario  # noqa: F401
-
+    try:
+        warm_up()
+    except Exception:  # noqa: BLE001, S110 - only a head start: a real problem shows in the first run's own record
+        pass
     proto.write(json.dumps({"ready": True}) + "\n")
     for line in sys.stdin:
         task = json.loads(line)
         try:
             res = execute(task)
-        except Exception as exc:
+        except Exception as exc:  # noqa: BLE001 - fault isolation: any failure of a run is recorded, not raised
             res = _failure(exc, Path(task["out_dir"]))
         proto.write(json.dumps(res) + "\n")
 
