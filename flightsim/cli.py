@@ -13,7 +13,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from flightsim import __version__
-from flightsim.errors import InputError
+from flightsim.errors import InputError, run_command
 
 DESCRIPTION = """\
 Cooperative UAV target tracking and collision avoidance on JSBSim (Prevost et al. 2008).
@@ -59,10 +59,8 @@ def _identify(args: argparse.Namespace) -> int:
     import numpy as np
 
     from flightsim.identification.data import records_from
-    from flightsim.identification.identify import HOLDOUT, identify
+    from flightsim.identification.identify import HOLDOUT, check_ts_s, identify
     from flightsim.identification.model import save_model
-
-    from flightsim.identification.identify import check_ts_s
 
     if args.ts_s is not None:
         check_ts_s(args.ts_s)
@@ -408,18 +406,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    try:
-        return args.func(args)
-    except InputError as exc:
-        print(f"flightsim: error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:  # the operating system's word on a file: the user's to fix, not a bug
-        where = exc.filename if exc.filename is not None else "flightsim"
-        print(f"flightsim: error: {where}: {exc.strerror or exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("flightsim: interrupted", file=sys.stderr)
-        return 130
+    return run_command(args.func, args)
 
 
 if __name__ == "__main__":

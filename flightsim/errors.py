@@ -20,3 +20,26 @@ class InputError(ValueError):
 
 class AircraftError(InputError):
     """An aircraft that cannot be found, loaded or flown by JSBSim."""
+
+
+def run_command(func, args) -> int:
+    """Run a command-line action with the one error path of every ``flightsim`` command.
+
+    The project's :class:`InputError` and the operating system's file errors are the user's to
+    fix: ``flightsim: error: PATH: what is wrong`` on stderr, exit 2. Ctrl-C exits 130. Anything
+    else is a bug and keeps its traceback (exit 1).
+    """
+    import sys
+
+    try:
+        return func(args)
+    except InputError as exc:
+        print(f"flightsim: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        where = exc.filename if exc.filename is not None else "flightsim"
+        print(f"flightsim: error: {where}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("flightsim: interrupted", file=sys.stderr)
+        return 130

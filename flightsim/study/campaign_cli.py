@@ -16,7 +16,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from flightsim.errors import InputError
+from flightsim.errors import InputError, run_command
 
 _FMT = argparse.ArgumentDefaultsHelpFormatter
 
@@ -129,14 +129,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="flightsim", description="flightsim campaign commands")
     register(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(["campaign", *(sys.argv[1:] if argv is None else argv)])
-    try:
-        return args.func(args)
-    except InputError as exc:
-        print(f"flightsim: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("flightsim: interrupted", file=sys.stderr)
-        return 130
+    return run_command(args.func, args)
 
 
 if __name__ == "__main__":
