@@ -27,7 +27,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-
 from threadpoolctl import threadpool_limits
 
 from flightsim.estimation.ekf import Measurement, ObjectEKF

@@ -89,7 +89,7 @@ def paper_obstacle(estimator: str, sigma: float, seeds: int, model) -> tuple[flo
         tr = Track(motion, "obstacle", estimator=estimator, start="first")
         r = np.array([math.degrees(tr.step(k * pc.TS_S, [Measurement(k * pc.TS_S, run.meas_m[k], cov, "s")], 1)
                                    .x_filt[motion.i_r][1]) for k in range(100)])
-        wrap = lambda a: (a + 180.0) % 360.0 - 180.0  # noqa: E731
+        wrap = lambda a: (a + 180.0) % 360.0 - 180.0
         at45.append(abs(wrap(r[pc.SWITCH_K + 5] - pc.HEADING_AFTER_DEG)) < 5.0)
         sq += list(wrap(r[10:41] - pc.HEADING_BEFORE_DEG) ** 2) + list(wrap(r[60:100] - pc.HEADING_AFTER_DEG) ** 2)
     return 100.0 * float(np.mean(at45)), math.sqrt(float(np.mean(sq)))

@@ -24,9 +24,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from flight import bare_fdms
 
+from flightsim.mission.runner import Mission
 from flightsim.mission.scenario import load_scenario
 from flightsim.resources import data_root
-from flightsim.mission.runner import Mission
 
 
 def main() -> None:

@@ -14,9 +14,9 @@ import re
 import tempfile
 from pathlib import Path
 
+from flightsim.mission.runner import Mission
 from flightsim.mission.scenario import load_scenario
 from flightsim.resources import data_root
-from flightsim.mission.runner import Mission
 
 
 def main() -> None:

@@ -1,7 +1,5 @@
 """The mission's broad phase changes no result: clearances and contacts against a brute-force pass."""
 
-import json
-import math
 import sys
 from pathlib import Path
 
@@ -15,7 +13,7 @@ from flightsim.mission.scenario import load_scenario
 from flightsim.resources import data_root
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from scale import fleet_scenario  # noqa: E402  (the benchmark's generator: rotated ellipsoids, turns)
+from scale import fleet_scenario
 
 
 @pytest.fixture(scope="module")

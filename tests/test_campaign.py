@@ -22,7 +22,7 @@ import pytest
 from flightsim.errors import InputError
 from flightsim.resources import data_root
 from flightsim.study import campaign_cli
-from flightsim.study.campaign import (_derive_seed, dumps_toml, load_campaign, run_campaign, set_path)
+from flightsim.study.campaign import _derive_seed, dumps_toml, load_campaign, run_campaign, set_path
 from flightsim.study.campaign_report import report
 
 CASE1 = data_root() / "scenarios" / "paper-case-1.toml"
@@ -146,7 +146,7 @@ def test_serial_and_two_workers_give_the_same_table(small, serial_dir, tmp_path)
 def test_killed_campaign_resumes_to_the_same_table(small, serial_dir, tmp_path):
     out = tmp_path / "out"
     env = dict(os.environ, FLIGHTSIM_TEST_FAULT="exit:r0003")  # the serial campaign's process dies in run 3
-    proc = subprocess.run([sys.executable, "-m", "flightsim.study.campaign_cli", "run", str(small), "--out", str(out),
+    proc = subprocess.run(check=False, args=[sys.executable, "-m", "flightsim.study.campaign_cli", "run", str(small), "--out", str(out),
                            "--workers", "0", "--quiet"], env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 3, proc.stderr
     assert not (out / "campaign.csv").exists()

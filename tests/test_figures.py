@@ -240,7 +240,7 @@ def test_compare_shows_obstacle_extents_and_time_marks(runs, tmp_path):
     t_end = {r: float(pd.read_csv(runs[c] / "trajectories.csv").t_s.max()) for r, c in (("case1", 1), ("case2", 2))}
     for run in ("case1", "case2"):
         for uid in ("uav1", "uav2"):
-            tt, xs, ys = out["ticks"][(run, uid)]
+            tt, xs, _ys = out["ticks"][(run, uid)]
             assert list(tt) == [t for t in ticks if t <= t_end[run]]
             g = pd.read_csv(runs[int(run[-1])] / "trajectories.csv")
             g = g[g.id == uid]

@@ -462,9 +462,9 @@ def test_strict_table_readers(folder, doc, key):
         except InputError:
             continue
         t = Table(data, str(p))
-        for read in (lambda: t.number(key, min=0.0, max=10.0), lambda: t.integer(key, min=0, max=10),
-                     lambda: t.string(key), lambda: t.boolean(key), lambda: t.numbers(key),
-                     lambda: t.mapping(key), lambda: t.table(key), lambda: t.tables(key), t.done):
+        for read in (lambda t=t: t.number(key, min=0.0, max=10.0), lambda t=t: t.integer(key, min=0, max=10),
+                     lambda t=t: t.string(key), lambda t=t: t.boolean(key), lambda t=t: t.numbers(key),
+                     lambda t=t: t.mapping(key), lambda t=t: t.table(key), lambda t=t: t.tables(key), t.done):
             _loads_or_input_error(read)
 
 

@@ -6,8 +6,17 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from flightsim.geometry.ellipsoid import (Body, Ellipsoid, body_clearance, body_intersects, clearance, closest_point,
-                                          intersects, rotation, touch_scale)
+from flightsim.geometry.ellipsoid import (
+    Body,
+    Ellipsoid,
+    body_clearance,
+    body_intersects,
+    clearance,
+    closest_point,
+    intersects,
+    rotation,
+    touch_scale,
+)
 
 
 def _random_pair(rng, scale_m=150.0):

@@ -121,7 +121,7 @@ def test_horizon_variance_uses_the_propagated_mode_probabilities():
     # tau = 3: omega^nl has no position part, so a step's noise reaches the position a step later)
     lo = predict_trajectory(imm.modes[0], imm.x_prior, imm.P_prior, h, W_nl=Wm[0]).cov_m2
     hi = predict_trajectory(imm.modes[1], imm.x_prior, imm.P_prior, h, W_nl=Wm[1]).cov_m2
-    tr = lambda c: np.trace(c[:, :2, :2], axis1=1, axis2=2)  # noqa: E731
+    tr = lambda c: np.trace(c[:, :2, :2], axis1=1, axis2=2)
     assert np.all(tr(lo)[2:] < tr(pred.cov_m2)[2:]) and np.all(tr(pred.cov_m2)[2:] < tr(hi)[2:])
 
 

@@ -12,9 +12,9 @@ import pytest
 from flightsim.cli import main
 from flightsim.errors import InputError
 from flightsim.geometry.ellipsoid import Ellipsoid, clearance, intersects, touch_scale
-from flightsim.mission.scenario import load_scenario
 from flightsim.mission import sensing
 from flightsim.mission.runner import TRAJ_COLUMNS, Mission
+from flightsim.mission.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -9,11 +9,11 @@ import pandas as pd
 import pytest
 
 from flightsim.cli import main
+from flightsim.mission.runner import Mission
+from flightsim.mission.scenario import load_scenario
 from flightsim.study import mission_plots
 from flightsim.study.compare import run_rows
 from flightsim.study.export import parse_acmi, to_ned, write_acmi
-from flightsim.mission.scenario import load_scenario
-from flightsim.mission.runner import Mission
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def wheel(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("wheel")
     # Offline and quick: the build tools come with the test extras.
-    proc = subprocess.run([sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps", "--no-build-isolation",
+    proc = subprocess.run(check=False, args=[sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps", "--no-build-isolation",
                            "-w", str(out), "-q"], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     (whl,) = out.glob("flightsim-*.whl")
@@ -46,12 +46,12 @@ def test_an_installed_wheel_runs_the_default_mission_and_an_example_study(wheel,
                            text=True, check=True).stdout
     assert str(env_dir) in where  # not the checkout
     exe = env_dir / "bin" / "flightsim"
-    run = subprocess.run([exe, "run", "--out", "r", "--quiet", "--no-plots"], cwd=empty, capture_output=True,
+    run = subprocess.run(check=False, args=[exe, "run", "--out", "r", "--quiet", "--no-plots"], cwd=empty, capture_output=True,
                          text=True, timeout=600)
     assert run.returncode == 0, run.stderr
     assert "completed" in run.stdout and (empty / "r" / "summary.json").is_file()
-    assert subprocess.run([exe, "init", "study"], cwd=empty, capture_output=True, timeout=60).returncode == 0
-    r1 = subprocess.run([exe, "run", "scenarios/paper-case-1.toml", "--out", "r1", "--quiet", "--no-plots"],
+    assert subprocess.run(check=False, args=[exe, "init", "study"], cwd=empty, capture_output=True, timeout=60).returncode == 0
+    r1 = subprocess.run(check=False, args=[exe, "run", "scenarios/paper-case-1.toml", "--out", "r1", "--quiet", "--no-plots"],
                         cwd=empty / "study", capture_output=True, text=True, timeout=600)
     assert r1.returncode == 0, r1.stderr
     assert "completed" in r1.stdout

@@ -111,13 +111,13 @@ def test_qp_solvers_satisfy_kkt_and_agree(seed):
     assert ok
     _kkt(H, q, G, h, x, z, 1e-8)
     assert (z > 0).any()  # the constraints matter in these
-    xi, zi, oki = sqp.qp_ipm(H, q, G, h, 60, 1e-10)
+    xi, _zi, oki = sqp.qp_ipm(H, q, G, h, 60, 1e-10)
     assert oki
     np.testing.assert_allclose(xi, x, atol=1e-6)
     # Warm started from the right active set: the same point straight away; from a wrong one: still it.
-    xw, zw, okw = sqp.qp_dual_active_set(H, q, G, h, 200, 1e-12, z > 0)
+    xw, _zw, _okw = sqp.qp_dual_active_set(H, q, G, h, 200, 1e-12, z > 0)
     np.testing.assert_allclose(xw, x, atol=1e-9)
-    xb, zb, okb = sqp.qp_dual_active_set(H, q, G, h, 200, 1e-12, ~(z > 0))
+    xb, _zb, okb = sqp.qp_dual_active_set(H, q, G, h, 200, 1e-12, ~(z > 0))
     assert okb
     np.testing.assert_allclose(xb, x, atol=1e-8)
 
@@ -152,7 +152,7 @@ def test_sqp_plans_are_feasible_kkt_points_at_most_slsqp_cost():
 def test_sqp_start_from_infeasible_point_reaches_feasibility():
     # A start outside eq. 32 (the heading setpoint turned by a radian at once): the merit function's
     # penalty brings the iterates back inside.
-    p, prev = _with(lambda q: q.sensor_Qinv is not None and not q.obstacles)[0]
+    p, _prev = _with(lambda q: q.sensor_Qinv is not None and not q.obstacles)[0]
     R0 = np.tile(p.r_prev, p.h_c).reshape(p.h_c, 3)
     R0[:, 1] += 1.0
     assert p.violation(R0.reshape(-1)) > 0.3  # eq. 32: a 57 deg heading step against 30 deg per sample

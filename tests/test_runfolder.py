@@ -63,7 +63,7 @@ def test_a_second_run_into_a_locked_folder_fails_at_once(tmp_path):
     with RunFolder(out):
         # another process, as a user would start it
         t0 = time.perf_counter()
-        proc = subprocess.run([sys.executable, "-m", "flightsim.cli", "run", str(_short_case(tmp_path, 2.0)),
+        proc = subprocess.run(check=False, args=[sys.executable, "-m", "flightsim.cli", "run", str(_short_case(tmp_path, 2.0)),
                                "--out", str(out), "--quiet", "--no-plots", "--overwrite"],
                               capture_output=True, text=True, timeout=120)
         assert time.perf_counter() - t0 < 60
@@ -85,7 +85,7 @@ def test_two_concurrent_runs_into_one_folder_one_fails_the_other_is_whole(tmp_pa
     deadline = time.time() + 60
     while not (out / "summary.json").exists() and time.time() < deadline:
         time.sleep(0.05)
-    second = subprocess.run(cmd + ["--overwrite"], capture_output=True, text=True, timeout=120)
+    second = subprocess.run(check=False, args=cmd + ["--overwrite"], capture_output=True, text=True, timeout=120)
     still_flying = first.poll() is None
     first.send_signal(signal.SIGTERM)
     _, err1 = first.communicate(timeout=120)

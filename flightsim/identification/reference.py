@@ -52,8 +52,8 @@ def compare_models(model: ObjectModel, reference: ObjectModel, segments: list[tu
 def table(rows: list[ChannelComparison], name: str, reference_name: str) -> str:
     """The comparison as aligned text."""
     lines = [f"  against {reference_name}:",
-             f"  {'channel':8s} {'fit %':>8s} {'ref fit %':>10s} {'dc gain':>8s} {'ref dc':>8s} {'order':>5s} "
-             f"{'ref':>4s} {'delay':>5s} {'ref':>4s}"]
+             (f"  {'channel':8s} {'fit %':>8s} {'ref fit %':>10s} {'dc gain':>8s} {'ref dc':>8s} {'order':>5s} "
+             f"{'ref':>4s} {'delay':>5s} {'ref':>4s}")]
     for r in rows:
         lines.append(f"  {r.channel:8s} {r.fit_pct:8.2f} {r.reference_fit_pct:10.2f} {r.dc_gain:8.4f} "
                      f"{r.reference_dc_gain:8.4f} {r.order:5d} {r.reference_order:4d} {r.delay:5d} "

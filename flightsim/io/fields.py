@@ -85,7 +85,7 @@ def load_json(path: str | Path) -> dict[str, Any]:
     return data
 
 
-def _float(value: int | float) -> float:
+def _float(value: float) -> float:
     """``float(value)``, infinite for an integer beyond the float range (TOML and JSON integers are unbounded)."""
     try:
         return float(value)

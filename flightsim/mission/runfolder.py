@@ -21,7 +21,7 @@ import json
 import os
 import shutil
 from pathlib import Path
-from typing import IO
+from typing import IO, Self
 
 from flightsim.errors import InputError
 
@@ -48,13 +48,13 @@ class RunFolder:
         self._lock: IO | None = None
         self._files: dict[str, IO] = {}
 
-    def __enter__(self) -> RunFolder:
+    def __enter__(self) -> Self:
         d = self.path
         if d.exists() and not d.is_dir():
             raise InputError(str(d), None, "exists and is not a folder")
         try:
             d.mkdir(parents=True, exist_ok=True)
-            self._lock = open(d / LOCK_NAME, "a")  # noqa: SIM115 - held for the whole run
+            self._lock = open(d / LOCK_NAME, "a")
         except PermissionError:
             raise InputError(str(d), None, "permission denied: cannot write into this folder") from None
         except OSError as exc:

@@ -46,8 +46,8 @@ from flightsim.flight.vehicle import FLYING, Vehicle
 from flightsim.geometry.ellipsoid import Body, body_clearance_from, body_intersects, separation_bound
 from flightsim.identification.model import load_model
 from flightsim.mission import sensing
-from flightsim.mission.runfolder import RUNNING, RunFolder
 from flightsim.mission.objects import ModelFleet, discretize
+from flightsim.mission.runfolder import RUNNING, RunFolder
 from flightsim.mission.scenario import JSBSIM_PREFIX, Scenario, UAVSpec
 from flightsim.mission.truth import TruthObject
 from flightsim.planning.mpc import OPTIMAL

@@ -210,7 +210,7 @@ def convexify(H):
     curvature has either sign, and a mirrored Hessian still measures how fast the cost
     turns along each direction, which a shift of the diagonal would not."""
     n = H.shape[0]
-    L, ok = _cholesky(H)
+    _L, ok = _cholesky(H)
     if ok:
         return H
     w, U = np.linalg.eigh(H)
@@ -669,9 +669,9 @@ def _sqp(R0, lo, hi, rng, y_free, phi2, p0, dist, ts, r_prev, lam3, target, has_
             yt, Pt, Jxt, Jyt, Jzt, drt, a1, a2, a3, gradt = _kernels.evaluate(
                 Rt, y_free, phi2, p0, dist, ts, r_prev, lam3, target, has_target, eps, O, Minv, coef)
             ft = a1 + a2 + a3
-            gt, Jgt = _kernels.constraints(yt, Pt, Jxt, Jyt, Jzt, drt, dr_lo, dr_hi, has_sensor, sc, sQ, speed,
+            gt, _Jgt = _kernels.constraints(yt, Pt, Jxt, Jyt, Jzt, drt, dr_lo, dr_hi, has_sensor, sc, sQ, speed,
                                            slo, shi, ts, phi2, False)
-            mt, vt = _merit(ft, f0, gt, nu)
+            mt, _vt = _merit(ft, f0, gt, nu)
             if np.isfinite(mt) and mt <= m0 + 1e-4 * alpha * min(slope, 0.0):
                 accepted = True
                 break
@@ -712,7 +712,7 @@ def _multistart(starts, screen_iter, max_iter, finish_best, lo, hi, rng, y_free,
         keys = np.empty(k)
         bad = np.empty(k, dtype=np.bool_)
         for i in range(k):
-            R, st, it, viol, ne = _sqp(starts[i], lo, hi, rng, y_free, phi2, p0, dist, ts, r_prev, lam3, target,
+            R, st, it, viol, _ne = _sqp(starts[i], lo, hi, rng, y_free, phi2, p0, dist, ts, r_prev, lam3, target,
                                        has_target, eps, O, Minv, coef, dr_lo, dr_hi, has_sensor, sc, sQ, False, slo,
                                        shi, screen_iter, ftol, feas_tol)
             total += it
@@ -737,7 +737,7 @@ def _multistart(starts, screen_iter, max_iter, finish_best, lo, hi, rng, y_free,
     found = False
     n_ok = 0
     for j in order:
-        R, st, it, viol, ne = _sqp(cand[j], lo, hi, rng, y_free, phi2, p0, dist, ts, r_prev, lam3, target,
+        R, st, it, viol, _ne = _sqp(cand[j], lo, hi, rng, y_free, phi2, p0, dist, ts, r_prev, lam3, target,
                                    has_target, eps, O, Minv, coef, dr_lo, dr_hi, has_sensor, sc, sQ, speed, slo, shi,
                                    max_iter, ftol, feas_tol)
         total += it

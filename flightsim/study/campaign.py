@@ -639,7 +639,7 @@ def run_campaign(campaign: Campaign, out_dir: str | Path, *, workers: int | None
                 for f in as_completed(futures):
                     try:
                         res = f.result()
-                    except Exception as exc:  # the Dask worker itself died (KilledWorker) or the task was lost
+                    except Exception as exc:  # noqa: BLE001 - fault isolation: the Dask worker itself died (KilledWorker) or the task was lost
                         res = {"status": "failed", "reason": f"{type(exc).__name__}: {exc}".splitlines()[0][:300]}
                     record(futures[f], res)
         finally:

@@ -241,13 +241,13 @@ def report(run_dir: str | Path, plot: bool = True, n_extreme: int = 3) -> Report
     if not pairs.empty:
         pairs.to_csv(d / "report-pairs.csv", index=False, lineterminator="\n")
     lines = [f"campaign {plan['name']}: {len(df)} runs in {d}",
-             f"{(df.status == 'completed').sum()} completed, {(df.status == 'timeout').sum()} timeout, "
+             (f"{(df.status == 'completed').sum()} completed, {(df.status == 'timeout').sum()} timeout, "
              f"{(df.status == 'failed').sum()} failed; collisions {int(df.collisions.fillna(0).sum())} in "
-             f"{int((df.collisions.fillna(0) > 0).sum())} run(s)", ""]
+             f"{int((df.collisions.fillna(0) > 0).sum())} run(s)"), ""]
     head = ["point", "n", "done%", "coll", "mean_s", "ci95_s", "median_s", "p05-p95_s", "min_clear_m"]
     body = []
     for _, r in table.iterrows():
-        label = _point_label(tuple([r.scenario, *(r[a] for a in axes)]), axes)
+        label = _point_label((r.scenario, *(r[a] for a in axes)), axes)
         body.append([label, _fmt(r.n_runs), _fmt(r.completed_pct), _fmt(r.collisions), _fmt(r.mission_time_mean_s),
                      f"[{_fmt(r.mission_time_ci95_low_s)}, {_fmt(r.mission_time_ci95_high_s)}]",
                      _fmt(r.mission_time_median_s), f"{_fmt(r.mission_time_p05_s)}-{_fmt(r.mission_time_p95_s)}",

@@ -155,7 +155,7 @@ class LabelPlacer:
             _, ring, dx, dy, ux, uy, box = best
             t.remove()
             relpos = (0.0 if ux > 0 else (1.0 if ux < 0 else 0.5), 0.0 if uy > 0 else (1.0 if uy < 0 else 0.5))
-            arrow = dict(arrowstyle="-", lw=0.5, color=kw.get("color", "0.3"), shrinkA=0, shrinkB=2, relpos=relpos)
+            arrow = {"arrowstyle": "-", "lw": 0.5, "color": kw.get("color", "0.3"), "shrinkA": 0, "shrinkB": 2, "relpos": relpos}
             t = ax.annotate(text, xy, xytext=(dx / px, dy / px), textcoords="offset points",
                             ha="left" if ux > 0 else ("right" if ux < 0 else "center"),
                             va="bottom" if uy > 0 else ("top" if uy < 0 else "center"),
