@@ -43,7 +43,8 @@ from flightsim.estimation.noise import NoiseConfig
 from flightsim.estimation.trackfile import PRED_COLUMNS, estimate_rows
 from flightsim.flight.autopilot import Setpoints
 from flightsim.flight.vehicle import FLYING, Vehicle
-from flightsim.geometry.ellipsoid import Body, body_clearance_from, body_intersects, separation_bound
+from flightsim.geometry import _kernels as _gk
+from flightsim.geometry.ellipsoid import Body, body_intersects, separation_bound
 from flightsim.identification.model import load_model
 from flightsim.mission import sensing
 from flightsim.mission.objects import ModelFleet, discretize
@@ -212,6 +213,12 @@ class Mission:
         self.uav_collisions = 0
         self._Q_uav = np.array([u.safety.shape() for u in sc.uavs]).reshape(-1, 3, 3)
         self._Q_obj = np.array([o.Q for o in self.objects]).reshape(-1, 3, 3)
+        self._w_obj = np.array([o.body.w for o in self.objects]).reshape(-1, 3)
+        self._U_obj = np.ascontiguousarray(np.array([o.body.U for o in self.objects]).reshape(-1, 3, 3))
+        bu = [Body.of(Q) for Q in self._Q_uav]
+        self._w_uav = np.array([b.w for b in bu]).reshape(-1, 3)
+        self._U_uav = np.ascontiguousarray(np.array([b.U for b in bu]).reshape(-1, 3, 3))
+        self._uav_spheres_all = all(a.safety_body is not None for a in self.uavs)
         #: (N, M, 3) last closest point on each UAV's safety ellipsoid to each object (NaN: none yet).
         self._closest = np.full((len(self.uavs), len(self.objects), 3), np.nan)
 
@@ -338,28 +345,37 @@ class Mission:
         exact = live & ~self._sphere_pair & self._obstacle[None, :] & (bound < self._min_clear)
         maybe = live & (bound <= 0.0)
         bodies: dict[int, Body] = {}
-        for i, j in zip(*np.nonzero(exact | maybe)):
+
+        def body(i: int) -> Body:
+            if i not in bodies:
+                a = self.uavs[i]
+                bodies[i] = a.safety_body if a.safety_body is not None else Body.of(Qu[i])
+            return bodies[i]
+
+        ei, ej = np.nonzero(exact)
+        if ei.size:  # one compiled call for every pair that needs its exact clearance
+            wu, Uu = self._w_uav, self._U_uav
+            if not self._uav_spheres_all:
+                wu, Uu = wu.copy(), Uu.copy()
+                for i in set(ei.tolist()):
+                    wu[i], Uu[i] = body(i).w, body(i).U
+            c = _gk.clearances_from(ei, ej, pu, Qu, wu, Uu, po, self._Q_obj, self._w_obj, self._U_obj, self._closest)
+            self._min_clear[ei, ej] = np.minimum(self._min_clear[ei, ej], c)
+        for i, j in zip(*np.nonzero(maybe)):
             a, o = self.uavs[i], self.objects[j]
-            ba = bodies.get(i)
-            if ba is None:
-                ba = bodies[i] = a.safety_body if a.safety_body is not None else Body.of(Qu[i])
-            if exact[i, j]:
-                start = self._closest[i, j] if np.isfinite(self._closest[i, j, 0]) else po[j]
-                c, self._closest[i, j] = body_clearance_from(pu[i], ba, po[j], o.body, start)
-                self._min_clear[i, j] = min(self._min_clear[i, j], c)
-            if maybe[i, j]:
-                touching = body_intersects(pu[i], ba, po[j], o.body)
-                if touching and o.id not in a.contact:
-                    if o.kind == "target":
-                        if a.intercept_s is None:
-                            a.intercept_s = t_s
-                            self._event(t_s, "intercept", a.spec.id, o.id)
-                    else:
-                        self.collisions += 1
-                        self._event(t_s, "collision", a.spec.id, o.id)
-                    a.contact.add(o.id)
-                elif not touching:
-                    a.contact.discard(o.id)
+            ba = body(i)
+            touching = body_intersects(pu[i], ba, po[j], o.body)
+            if touching and o.id not in a.contact:
+                if o.kind == "target":
+                    if a.intercept_s is None:
+                        a.intercept_s = t_s
+                        self._event(t_s, "intercept", a.spec.id, o.id)
+                else:
+                    self.collisions += 1
+                    self._event(t_s, "collision", a.spec.id, o.id)
+                a.contact.add(o.id)
+            elif not touching:
+                a.contact.discard(o.id)
         for i, a in enumerate(self.uavs):  # pairs the broad phase put apart are not touching
             if a.contact:
                 a.contact = {oid for oid in a.contact if maybe[i, self._index[oid]] or not live[i, self._index[oid]]}
