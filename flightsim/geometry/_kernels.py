@@ -138,16 +138,21 @@ def clearance_from(c1, Q1, w1, U1, c2, Q2, w2, U2, start):
 
 
 @njit(cache=True)
-def clearances_from(ii, jj, c1, Q1, w1, U1, c2, Q2, w2, U2, start):
+def clearances_from(ii, jj, c1, Q1, w1, U1, c2, Q2, w2, U2, start, apart):
     """:func:`clearance_from` for many pairs in one call: pair ``k`` is ellipsoid ``ii[k]`` of the
     first set (centres ``c1`` (N, 3), shapes ``Q1`` (N, 3, 3), eigen-decompositions ``w1``, ``U1``)
     against ellipsoid ``jj[k]`` of the second. ``start`` (N, M, 3) holds each pair's last closest
-    point (NaN: none yet, start from the other centre) and is updated in place."""
+    point (NaN: none yet, start from the other centre) and is updated in place. ``apart[k]``: the
+    pair is known to be disjoint (a positive separation bound), so the overlap test is skipped
+    and only the distance iteration runs."""
     out = np.empty(ii.shape[0])
     for k in range(ii.shape[0]):
         i, j = ii[k], jj[k]
         s = start[i, j] if not np.isnan(start[i, j, 0]) else c2[j]
-        c, x = clearance_from(c1[i], Q1[i], w1[i], U1[i], c2[j], Q2[j], w2[j], U2[j], s)
+        if apart[k]:
+            c, x = min_distance_from(c1[i], w1[i], U1[i], c2[j], w2[j], U2[j], s)
+        else:
+            c, x = clearance_from(c1[i], Q1[i], w1[i], U1[i], c2[j], Q2[j], w2[j], U2[j], s)
         out[k] = c
         start[i, j, 0] = x[0]
         start[i, j, 1] = x[1]

@@ -359,7 +359,8 @@ class Mission:
                 wu, Uu = wu.copy(), Uu.copy()
                 for i in set(ei.tolist()):
                     wu[i], Uu[i] = body(i).w, body(i).U
-            c = _gk.clearances_from(ei, ej, pu, Qu, wu, Uu, po, self._Q_obj, self._w_obj, self._U_obj, self._closest)
+            c = _gk.clearances_from(ei, ej, pu, Qu, wu, Uu, po, self._Q_obj, self._w_obj, self._U_obj, self._closest,
+                                    bound[ei, ej] > 0.0)
             self._min_clear[ei, ej] = np.minimum(self._min_clear[ei, ej], c)
         for i, j in zip(*np.nonzero(maybe)):
             a, o = self.uavs[i], self.objects[j]
