@@ -270,12 +270,8 @@ class ObjectEKF:
         """
         nis, rejected, reopened = self.gate(measurements, R_extra)
         dofs = [3 if m.heading_rad is None else 4 for m in measurements]
-        used = [m for m, r in zip(measurements, rejected) if not r]
+        used, extra = accepted(measurements, rejected, R_extra)
         if used:
-            extra = None
-            if R_extra is not None:
-                keep = np.repeat(~np.asarray(rejected), 3)
-                extra = R_extra[np.ix_(keep, keep)]
             self.apply(used, extra)
             # in 3-degree-of-freedom units, so that course-carrying reports weigh alike
             used_nis = min(v * 3.0 / k for v, k, r in zip(nis, dofs, rejected) if not r)
@@ -341,3 +337,13 @@ class ObjectEKF:
         from flightsim.estimation.prediction import predict_trajectory
 
         return predict_trajectory(self.motion, self.x_prior, self.P_prior, h_p, t0_s=t0_s)
+
+
+def accepted(measurements: list, rejected: list[bool], R_extra: np.ndarray | None):
+    """The measurements the gate let through and the rows and columns of ``R_extra`` (3 per
+    measurement, stacked) that belong to them; ``([], None)`` when none passed."""
+    used = [m for m, r in zip(measurements, rejected) if not r]
+    if not used or R_extra is None:
+        return used, None
+    keep = np.repeat(~np.asarray(rejected), 3)
+    return used, R_extra[np.ix_(keep, keep)]

@@ -51,7 +51,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flightsim.estimation.ekf import Measurement, ObjectEKF, UpdateReport
+from flightsim.estimation.ekf import Measurement, ObjectEKF, UpdateReport, accepted
 from flightsim.estimation.motion import MotionModel
 from flightsim.estimation.prediction import Prediction, predict_trajectory
 
@@ -327,12 +327,8 @@ class ObjectIMM:
                 P = f.P_prior.copy()
                 P[i_r, i_r] += 8.0 * widest
                 f.set_prior(f.x_prior, P)
-        used = [m for m, r in zip(measurements, rejected) if not r]
+        used, extra = accepted(measurements, rejected, R_extra)
         if used:
-            extra = None
-            if R_extra is not None:
-                keep = np.repeat(~np.asarray(rejected), 3)
-                extra = R_extra[np.ix_(keep, keep)]
             loglik = np.array([f.apply(used, extra) for f in self.filters])
             self.mu = posterior(self.mu, loglik)
             self._gater.note_used(used)
