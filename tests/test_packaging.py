@@ -1,5 +1,6 @@
 """The wheel works on its own: data inside it, a mission and an example study from an empty folder."""
 
+import shutil
 import subprocess
 import sys
 import venv
@@ -14,6 +15,8 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("wheel")
+    # setuptools builds in-tree: a build/ left from an earlier wheel would carry removed files along.
+    shutil.rmtree(ROOT / "build", ignore_errors=True)
     # Offline and quick: the build tools come with the test extras.
     proc = subprocess.run(check=False, args=[sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps", "--no-build-isolation",
                            "-w", str(out), "-q"], capture_output=True, text=True, timeout=300)
