@@ -266,3 +266,26 @@ def test_a_reported_course_is_fused_with_a_wrapping_residual(tmp_path):
     hd = np.array([float(r["heading_deg"]) for r in rows])
     assert np.all(np.abs((hd - 180.0 + 180.0) % 360.0 - 180.0) < 3.0)  # within 3 deg of due south throughout
     assert all(r["rejected"] == "0" for r in rows) and max(float(r["nis"]) for r in rows if r["nis"]) < 25.0
+
+
+def test_tracks_of_fast_turning_objects_do_not_diverge_after_the_gate_reopens():
+    """Pooled over 20 seeds and two noise levels on a truth turning faster than the database model
+    (second-order heading at 0.5 rad/s): with the default reopening inflation every track stays
+    with its object. With the former x25 inflation 14-21 of 40 runs diverged (speed estimate
+    negative, errors of kilometres); one divergence in 40 is allowed for the rare seed whose
+    turns come two samples apart."""
+    from flightsim.estimation import truthsim
+
+    truth = next(t for t in truthsim.TRUTH_MODELS if t.name == "heading-lag2-fast")
+    model = load_model(ROOT / "identification/obstacle.json", ts_s=TS)
+    diverged = 0
+    for sigma in (2.0, 5.0):
+        motion = MotionModel(model, NoiseConfig(measurement_m=sigma))
+        for seed in range(200, 220):
+            run = truthsim.synthetic_run(seed, truth, sigma, n=120)
+            est = truthsim.track_run(run, motion)
+            err = max(float(np.linalg.norm(est[k].prediction.position_m[0] - run.truth_m[k + 1]))
+                      for k in est if k + 1 < len(run.truth_m))
+            speed = min(float(est[k].x_filt[motion.i_s]) for k in est)
+            diverged += err > 200.0 or speed < 0.0
+    assert diverged <= 1

@@ -37,7 +37,10 @@ sigma: a faulty sensor's 20-sigma outlier, NIS in the hundreds on an established
 track, fails it even where a young track's prior is widest) is rejected. Rejections
 that agree with each other are a manoeuvre, not a fault: two in a row on a smooth
 path with the last used measurement, or ``gate_open_after`` in a row, reopen the
-gate with the setpoint covariance multiplied by ``reopen_inflation``. A track not
+gate with the setpoint covariance multiplied by ``reopen_inflation`` (4: enough to follow the
+turn that the rejections revealed; with 25, tracks of fast-turning objects, a second-order
+heading at 0.5 rad/s, diverged in 14-21 of 40 seeded runs, speed estimate going negative,
+against 0 of 40 with 4, which changes nothing on the paper's obstacle). A track not
 updated for ``max_gap_s`` is dropped.
 """
 
@@ -64,7 +67,7 @@ class NoiseConfig:
     measurement_m: float = 5.0
     gate_probability: float = 0.9999
     gate_open_after: int = 3
-    reopen_inflation: float = 25.0
+    reopen_inflation: float = 4.0
     max_gap_s: float = 20.0
     maneuver_probability: float = 0.99
     maneuver_fading: float = 0.5
