@@ -42,10 +42,14 @@ class Consistency:
         }
 
 
-def matched_monte_carlo(motion: MotionModel, r0: np.ndarray, runs: int = 60, steps: int = 60,
-                        sigma_m: float = 5.0, seed: int = 1000) -> Consistency:
-    """Run ``runs`` seeded truths of ``steps`` samples from steady flight on ``r0`` (3,)."""
-    m = motion
+def _monte_carlo(m: MotionModel, r0: np.ndarray, runs: int, steps: int, sigma_m: float, seed: int, make_filter,
+                 process_noise) -> Consistency:
+    """The matched-data loop shared by the single filter and the IMM.
+
+    ``make_filter(x_hat, P0)`` builds a fresh filter (``nis``, ``update``, ``predict``,
+    ``x_filt``, ``P_filt``); ``process_noise(rng)``, called once per run after its initial state
+    is drawn, returns the function that draws that run's process noise of each step.
+    """
     R = np.eye(3) * sigma_m**2
     keep = [i for i in range(m.n) if not (m.i_y.start <= i < m.i_y.stop)]
     J = m.initial_map()
@@ -57,19 +61,27 @@ def matched_monte_carlo(motion: MotionModel, r0: np.ndarray, runs: int = 60, ste
     for run in range(runs):
         rng = np.random.default_rng(seed + run)
         x = x_hat + U @ (np.sqrt(np.maximum(w, 0.0)) * rng.standard_normal(m.n))
-        ekf = ObjectEKF(m, x_hat, P0 + np.eye(m.n) * 1e-12)
+        noise = process_noise(rng)
+        filt = make_filter(x_hat, P0 + np.eye(m.n) * 1e-12)
         for k in range(steps):
             z = Measurement(k * m.ts_s, m.S @ x + rng.multivariate_normal(np.zeros(3), R), R)
-            nis[run, k] = ekf.nis(z)
-            ekf.update([z])
-            e = (x - ekf.x_filt)[keep]
-            nees[run, k] = e @ np.linalg.solve(ekf.P_filt[np.ix_(keep, keep)], e)
-            ekf.predict()
-            x = m.f(x) + m.sample_noise(rng, linear=True)
+            nis[run, k] = filt.nis(z)
+            filt.update([z])
+            e = (x - filt.x_filt)[keep]
+            nees[run, k] = e @ np.linalg.solve(filt.P_filt[np.ix_(keep, keep)], e)
+            filt.predict()
+            x = m.f(x) + noise()
     dof = len(keep)
     band = tuple(float(b) for b in chi2.ppf([0.025, 0.975], runs * dof) / runs)
     band3 = tuple(float(b) for b in chi2.ppf([0.025, 0.975], runs * 3) / runs)
     return Consistency(nees, nis, dof, band, band3)
+
+
+def matched_monte_carlo(motion: MotionModel, r0: np.ndarray, runs: int = 60, steps: int = 60,
+                        sigma_m: float = 5.0, seed: int = 1000) -> Consistency:
+    """Run ``runs`` seeded truths of ``steps`` samples from steady flight on ``r0`` (3,)."""
+    return _monte_carlo(motion, r0, runs, steps, sigma_m, seed, lambda x0, P0: ObjectEKF(motion, x0, P0),
+                        lambda rng: lambda: motion.sample_noise(rng, linear=True))
 
 
 def matched_monte_carlo_imm(modes: list[MotionModel], transition: np.ndarray, c0: np.ndarray, r0: np.ndarray,
@@ -85,31 +97,16 @@ def matched_monte_carlo_imm(modes: list[MotionModel], transition: np.ndarray, c0
     """
     from flightsim.estimation.imm import ObjectIMM
 
-    m = modes[0]
-    R = np.eye(3) * sigma_m**2
-    keep = [i for i in range(m.n) if not (m.i_y.start <= i < m.i_y.stop)]
-    J = m.initial_map()
-    P0 = J @ np.diag([1.0, 0.05, 4.0, 1.0, 0.02, 4.0, sigma_m**2, sigma_m**2]) @ J.T
-    w, U = np.linalg.eigh(P0)
     Pi = np.asarray(transition, dtype=float)
-    nees = np.zeros((runs, steps))
-    nis = np.zeros((runs, steps))
-    x_hat = m.state(r0, r0, np.zeros(2))
-    for run in range(runs):
-        rng = np.random.default_rng(seed + run)
-        x = x_hat + U @ (np.sqrt(np.maximum(w, 0.0)) * rng.standard_normal(m.n))
-        mode = int(rng.choice(len(modes), p=c0))
-        imm = ObjectIMM(modes, Pi, x_hat, P0 + np.eye(m.n) * 1e-12, c0)
-        for k in range(steps):
-            z = Measurement(k * m.ts_s, m.S @ x + rng.multivariate_normal(np.zeros(3), R), R)
-            nis[run, k] = imm.nis(z)
-            imm.update([z])
-            e = (x - imm.x_filt)[keep]
-            nees[run, k] = e @ np.linalg.solve(imm.P_filt[np.ix_(keep, keep)], e)
-            imm.predict()
-            mode = int(rng.choice(len(modes), p=Pi[mode]))
-            x = m.f(x) + modes[mode].sample_noise(rng, linear=True)
-    dof = len(keep)
-    band = tuple(float(b) for b in chi2.ppf([0.025, 0.975], runs * dof) / runs)
-    band3 = tuple(float(b) for b in chi2.ppf([0.025, 0.975], runs * 3) / runs)
-    return Consistency(nees, nis, dof, band, band3)
+
+    def process_noise(rng):
+        mode = [int(rng.choice(len(modes), p=c0))]
+
+        def draw():
+            mode[0] = int(rng.choice(len(modes), p=Pi[mode[0]]))
+            return modes[mode[0]].sample_noise(rng, linear=True)
+
+        return draw
+
+    return _monte_carlo(modes[0], r0, runs, steps, sigma_m, seed, lambda x0, P0: ObjectIMM(modes, Pi, x0, P0, c0),
+                        process_noise)

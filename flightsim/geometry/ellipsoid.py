@@ -169,17 +169,6 @@ def body_clearance(c1, b1: Body, c2, b2: Body) -> float:
     return _k.clearance(c1, b1.Q, b1.w, b1.U, c2, b2.Q, b2.w, b2.U)
 
 
-def body_clearance_from(c1, b1: Body, c2, b2: Body, start) -> tuple[float, np.ndarray]:
-    """:func:`body_clearance` with the distance iteration warm-started at ``start`` (a point near
-    the closest point on ellipsoid 1, e.g. the last one); returns the clearance and the new point."""
-    c1 = np.asarray(c1, dtype=float)
-    c2 = np.asarray(c2, dtype=float)
-    if b1.sphere is not None and b2.sphere is not None:
-        d = c2 - c1
-        return math.sqrt(float(d @ d)) - b1.sphere - b2.sphere, start
-    return _k.clearance_from(c1, b1.Q, b1.w, b1.U, c2, b2.Q, b2.w, b2.U, np.asarray(start, dtype=float))
-
-
 def separation_bound(c1, Q1: np.ndarray, c2, Q2: np.ndarray) -> np.ndarray:
     """Lower bound of the clearance of many ellipsoid pairs at once [m]: the gap along the centre line.
 
