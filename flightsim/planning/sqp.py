@@ -383,15 +383,6 @@ def _spd_inverse(H):
 
 
 @njit(cache=True)
-def _small_spd_solve(M, v):
-    """``M^-1 v`` for a small symmetric positive definite ``M``; ``(x, ok)``."""
-    L, ok = _cholesky(M)
-    if not ok:
-        return v.copy(), False
-    return _chol_apply(L, v), True
-
-
-@njit(cache=True)
 def _ghrow(GH, have, Hinv, G, i):
     if not have[i]:
         n = Hinv.shape[0]
@@ -473,7 +464,7 @@ def qp_dual_active_set(H, q, G, h, max_iter, tol, guess):
             v[a] = h[A[a]] - G[A[a]] @ x0
             for b in range(ng):
                 M[a, b] = GH[A[a]] @ G[A[b]]
-        u, ok = _small_spd_solve(M, v)
+        u, ok = _cholesky_solve(M, v)
         if ok:
             good = True
             for a in range(ng):
@@ -523,7 +514,7 @@ def qp_dual_active_set(H, q, G, h, max_iter, tol, guess):
                 v = np.empty(nact)
                 for a in range(nact):
                     v[a] = hn @ G[active[a]]
-                r, ok = _small_spd_solve(Mq[:nact, :nact].copy(), v)
+                r, ok = _cholesky_solve(Mq[:nact, :nact].copy(), v)
                 if not ok:
                     return x, z, False
             step = hn.copy()
