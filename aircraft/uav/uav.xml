@@ -61,6 +61,14 @@
     <ixz unit="KG*M2"> 0.1204 </ixz>
     <emptywt unit="KG"> 11.0 </emptywt>
     <location name="CG" unit="M"> <x> 0.0 </x> <y> 0.0 </y> <z> 0.0 </z> </location>
+    <!-- Airframe mismatch (flightsim.flight.weather.Mismatch.mass_scale): the vehicle sets
+         this point mass at the CG to (mass_scale - 1) x the empty weight through
+         inertia/pointmass-weight-lbs[0]; nominally empty. It moves neither the CG nor
+         the inertia tensor. -->
+    <pointmass name="mismatch">
+      <weight unit="KG"> 0.0 </weight>
+      <location unit="M"> <x> 0.0 </x> <y> 0.0 </y> <z> 0.0 </z> </location>
+    </pointmass>
   </mass_balance>
 
   <!-- Belly skids and wing-tip bumpers: the Aerosonde is car-top launched and
@@ -116,6 +124,16 @@
        throttle it gives Omega = 655 rad/s, 43 N and 1.3 kW, the rating of the
        Aerosonde's own 24 cc engine. The constants below are the products of
        the figures above (D = 0.508 m). -->
+  <!-- Airframe mismatch against the nominal model (flightsim.flight.weather.Mismatch):
+       factors on the whole drag force and on the propeller thrust, 1 nominally; the
+       vehicle writes them after every reset. mismatch/mass-scale is the record of the
+       mass factor, which acts through the "mismatch" point mass (mass_balance). -->
+  <system name="uav mismatch">
+    <property value="1.0"> mismatch/mass-scale </property>
+    <property value="1.0"> mismatch/drag-scale </property>
+    <property value="1.0"> mismatch/thrust-scale </property>
+  </system>
+
   <system name="uav propulsion">
     <channel name="Motor">
       <fcs_function name="propulsion/uav/va-mps">
@@ -176,6 +194,7 @@
               <product> <value> -1.261060e-3 </value> <property> propulsion/uav/va-mps </property> <property> propulsion/uav/omega-rad_sec </property> </product>
               <product> <value> -0.0278451 </value> <property> propulsion/uav/va-mps </property> <property> propulsion/uav/va-mps </property> </product>
             </sum>
+            <property> mismatch/thrust-scale </property>
           </product>
         </function>
       </fcs_function>
@@ -333,6 +352,7 @@
               <abs> <pow> <sin> <property> aero/alpha-rad </property> </sin> <value> 3.0 </value> </pow> </abs>
             </product>
           </sum>
+          <property> mismatch/drag-scale </property>
         </product>
       </function>
       <function name="aero/force/uav/drag-de">
@@ -340,6 +360,7 @@
         <product>
           <property> aero/qbar-psf </property> <property> metrics/Sw-sqft </property>
           <abs> <property> fcs/elevator-pos-rad </property> </abs> <value> 0.0135 </value>
+          <property> mismatch/drag-scale </property>
         </product>
       </function>
     </axis>

@@ -25,6 +25,7 @@ from scipy.optimize import least_squares
 from flightsim.errors import AircraftError
 from flightsim.flight import aircraft as aircraft_mod
 from flightsim.flight.autopilot import AutopilotGains, Setpoints, load_gains
+from flightsim.flight.weather import TURBULENCE_MODELS, Mismatch, Weather
 from flightsim.units import FT_PER_M, M_PER_FT
 
 # WGS-84 radii of curvature at the frame origin (latitude 0).
@@ -62,6 +63,18 @@ _IC_PROPS = (
     "accelerations/udot-ft_sec2", "accelerations/vdot-ft_sec2", "accelerations/wdot-ft_sec2",
     "accelerations/pdot-rad_sec2", "accelerations/qdot-rad_sec2", "accelerations/rdot-rad_sec2",
 )
+# Weather (JSBSim's FGWinds) and the IC of a trim in wind; checked only for a vehicle given weather.
+_WIND_PROPS = (
+    "atmosphere/wind-north-fps", "atmosphere/wind-east-fps", "atmosphere/wind-down-fps",
+    "atmosphere/gust-north-fps", "atmosphere/gust-east-fps", "atmosphere/gust-down-fps",
+    "atmosphere/total-wind-north-fps", "atmosphere/total-wind-east-fps", "atmosphere/total-wind-down-fps",
+    "atmosphere/turb-type", "atmosphere/turbulence/milspec/severity",
+    "atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps", "atmosphere/randomseed",
+    "ic/vn-fps", "ic/ve-fps", "ic/vd-fps", "ic/vw-mag-fps", "ic/vw-dir-deg", "ic/theta-rad", "ic/phi-rad",
+)
+# Airframe mismatch: properties the airframe's XML must expose (aircraft/uav/uav.xml does).
+_MISMATCH_PROPS = ("mismatch/mass-scale", "mismatch/drag-scale", "mismatch/thrust-scale",
+                   "inertia/pointmass-weight-lbs", "inertia/empty-weight-lbs")
 
 
 @dataclass(frozen=True, slots=True)
@@ -139,15 +152,32 @@ class Vehicle:
     vet : bool
         Load the aircraft in a throw-away subprocess first (see
         :func:`flightsim.flight.aircraft.vet`). Only the probe itself skips it.
+    weather : Weather or None
+        The air it flies in (:mod:`flightsim.flight.weather`). None or a calm
+        weather: exactly the calm-air vehicle. In wind the vehicle starts trimmed at
+        airspeed ``speed_mps`` on the ground course ``heading_rad`` (crabbed into the
+        wind); the steady wind follows its altitude and the gusts are written at
+        every FDM step (nothing for the caller to do but :meth:`advance`).
+    turbulence_seed : int or None
+        Seed of the vehicle's own turbulence generator (JSBSim's
+        ``atmosphere/randomseed``), re-applied at every :meth:`reset`; the same seed
+        gives the same trajectory bit for bit, two seeds two independent streams.
+        None: ``seed`` seeds it.
+    mismatch : Mismatch or None
+        Mass, drag and thrust factors against the nominal airframe (the airframe's
+        XML must expose ``mismatch/*``, as ``aircraft/uav`` does). None or all 1:
+        the nominal airframe.
 
     Raises
     ------
     AircraftError
-        Unknown or broken aircraft, missing property, or no trim at that speed.
+        Unknown or broken aircraft, missing property, or no trim at that speed (or
+        in that wind).
     """
 
     def __init__(self, aircraft: str, position_m, heading_rad: float, speed_mps: float,
-                 seed: int, rate_hz: float = 120.0, *, vet: bool = True) -> None:
+                 seed: int, rate_hz: float = 120.0, *, vet: bool = True, weather: Weather | None = None,
+                 turbulence_seed: int | None = None, mismatch: Mismatch | None = None) -> None:
         if not (math.isfinite(rate_hz) and 20.0 <= rate_hz <= 2000.0):
             raise AircraftError("vehicle", "rate_hz", f"must be within [20, 2000] Hz, got {rate_hz}")
         self.source = aircraft_mod.resolve(aircraft)
@@ -159,6 +189,11 @@ class Vehicle:
         self._initial = (np.asarray(position_m, dtype=float).copy(), float(heading_rad), float(speed_mps))
         if self._initial[0].shape != (3,) or not np.all(np.isfinite(self._initial[0])):
             raise AircraftError("vehicle", "position_m", "must be 3 finite numbers")
+        #: The weather flown in (None: calm air, the vehicle exactly as without weather).
+        self.weather: Weather | None = None if weather is None or weather.calm else weather
+        self.turbulence_seed = None if turbulence_seed is None else int(turbulence_seed)
+        #: The airframe mismatch (None: nominal).
+        self.mismatch: Mismatch | None = None if mismatch is None or mismatch.nominal else mismatch
         self._fdm = self._load()
         self.status = FLYING
         self.setpoints: Setpoints | None = None
@@ -189,6 +224,16 @@ class Vehicle:
                                 f"({len(missing)} missing)")
         self._node = {p: pm.get_node(p) for p in _STATE_PROPS}
         self._has_engines = fdm.get_propulsion().get_num_engines() > 0
+        if self.weather is not None:
+            missing = [p for p in _WIND_PROPS if not pm.hasNode(p)]
+            if missing:
+                raise AircraftError(str(src.xml_path), missing[0], "weather property not in JSBSim's catalog")
+            self._wnode = {p: pm.get_node(p) for p in _WIND_PROPS}
+        if self.mismatch is not None:
+            missing = [p for p in _MISMATCH_PROPS if not pm.hasNode(p)]
+            if missing:
+                raise AircraftError(str(src.xml_path), "mismatch", f"this airframe exposes no {missing[0]} "
+                                    "(an airframe mismatch needs the mismatch/* properties of aircraft/uav/uav.xml)")
         return fdm
 
     def reset(self, seed: int) -> None:
@@ -203,6 +248,11 @@ class Vehicle:
         fdm = self._fdm
         pos, heading, speed = self._initial
         fdm["simulation/randomseed"] = int(seed) % 2**31
+        w = self.weather
+        if w is not None:
+            self._calm_weather_props()  # turbulence off while trimming (the Tustin model is NaN at dt = 0)
+        wind_ne = (0.0, 0.0) if w is None else w.steady_ne_mps(float(pos[2]))
+        in_wind = wind_ne != (0.0, 0.0)
         lat, lon = ned_to_geodetic(pos[0], pos[1])
         fdm["ic/lat-geod-rad"] = lat
         fdm["ic/long-gc-rad"] = lon
@@ -210,6 +260,8 @@ class Vehicle:
         fdm["ic/psi-true-rad"] = heading
         fdm["ic/vt-fps"] = speed * FT_PER_M
         fdm["ic/gamma-rad"] = 0.0
+        if in_wind:
+            self._set_ic_in_wind(0.0, 0.0, speed, heading, wind_ne)
         fdm["ap/engaged"] = 0.0  # zeroes the autopilot integrators while trimming
         fdm.reset_to_initial_conditions(0)
         if self._has_engines:
@@ -218,13 +270,128 @@ class Vehicle:
         # included) to its declared value, so the gains are written after it.
         for name, value in self.gains.properties().items():
             fdm[name] = value
-        self._trim(speed)
+        if self.mismatch is not None:
+            self._apply_mismatch()
+        self._trim(speed, (heading, wind_ne) if in_wind else None)
         for axis in ("throttle", "elevator", "aileron", "rudder"):
             fdm[f"ap/trim/{axis}"] = fdm[f"fcs/{axis}-cmd-norm"]
         fdm["ap/trim/theta-rad"] = fdm["attitude/theta-rad"]
         self.status = FLYING
         self.set_setpoints(Setpoints(speed, heading, pos[2]))
         fdm["ap/engaged"] = 1.0
+        if w is not None:
+            self._start_weather(seed)
+
+    # -- weather and mismatch ---------------------------------------------------------
+    def _calm_weather_props(self) -> None:
+        """No turbulence, gust or wind in FGWinds (the start of a reset in weather)."""
+        fdm = self._fdm
+        fdm["atmosphere/turb-type"] = 0
+        fdm["atmosphere/turbulence/milspec/severity"] = 0
+        for d in ("north", "east", "down"):
+            fdm[f"atmosphere/wind-{d}-fps"] = 0.0
+            fdm[f"atmosphere/gust-{d}-fps"] = 0.0
+
+    def _set_ic_in_wind(self, alpha_rad: float, beta_rad: float, speed_mps: float, course_rad: float,
+                        wind_ne_mps: tuple[float, float]) -> None:
+        """Initial condition in level flight at airspeed ``speed_mps`` on the ground course ``course_rad``.
+
+        JSBSim's own IC setters mix up the sign of the wind between the true-airspeed
+        and the ground-velocity bookkeeping (jsbsim 1.3: ``ic/vt-fps`` in a wind gives
+        another airspeed), so the state is given as JSBSim propagates it: the body
+        attitude, the ground velocity and the IC wind (which ``run_ic`` copies into
+        the atmosphere). Wind triangle: ground velocity ``v_g = g u`` along the course
+        ``u``, air velocity ``v_a = v_g - w`` of magnitude ``speed_mps``; the body yaws
+        ``beta`` left of ``v_a`` and pitches up by ``alpha`` (wings level).
+        """
+        wn, we = wind_ne_mps
+        un, ue = math.cos(course_rad), math.sin(course_rad)
+        along = wn * un + we * ue
+        disc = along * along - (wn * wn + we * we) + speed_mps * speed_mps
+        if disc <= 0.0:
+            raise AircraftError(str(self.source.xml_path), "weather",
+                                f"a {math.hypot(wn, we):.3g} m/s cross wind: no course "
+                                f"{math.degrees(course_rad):g} deg at {speed_mps:g} m/s airspeed")
+        g = along + math.sqrt(disc)
+        if g <= 0.0:
+            raise AircraftError(str(self.source.xml_path), "weather", f"a {math.hypot(wn, we):.3g} m/s wind "
+                                f"stronger than the {speed_mps:g} m/s airspeed: the vehicle would fly backwards")
+        vgn, vge = g * un, g * ue
+        psi_air = math.atan2(vge - we, vgn - wn)
+        fdm = self._fdm
+        fdm["ic/phi-rad"] = 0.0
+        fdm["ic/theta-rad"] = alpha_rad
+        fdm["ic/psi-true-rad"] = psi_air - beta_rad
+        fdm["ic/vn-fps"] = vgn * FT_PER_M
+        fdm["ic/ve-fps"] = vge * FT_PER_M
+        fdm["ic/vd-fps"] = 0.0
+        fdm["ic/vw-mag-fps"] = math.hypot(wn, we) * FT_PER_M
+        fdm["ic/vw-dir-deg"] = math.degrees(math.atan2(we, wn))  # the direction the air moves toward
+
+    def _apply_mismatch(self) -> None:
+        m, fdm = self.mismatch, self._fdm
+        fdm["mismatch/mass-scale"] = m.mass_scale
+        fdm["mismatch/drag-scale"] = m.drag_scale
+        fdm["mismatch/thrust-scale"] = m.thrust_scale
+        fdm["inertia/pointmass-weight-lbs[0]"] = (m.mass_scale - 1.0) * fdm["inertia/empty-weight-lbs"]
+
+    def _start_weather(self, seed: int) -> None:
+        """After the trim: the turbulence on (seeded), the gust schedule cleared, the winds of t = 0."""
+        w, fdm = self.weather, self._fdm
+        self._wind_set = False
+        #: Airspeed [m/s] at which each gust is crossed (fixed when it begins), None before.
+        self._gust_speed: list[float | None] = [None] * len(w.gusts)
+        self._gust_active = False
+        self._gust_next_s = min((g.t_s for g in w.gusts), default=math.inf)
+        if w.turbulence is not None:
+            # A generator of the vehicle's own (atmosphere/randomseed), new at every
+            # reset: same seed, same stream. minstd seeds live in [1, 2^31 - 2].
+            ts = self.turbulence_seed if self.turbulence_seed is not None else int(seed)
+            fdm["atmosphere/randomseed"] = 1 + ts % (2**31 - 2)
+            fdm["atmosphere/turb-type"] = TURBULENCE_MODELS[w.turbulence.model]
+            fdm["atmosphere/turbulence/milspec/severity"] = w.turbulence.severity
+            fdm["atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps"] = w.turbulence.wind_20ft_mps * FT_PER_M
+        self._update_weather()
+
+    def _update_weather(self) -> None:
+        """Steady wind at the vehicle's altitude and the gusts at the time of the next FDM step."""
+        w, n = self.weather, self._wnode
+        if w.varies_with_altitude or not self._wind_set:
+            wn, we = w.steady_ne_mps(-self._node["position/h-sl-ft"].get_double_value() * M_PER_FT)
+            n["atmosphere/wind-north-fps"].set_double_value(wn * FT_PER_M)
+            n["atmosphere/wind-east-fps"].set_double_value(we * FT_PER_M)
+            n["atmosphere/wind-down-fps"].set_double_value(0.0)
+            self._wind_set = True
+        if not w.gusts:
+            return
+        t = self._node["simulation/sim-time-sec"].get_double_value()
+        if not self._gust_active and t < self._gust_next_s - 1e-9:
+            return
+        gn = ge = gd = 0.0
+        active = False
+        nxt = math.inf
+        for k, g in enumerate(w.gusts):
+            if t < g.t_s - 1e-9:
+                nxt = min(nxt, g.t_s)
+                continue
+            v = self._gust_speed[k]
+            if v is None:
+                v = self._gust_speed[k] = max(self._node["velocities/vt-fps"].get_double_value() * M_PER_FT, 1.0)
+            if t <= g.end_s(v) + 1e-9:
+                active = True
+                a, b, c = g.velocity_ned_mps(t, v)
+                gn, ge, gd = gn + a, ge + b, gd + c
+        n["atmosphere/gust-north-fps"].set_double_value(gn * FT_PER_M)
+        n["atmosphere/gust-east-fps"].set_double_value(ge * FT_PER_M)
+        n["atmosphere/gust-down-fps"].set_double_value(gd * FT_PER_M)
+        self._gust_active = active
+        self._gust_next_s = nxt
+
+    def wind_ned_mps(self) -> np.ndarray:
+        """The air's velocity at the vehicle now (steady + gust + turbulence, JSBSim's total), NED, m/s (3,)."""
+        f = self._fdm
+        return np.array([f["atmosphere/total-wind-north-fps"], f["atmosphere/total-wind-east-fps"],
+                         f["atmosphere/total-wind-down-fps"]]) * M_PER_FT
 
     def _start_engines(self) -> None:
         """Engines running at the initial condition (piston engines: mixture rich, both magnetos)."""
@@ -235,7 +402,7 @@ class Vehicle:
                 fdm[prop] = value
         fdm["propulsion/set-running"] = -1
 
-    def _trim(self, speed_mps: float) -> None:
+    def _trim(self, speed_mps: float, wind: tuple[float, tuple[float, float]] | None = None) -> None:
         """Trim in straight level flight at the initial condition.
 
         Aircraft with JSBSim engines use JSBSim's full trim (it also brings the
@@ -243,6 +410,10 @@ class Vehicle:
         algebraic external force) gives JSBSim's trim no throttle to move, so it is
         trimmed here: angle of attack, sideslip and the four controls zero the six
         body accelerations, each evaluation a JSBSim ``run_ic``.
+
+        ``wind = (course_rad, (wind_north_mps, wind_east_mps))``: trimmed in that steady
+        wind, at airspeed ``speed_mps`` along the ground course (see
+        :meth:`_set_ic_in_wind`); None: the calm-air trim, unchanged.
         """
         fdm = self._fdm
         where = f"{self.source.xml_path}"
@@ -256,7 +427,10 @@ class Vehicle:
         fdm.set_trim_status(True)  # actuators follow their commands at dt = 0
 
         def residual(x: np.ndarray) -> list[float]:
-            fdm["ic/alpha-rad"], fdm["ic/beta-rad"] = x[0], x[1]
+            if wind is None:
+                fdm["ic/alpha-rad"], fdm["ic/beta-rad"] = x[0], x[1]
+            else:
+                self._set_ic_in_wind(x[0], x[1], speed_mps, wind[0], wind[1])
             for prop, value in zip(_CONTROL_PROPS, x[2:]):
                 fdm[prop] = value
             fdm.run_ic()
@@ -299,7 +473,12 @@ class Vehicle:
         run = self._fdm.run
         gear = self._node["forces/fbz-gear-lbs"].get_double_value
         agl = self._node["position/h-agl-ft"].get_double_value
+        w = self.weather
+        # In weather, the wind follows the altitude and the gusts the time, step by step.
+        update = None if w is None or not (w.varies_with_altitude or w.gusts) else self._update_weather
         for _ in range(n_steps):
+            if update is not None:
+                update()
             run()
             if gear() != 0.0 or not agl() > 0.0:  # "not >" also catches NaN
                 self.status = NON_FINITE if not math.isfinite(agl()) else GROUND_CONTACT
