@@ -57,9 +57,12 @@ def _lagrangian_grad(p, R, mu):
     return g - p.constraints_jac(R).T @ mu
 
 
-def test_lagrangian_hessian_matches_finite_differences():
-    p, prev = max(_with(lambda q: q.sensor_Qinv is not None and q.target_m is not None),
-                  key=lambda t: len(t[0].obstacles))
+@pytest.mark.parametrize("trap, wind", [(False, None), (True, None), (True, [0.6, 3.0, -4.0]), (False, [0.3, -2.0, 5.0])])
+def test_lagrangian_hessian_matches_finite_differences(trap, wind):
+    # Both position updates (eq. 11 and the trapezoid) and the along-track "wind" disturbance.
+    p0, prev = max(_with(lambda q: q.sensor_Qinv is not None and q.target_m is not None),
+                   key=lambda t: len(t[0].obstacles))
+    p = replace(p0, trapezoid=trap, wind_mps=None if wind is None else np.array(wind), _cache={})
     assert len(p.obstacles) >= 2
     rng = np.random.default_rng(3)
     R = shifted(prev, p) + rng.normal(0, [0.5, 0.05, 2.0] * p.h_c)
@@ -70,11 +73,11 @@ def test_lagrangian_hessian_matches_finite_differences():
     pre = p._pre()
     y, P, Jx, Jy, Jz, *_ = _kernels.evaluate(R, pre["y_free"], pre["phi2"], pre["p0_m"], pre["dist_m"], p.ts_s,
                                              pre["r_prev"], pre["lam3"], pre["target"], True, p.eps_m, pre["O"],
-                                             pre["Minv"], pre["coef"])
+                                             pre["Minv"], pre["coef"], trap, pre["wind"])
     H = sqp.lagrangian_hessian(R, y, P, Jx, Jy, Jz, pre["phi2"], pre["lam3"], pre["target"], True, p.eps_m,
                                pre["O"], pre["Minv"], pre["coef"], True, pre["sc"], pre["sQ"], True,
                                pre["speed_hi"] ** 2, p.ts_s, mu[2 * n:2 * n + h_p], mu[2 * n + h_p:2 * n + 2 * h_p],
-                               mu[2 * n + 2 * h_p:])
+                               mu[2 * n + 2 * h_p:], trap, pre["wind"])
     step = 1e-6 * np.maximum(1.0, np.abs(R))
     Hn = np.empty((n, n))
     for k in range(n):
@@ -83,6 +86,46 @@ def test_lagrangian_hessian_matches_finite_differences():
         Hn[:, k] = (_lagrangian_grad(p, R + e, mu) - _lagrangian_grad(p, R - e, mu)) / (2 * step[k])
     np.testing.assert_allclose(H, H.T, atol=1e-12 * np.abs(H).max())
     np.testing.assert_allclose(H, Hn, rtol=1e-4, atol=1e-5 * np.abs(H).max())
+    # and the gradient of the cost and the constraint Jacobian (the kernels the SQP shares)
+    _, g = p.cost_grad(R)
+    gn = np.array([(p.cost(R + e) - p.cost(R - e)) / (2 * step[k]) for k, e in
+                   enumerate(np.diag(step))])
+    np.testing.assert_allclose(g, gn, rtol=1e-5, atol=1e-6 * np.abs(g).max())
+    J = p.constraints_jac(R)
+    Jn = np.array([(p.constraints(R + e) - p.constraints(R - e)) / (2 * step[k]) for k, e in
+                   enumerate(np.diag(step))]).T
+    np.testing.assert_allclose(J, Jn, atol=1e-6 * max(1.0, np.abs(J).max()))
+
+
+def test_kernel_positions_match_the_numpy_motion_equations():
+    # _kernels.evaluate (compiled) against uav_model.motion_positions (numpy), both updates, with wind.
+    from flightsim.planning.uav_model import motion_positions
+    p0, prev = _with(lambda q: q.target_m is not None)[5]
+    for trap in (False, True):
+        for wind in (None, np.array([0.5, -3.0, 4.0])):
+            p = replace(p0, trapezoid=trap, wind_mps=wind, _cache={})
+            R = shifted(prev, p)
+            y, P, _ = p.trajectory(R)
+            xy = motion_positions(y, p.p0_m, p.ts_s, trap, wind) + p.dist_m[:, :2]
+            np.testing.assert_allclose(P[:, :2], xy, atol=1e-9)
+            np.testing.assert_allclose(P[:, 2], y[1:, 2] + p.dist_m[:, 2], atol=1e-9)
+    # and the two updates differ by what the trapezoid adds: half a step of the velocity change
+    a = replace(p0, trapezoid=False, _cache={})
+    b = replace(p0, trapezoid=True, _cache={})
+    R = shifted(prev, p0)
+    assert np.abs(a.trajectory(R)[1] - b.trajectory(R)[1]).max() > 0.01
+
+
+def test_sqp_solves_trapezoid_and_wind_problems_to_kkt_points():
+    sq = Planner()
+    for _, p0, prev in RECORDED[::25]:
+        p = replace(p0, trapezoid=True, wind_mps=np.array([0.3, 4.0, -3.0]), _cache={})
+        res = sq.solve(p, prev)
+        assert res.status == OPTIMAL
+        R = res.R.reshape(-1)
+        assert p.violation(R) <= FEAS_TOL
+        again = sqp.solve(p, R)
+        assert again.status == sqp.CONVERGED and again.iterations <= 2
 
 
 def _random_qp(rng, n=8, m=20):

@@ -15,8 +15,42 @@ from numba import njit
 
 
 @njit(cache=True)
-def evaluate(R, y_free, phi2, p0, dist, ts, r_prev, lam3, target, has_target, eps, O, Minv, coef):
+def velocities(y, phi2, trap, wind):
+    """Planar ground velocities of the outputs ``y`` (h_p+1, 3) and their derivatives in ``R``.
+
+    ``v = (s + a(theta)) [cos theta, sin theta]``, ``a = b + w_n cos theta + w_e sin theta``
+    with ``wind = [b, w_n, w_e]`` (:mod:`flightsim.planning.uav_model`, the ``"wind"``
+    disturbance; zero: the model's own velocity). Returns ``V`` (h_p+1, 2) and ``dV``
+    (h_p+1, 2, n). ``trap`` is not used here (the signature of the callers).
+    """
+    hp1 = y.shape[0]
+    n = phi2.shape[1]
+    V = np.empty((hp1, 2))
+    dV = np.empty((hp1, 2, n))
+    b, wn, we = wind[0], wind[1], wind[2]
+    for j in range(hp1):
+        s, th = y[j, 0], y[j, 1]
+        c, sn = math.cos(th), math.sin(th)
+        gs = s + b + wn * c + we * sn
+        da = -wn * sn + we * c
+        V[j, 0] = gs * c
+        V[j, 1] = gs * sn
+        dxs, dys = c, sn
+        dxt, dyt = da * c - gs * sn, da * sn + gs * c
+        rs, rth = 3 * j, 3 * j + 1
+        for k in range(n):
+            dV[j, 0, k] = dxs * phi2[rs, k] + dxt * phi2[rth, k]
+            dV[j, 1, k] = dys * phi2[rs, k] + dyt * phi2[rth, k]
+    return V, dV
+
+
+@njit(cache=True)
+def evaluate(R, y_free, phi2, p0, dist, ts, r_prev, lam3, target, has_target, eps, O, Minv, coef, trap, wind):
     """Trajectory, cost terms and gradient.
+
+    Positions (eq. 24): ``p(k+tau) = p(k+tau-1) + ts v(k+tau-1)`` (eq. 11, ``trap`` False) or
+    ``+ ts (v(k+tau-1) + v(k+tau)) / 2`` (trapezoidal), ``v`` of :func:`velocities` with the
+    along-track disturbance ``wind`` (3,), plus the additive disturbance ``dist``.
 
     Returns ``(y, P, Jx, Jy, Jz, dr, j_r, j_tgt, j_obt, g)`` with shapes (h_p+1, 3), (h_p, 3),
     (h_p, n) x 3, (n,), scalars, (n,).
@@ -33,6 +67,7 @@ def evaluate(R, y_free, phi2, p0, dist, ts, r_prev, lam3, target, has_target, ep
             for k in range(n):
                 acc += phi2[row, k] * R[k]
             y[t, c] = acc
+    V, dV = velocities(y, phi2, trap, wind)
     P = np.empty((h_p, 3))
     Jx = np.zeros((h_p, n))
     Jy = np.zeros((h_p, n))
@@ -41,18 +76,22 @@ def evaluate(R, y_free, phi2, p0, dist, ts, r_prev, lam3, target, has_target, ep
     cx = np.zeros(n)
     cy = np.zeros(n)
     for t in range(h_p):
-        s, th = y[t, 0], y[t, 1]
-        c, sn = math.cos(th), math.sin(th)
-        vx, vy = s * c, s * sn
-        ax += ts * vx
-        ay += ts * vy
+        if trap:
+            ax += 0.5 * ts * (V[t, 0] + V[t + 1, 0])
+            ay += 0.5 * ts * (V[t, 1] + V[t + 1, 1])
+        else:
+            ax += ts * V[t, 0]
+            ay += ts * V[t, 1]
         P[t, 0] = ax + dist[t, 0]
         P[t, 1] = ay + dist[t, 1]
         P[t, 2] = y[t + 1, 2] + dist[t, 2]
-        rs, rth = 3 * t, 3 * t + 1
         for k in range(n):
-            cx[k] += ts * (c * phi2[rs, k] - vy * phi2[rth, k])
-            cy[k] += ts * (sn * phi2[rs, k] + vx * phi2[rth, k])
+            if trap:
+                cx[k] += 0.5 * ts * (dV[t, 0, k] + dV[t + 1, 0, k])
+                cy[k] += 0.5 * ts * (dV[t, 1, k] + dV[t + 1, 1, k])
+            else:
+                cx[k] += ts * dV[t, 0, k]
+                cy[k] += ts * dV[t, 1, k]
             Jx[t, k] = cx[k]
             Jy[t, k] = cy[k]
             Jz[t, k] = phi2[3 * (t + 1) + 2, k]
@@ -180,9 +219,10 @@ def warm_up() -> None:
         return
     n, hp = 3, 1
     z = np.zeros
-    y, P, Jx, Jy, Jz, dr, *_ = evaluate(z(n), z((hp + 1, 3)), z((3 * (hp + 1), n)), z(3), z((hp, 3)), 1.0, z(3),
-                                        np.ones(3), z((hp, 3)), True, 1.0, z((1, hp, 3)), np.ones((1, hp, 3, 3)),
-                                        np.ones((1, hp)))
+    for trap in (True, False):
+        y, P, Jx, Jy, Jz, dr, *_ = evaluate(z(n), z((hp + 1, 3)), z((3 * (hp + 1), n)), z(3), z((hp, 3)), 1.0, z(3),
+                                            np.ones(3), z((hp, 3)), True, 1.0, z((1, hp, 3)), np.ones((1, hp, 3, 3)),
+                                            np.ones((1, hp)), trap, z(3))
     constraints(y, P, Jx, Jy, Jz, dr, -np.ones(3), np.ones(3), True, z(3), np.eye(3), True, 1.0, 2.0, 1.0,
                 z((3 * (hp + 1), n)), True)
     clip_plan(z(n), z(3), -np.ones(3), np.ones(3), -np.ones(3), np.ones(3))

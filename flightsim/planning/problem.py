@@ -8,8 +8,15 @@ Prediction (eq. 24): the outputs of the UAV's internal model are affine in ``R``
 ``y(k+tau) = y_free(tau) + Phi(tau) R`` (G(z) is linear), and the positions follow
 the motion equations plus the predicted disturbance ``d(k+tau)``::
 
-    [x, y](k+tau) = p0 + ts sum_(j<tau) s_j [cos theta_j, sin theta_j] + d_xy(k+tau)
+    [x, y](k+tau) = p0 + ts sum_(j<tau) v_j + d_xy(k+tau)                 (eq. 11, Euler)
+    [x, y](k+tau) = p0 + ts sum_(j<tau) (v_j + v_(j+1)) / 2 + d_xy(k+tau)   (trapezoid)
     z(k+tau)      = y_z(k+tau) + d_z(k+tau)
+
+with ``v_j = (s_j + a(theta_j)) [cos theta_j, sin theta_j]``, ``a`` the along-track
+disturbance of the ``"wind"`` model (``a = b + w_n cos theta + w_e sin theta``,
+``wind_mps = [b, w_n, w_e]``; zero otherwise: :mod:`flightsim.planning.uav_model`).
+Index convention: ``P[tau - 1]`` (``trajectory``) is the position at ``k + tau``, tau =
+1..h_p, from the outputs ``y[0..tau]`` at ``k..k+tau``; so is ``dist_m[tau - 1]``.
 
 Objective (eq. 25) ``j = j_r + j_obt + j_tgt``:
 
@@ -78,6 +85,8 @@ class PlanningProblem:
     speed_lo_mps: float = 0.0  # eq. 35
     speed_hi_mps: float = np.inf
     eps_m: float = 1.0
+    trapezoid: bool = False  # the position update (module docstring); False: eq. 11 (Euler)
+    wind_mps: np.ndarray | None = None  # (3,) [b, w_n, w_e] along-track disturbance [m/s]; None: zero
     _cache: dict = field(default_factory=dict, compare=False, repr=False)
 
     @property
@@ -109,6 +118,8 @@ class PlanningProblem:
             # Contiguous float copies of the small vectors, for the compiled solver and clip_plan.
             **{k: np.ascontiguousarray(getattr(self, k), dtype=float)
                for k in ("r_prev", "dr_lo", "dr_hi", "r_lo", "r_hi", "p0_m", "y_free", "dist_m")},
+            "wind": (np.ascontiguousarray(self.wind_mps, dtype=float) if self.wind_mps is not None
+                     else np.zeros(3)),
             "lo": np.tile(np.asarray(self.r_lo, dtype=float), self.h_c),
             "hi": np.tile(np.asarray(self.r_hi, dtype=float), self.h_c),
             "rng": np.tile(np.maximum(np.asarray(self.dr_hi, float) - np.asarray(self.dr_lo, float), 1e-9), self.h_c),
@@ -142,7 +153,8 @@ class PlanningProblem:
         pre = self._pre()
         y, P, Jx, Jy, Jz, dr, j_r, j_tgt, j_obt, g = _kernels.evaluate(
             R, self.y_free, pre["phi2"], self.p0_m, self.dist_m, self.ts_s, self.r_prev, pre["lam3"],
-            pre["target"], self.target_m is not None, self.eps_m, pre["O"], pre["Minv"], pre["coef"])
+            pre["target"], self.target_m is not None, self.eps_m, pre["O"], pre["Minv"], pre["coef"],
+            bool(self.trapezoid), pre["wind"])
         out = {"y": y, "P": P, "Jx": Jx, "Jy": Jy, "Jz": Jz, "dr": dr, "j_r": j_r, "j_tgt": j_tgt,
                "j_obt": j_obt, "f": j_r + j_tgt + j_obt, "g": g}
         self._cache["eval"] = (key, out)

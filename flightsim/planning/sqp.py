@@ -50,7 +50,7 @@ MESSAGES = {CONVERGED: "SQP converged", MAX_ITER: "SQP iteration limit reached",
 
 @njit(cache=True)
 def lagrangian_hessian(R, y, P, Jx, Jy, Jz, phi2, lam3, target, has_target, eps, O, Minv, coef,
-                       has_sensor, sc, sQ, speed, ref, ts, mu_sens, mu_lo, mu_hi):
+                       has_sensor, sc, sQ, speed, ref, ts, mu_sens, mu_lo, mu_hi, trap, wind):
     """Exact Hessian of ``j(R) - sum_i mu_i g_i(R)``, shape (n, n).
 
     Parameters
@@ -61,6 +61,8 @@ def lagrangian_hessian(R, y, P, Jx, Jy, Jz, phi2, lam3, target, has_target, eps,
     mu_sens, mu_lo, mu_hi : ndarray, shape (h_p,)
         Multipliers of eq. 34 and of the lower and upper rows of eq. 35 (the linear
         eq. 32 adds no curvature).
+    trap, wind : the position update and the along-track disturbance ``[b, w_n, w_e]``
+        (:func:`_kernels.evaluate`).
     Other arguments as in :func:`_kernels.evaluate` and :func:`_kernels.constraints`.
     """
     n = R.shape[0]
@@ -119,17 +121,30 @@ def lagrangian_hessian(R, y, P, Jx, Jy, Jz, phi2, lam3, target, has_target, eps,
             jx, jy, jz = Jx[t, k], Jy[t, k], Jz[t, k]
             for l in range(k, n):
                 H[k, l] += jx * WJ[0, l] + jy * WJ[1, l] + jz * WJ[2, l]
-    # Curvature of the motion equations: x_t = ... + ts sum_(j<=t) s_j cos(theta_j), y likewise,
-    # with s_j = a_j R + ., theta_j = b_j R + .; weighted by the suffix sums of gL.
-    Gx = 0.0
-    Gy = 0.0
-    for j in range(h_p - 1, -1, -1):
-        Gx += gL[j, 0]
-        Gy += gL[j, 1]
+    # Curvature of the motion equations: [x, y]_t = p0 + sum_j w_tj v_j with v_j = (s_j + a(theta_j)) u_j,
+    # a = b + w_n cos + w_e sin, s_j = a_j R + ., theta_j = b_j R + .; w_tj = ts for j <= t (eq. 11) or
+    # ts (1/2 at j = 0 and j = t + 1, 1 between) for the trapezoid. v_j is weighted by G_j = sum_t w_tj gL_t:
+    # d2v/ds dtheta = u_perp, d2v/dtheta2 = -(s + 2 a - b) u + 2 a' u_perp (a' = da/dtheta).
+    b0, wn, we = wind[0], wind[1], wind[2]
+    Sx = 0.0
+    Sy = 0.0
+    for j in range(h_p, -1, -1):
+        if j < h_p:
+            Sx += gL[j, 0]
+            Sy += gL[j, 1]
+        if trap:
+            Gx = Sx + (0.5 * gL[j - 1, 0] if j >= 1 else -0.5 * Sx)
+            Gy = Sy + (0.5 * gL[j - 1, 1] if j >= 1 else -0.5 * Sy)
+        else:
+            Gx, Gy = Sx, Sy
+        if Gx == 0.0 and Gy == 0.0:
+            continue
         s, th = y[j, 0], y[j, 1]
         c, sn = math.cos(th), math.sin(th)
+        a = b0 + wn * c + we * sn
+        da = -wn * sn + we * c
         cab = ts * (Gy * c - Gx * sn)
-        cbb = -ts * s * (Gx * c + Gy * sn)
+        cbb = ts * (-(s + 2.0 * a - b0) * (Gx * c + Gy * sn) + 2.0 * da * (Gy * c - Gx * sn))
         ra, rb = 3 * j, 3 * j + 1
         for k in range(n):
             ak, bk = phi2[ra, k], phi2[rb, k]
@@ -573,7 +588,7 @@ def _merit(f, f0, g, nu):
 
 @njit(cache=True)
 def _sqp(R0, lo, hi, rng, y_free, phi2, p0, dist, ts, r_prev, lam3, target, has_target, eps, O, Minv, coef,
-         dr_lo, dr_hi, has_sensor, sc, sQ, speed, slo, shi, max_iter, ftol, feas_tol):
+         dr_lo, dr_hi, has_sensor, sc, sQ, speed, slo, shi, max_iter, ftol, feas_tol, trap, wind):
     """The SQP of the module docstring from ``R0`` (inside eq. 33); returns
     ``(R, status, iterations, max violation of eqs. 32, 34, 35)``."""
     n = R0.shape[0]
@@ -582,7 +597,7 @@ def _sqp(R0, lo, hi, rng, y_free, phi2, p0, dist, ts, r_prev, lam3, target, has_
     for k in range(n):
         R[k] = min(max(R[k], lo[k]), hi[k])
     y, P, Jx, Jy, Jz, dr, j_r, j_tgt, j_obt, grad = _kernels.evaluate(
-        R, y_free, phi2, p0, dist, ts, r_prev, lam3, target, has_target, eps, O, Minv, coef)
+        R, y_free, phi2, p0, dist, ts, r_prev, lam3, target, has_target, eps, O, Minv, coef, trap, wind)
     f = j_r + j_tgt + j_obt
     f0 = max(1.0, abs(f))
     g, Jg = _kernels.constraints(y, P, Jx, Jy, Jz, dr, dr_lo, dr_hi, has_sensor, sc, sQ, speed, slo, shi, ts,
@@ -607,7 +622,7 @@ def _sqp(R0, lo, hi, rng, y_free, phi2, p0, dist, ts, r_prev, lam3, target, has_
             status = NOT_FINITE
             break
         H = lagrangian_hessian(R, y, P, Jx, Jy, Jz, phi2, lam3, target, has_target, eps, O, Minv, coef,
-                               has_sensor, sc, sQ, speed, ref, ts, mu_sens, mu_lo, mu_hi) / f0
+                               has_sensor, sc, sQ, speed, ref, ts, mu_sens, mu_lo, mu_hi, trap, wind) / f0
         H = convexify(H)
         q = grad / f0
         for i in range(mg):
@@ -658,7 +673,7 @@ def _sqp(R0, lo, hi, rng, y_free, phi2, p0, dist, ts, r_prev, lam3, target, has_
             for k in range(n):
                 Rt[k] = min(max(Rt[k], lo[k]), hi[k])
             yt, Pt, Jxt, Jyt, Jzt, drt, a1, a2, a3, gradt = _kernels.evaluate(
-                Rt, y_free, phi2, p0, dist, ts, r_prev, lam3, target, has_target, eps, O, Minv, coef)
+                Rt, y_free, phi2, p0, dist, ts, r_prev, lam3, target, has_target, eps, O, Minv, coef, trap, wind)
             ft = a1 + a2 + a3
             gt, _Jgt = _kernels.constraints(yt, Pt, Jxt, Jyt, Jzt, drt, dr_lo, dr_hi, has_sensor, sc, sQ, speed,
                                            slo, shi, ts, phi2, False)
@@ -684,7 +699,7 @@ def _sqp(R0, lo, hi, rng, y_free, phi2, p0, dist, ts, r_prev, lam3, target, has_
 @njit(cache=True)
 def _multistart(starts, screen_iter, max_iter, finish_best, lo, hi, rng, y_free, phi2, p0, dist, ts, r_prev, lam3,
                 target, has_target, eps, O, Minv, coef, dr_lo, dr_hi, has_sensor, sc, sQ, speed, slo, shi, ftol,
-                feas_tol):
+                feas_tol, trap, wind):
     """The planner's multi-start (:meth:`flightsim.planning.mpc.Planner.solve`) in one compiled call.
 
     With more than two starts each gets ``screen_iter`` iterations without eq. 35, and they
@@ -705,12 +720,12 @@ def _multistart(starts, screen_iter, max_iter, finish_best, lo, hi, rng, y_free,
         for i in range(k):
             R, st, it, viol, _ne = _sqp(starts[i], lo, hi, rng, y_free, phi2, p0, dist, ts, r_prev, lam3, target,
                                        has_target, eps, O, Minv, coef, dr_lo, dr_hi, has_sensor, sc, sQ, False, slo,
-                                       shi, screen_iter, ftol, feas_tol)
+                                       shi, screen_iter, ftol, feas_tol, trap, wind)
             total += it
             cand[i] = R
             bad[i] = viol > 1e-3
             e = _kernels.evaluate(R, y_free, phi2, p0, dist, ts, r_prev, lam3, target, has_target, eps, O, Minv,
-                                  coef)
+                                  coef, trap, wind)
             keys[i] = e[6] + e[7] + e[8]
         # within 1e-3 of feasible (eqs. 32, 34) first, then cheapest; stable, like Python's sort
         order = np.argsort(keys, kind="mergesort")
@@ -730,13 +745,13 @@ def _multistart(starts, screen_iter, max_iter, finish_best, lo, hi, rng, y_free,
     for j in order:
         R, st, it, viol, _ne = _sqp(cand[j], lo, hi, rng, y_free, phi2, p0, dist, ts, r_prev, lam3, target,
                                    has_target, eps, O, Minv, coef, dr_lo, dr_hi, has_sensor, sc, sQ, speed, slo, shi,
-                                   max_iter, ftol, feas_tol)
+                                   max_iter, ftol, feas_tol, trap, wind)
         total += it
         statuses[j] = st
         if st == CONVERGED and viol <= feas_tol:
             n_ok += 1
             e = _kernels.evaluate(R, y_free, phi2, p0, dist, ts, r_prev, lam3, target, has_target, eps, O, Minv,
-                                  coef)
+                                  coef, trap, wind)
             f = e[6] + e[7] + e[8]
             if not found or f < best_f:
                 best[:] = R
@@ -756,7 +771,8 @@ def multistart(problem: PlanningProblem, starts: np.ndarray, screen_iter: int, m
         pre["hi"], pre["rng"], pre["y_free"], pre["phi2"], pre["p0_m"], pre["dist_m"], float(problem.ts_s),
         pre["r_prev"], pre["lam3"], pre["target"], problem.target_m is not None, float(problem.eps_m), pre["O"],
         pre["Minv"], pre["coef"], pre["dr_lo"], pre["dr_hi"], problem.sensor_Qinv is not None, pre["sc"], pre["sQ"],
-        bool(pre["has_speed"]), float(problem.speed_lo_mps), pre["speed_hi"], float(ftol), float(feas_tol))
+        bool(pre["has_speed"]), float(problem.speed_lo_mps), pre["speed_hi"], float(ftol), float(feas_tol),
+        bool(problem.trapezoid), pre["wind"])
 
 
 @dataclass(frozen=True, slots=True)
@@ -800,7 +816,7 @@ def solve(problem: PlanningProblem, R0: np.ndarray, max_iter: int = 50, ftol: fl
         problem.target_m is not None, float(problem.eps_m), pre["O"], pre["Minv"], pre["coef"],
         pre["dr_lo"], pre["dr_hi"], problem.sensor_Qinv is not None, pre["sc"], pre["sQ"],
         bool(speed and pre["has_speed"]), float(problem.speed_lo_mps), pre["speed_hi"], int(max_iter), float(ftol),
-        float(feas_tol))
+        float(feas_tol), bool(problem.trapezoid), pre["wind"])
     return SQPResult(R, int(status), int(it), float(viol), int(n_eval))
 
 
@@ -824,6 +840,12 @@ def warm_up() -> None:
                         dr_lo=-np.ones(3), dr_hi=np.ones(3), lam=np.ones(3), target_m=np.ones((h_p, 3)),
                         sensor_center_m=np.zeros(3), sensor_Qinv=np.eye(3) * 1e-6, speed_lo_mps=17.0,
                         speed_hi_mps=32.0)
-    solve(p, np.tile(p.r_prev, h_c), max_iter=2)
-    multistart(p, np.tile(p.r_prev, (3, h_c)), 1, 2, 1)
+    for trap in (False, True):
+        q = PlanningProblem(**{**{f: getattr(p, f) for f in ("ts_s", "h_c", "h_p", "y_free", "phi", "p0_m", "dist_m",
+                                                             "r_prev", "r_lo", "r_hi", "dr_lo", "dr_hi", "lam",
+                                                             "target_m", "sensor_center_m", "sensor_Qinv",
+                                                             "speed_lo_mps", "speed_hi_mps")},
+                               "trapezoid": trap, "wind_mps": np.zeros(3)})
+        solve(q, np.tile(q.r_prev, h_c), max_iter=2)
+        multistart(q, np.tile(q.r_prev, (3, h_c)), 1, 2, 1)
     _WARM = True

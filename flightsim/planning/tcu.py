@@ -9,9 +9,16 @@ setpoints with a record of the plan.
 Collision-criterion enlargement (eq. 29 and the remark after eq. 31): ``M`` is the
 predicted variance of the obstacle's centre plus the shape matrix of an ellipsoid
 holding the Minkowski sum of the obstacle's ellipsoid and the UAV's safety
-ellipsoid (:func:`~flightsim.geometry.ellipsoid.minkowski_outer`). With no
-uncertainty, ``chi^T M^-1 chi = 1`` is then contact of the two ellipsoids (exact for
-spheres, outside it otherwise), and uncertainty widens the potential further.
+ellipsoid, the latter turned with the UAV's heading at each step of the horizon (the
+headings of the warm-start plan, last sample's plan shifted). Of the family of outer
+bounds ``(1 + 1/p) Q1 + (1 + p) Q2`` the member tangent to the Minkowski sum in the
+direction from the obstacle to the UAV's warm-start position is taken
+(:func:`enlarged`): with no uncertainty, ``chi^T M^-1 chi = 1`` is then contact of the
+two ellipsoids exactly along that line (for spheres in every direction), and outside
+it elsewhere; uncertainty widens the potential further. The same holds for other
+UAVs' plans (``peers``, :mod:`flightsim.planning.peers`), their safety ellipsoid in
+place of the obstacle's, widened by the relative motion over one sample
+(:func:`flightsim.planning.peers.swept`).
 
 ``k1`` and ``k2`` (eq. 27): the potential of obstacle ``i`` is
 ``k1_i / sqrt|M| exp(-chi^T (k2 M)^-1 chi / 2)`` with ``k1_i = k1 r_i sqrt|E_i|``,
@@ -34,6 +41,7 @@ target criterion (a distance).
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -46,13 +54,42 @@ from flightsim.geometry.ellipsoid import Ellipsoid, minkowski_outer
 from flightsim.identification.model import ObjectModel
 from flightsim.planning import _kernels
 from flightsim.planning.mpc import Planner, PlannerConfig, PlanResult
+from flightsim.planning.peers import PeerPlan, shift_plan, swept
 from flightsim.planning.problem import ObstacleTerm, PlanningProblem
-from flightsim.planning.uav_model import DisturbanceEstimate, DisturbanceObserver, InternalModel
+from flightsim.planning.uav_model import (DISTURBANCES, POSITION_UPDATES, DisturbanceEstimate, DisturbanceObserver,
+                                          InternalModel, WindObserver, motion_positions)
+
+__all__ = ["TCU", "TCUConfig", "ObjectReport", "PlanRecord", "ReplayPoint", "PeerPlan", "enlarged", "wrap"]
+
+G_MPS2 = 9.80665
 
 
 @dataclass(frozen=True, slots=True)
 class TCUConfig:
-    """Horizons, weights and limits of one UAV's TCU (SI units, radians)."""
+    """Horizons, weights and limits of one UAV's TCU (SI units, radians).
+
+    New with issues 11 and 14 (the others as in the paper, eqs. 26-35):
+
+    position_update : {"trapezoid", "euler"}
+        The internal model's and the plan's planar position update
+        (:mod:`flightsim.planning.uav_model`; ``"euler"`` is the paper's eq. 11).
+    bank_limit_rad : float or None
+        When given, the heading increment bound of eq. 32 is
+        ``min(dr_max[1], g tan(bank_limit) / v ts)`` with ``v`` the top of
+        ``speed_range_mps`` (the slowest turn rate over the speeds the plan may choose);
+        None: ``dr_max[1]``.
+    disturbance : {"wind", "ramp", "offset"}
+        The disturbance model of eq. 24 (:mod:`flightsim.planning.uav_model`).
+    offset_noise_m, wind_noise_mps : float
+        Random walks per sample of the offset (``"offset"``, ``"wind"``) and of the
+        along-track coefficients (``"wind"``).
+    track_options : dict
+        Keyword arguments of every :class:`~flightsim.estimation.track.Track` the TCU makes.
+    mismatch_floor_m : float
+        Floor of the standard deviation per axis of the variances :meth:`TCU.broadcast` sends.
+    mismatch_memory : float
+        Forgetting factor per sample of the measured mismatch statistics.
+    """
 
     h_c: int = 5
     h_p: int = 10
@@ -69,6 +106,22 @@ class TCUConfig:
     position_noise_m: float = 2.0
     forget_unreported_obstacles: bool = True  # the paper: knowledge is lost outside all sensor ranges
     planner: PlannerConfig = field(default_factory=PlannerConfig)
+    position_update: str = "trapezoid"
+    bank_limit_rad: float | None = None
+    disturbance: str = "wind"
+    offset_noise_m: float = 1.0
+    wind_noise_mps: float = 0.05
+    track_options: dict = field(default_factory=dict)
+    mismatch_floor_m: float = 3.0
+    mismatch_memory: float = 0.98
+
+    def __post_init__(self) -> None:
+        if self.position_update not in POSITION_UPDATES:
+            raise ValueError(f"position_update must be one of {POSITION_UPDATES}, not {self.position_update!r}")
+        if self.disturbance not in DISTURBANCES:
+            raise ValueError(f"disturbance must be one of {DISTURBANCES}, not {self.disturbance!r}")
+        if self.bank_limit_rad is not None and not 0.0 < self.bank_limit_rad < math.pi / 2:
+            raise ValueError(f"bank_limit_rad must be in (0, pi/2), not {self.bank_limit_rad!r}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -82,21 +135,109 @@ class ObjectReport:
 
 
 @dataclass(frozen=True, slots=True)
+class ReplayPoint:
+    """One "replay" prediction completed this sample.
+
+    The internal model and the disturbance estimate as they were at ``t_made_s``, driven
+    forward by the setpoints actually applied since: it predicts the UAV's position at
+    ``t_made_s + tau ts`` (the convention of ``PlanRecord.uav_m[tau - 1]``), and isolates
+    the model's mismatch from re-planning.
+
+    Attributes
+    ----------
+    t_made_s : float
+    tau : int
+        1..h_p.
+    position_m : ndarray, shape (3,)
+    """
+
+    t_made_s: float
+    tau: int
+    position_m: np.ndarray
+
+
+@dataclass(frozen=True, slots=True)
 class PlanRecord:
-    """The TCU's output for one sample."""
+    """The TCU's output for one sample.
+
+    Attributes
+    ----------
+    t_s : float
+    setpoints : ndarray, shape (3,)
+        Sent to the autopilot: speed [m/s], heading [rad, wrapped], z [m].
+    plan : PlanResult
+    uav_m : ndarray, shape (h_p, 3)
+        Predicted UAV positions (eq. 24); ``uav_m[tau - 1]`` is the position at ``t_s + tau ts``.
+    target_m : ndarray, shape (h_p, 3), or None
+        The target positions tracked (eqs. 30-31): predicted, or the given path.
+    obstacles : dict of str to Prediction
+    disturbance : DisturbanceEstimate
+    problem : PlanningProblem
+    disturbance_m : ndarray, shape (h_p, 3)
+        The stochastic part of eq. 24 in ``uav_m`` (``uav_m`` less the internal model's
+        own prediction for the same setpoints): the additive part plus, with the
+        ``"wind"`` model, the along-track displacement along the planned track.
+    setpoints_plan : ndarray, shape (h_p, 3)
+        The planned setpoint in force over the step ending at ``t_s + tau ts``
+        (``R[min(tau - 1, h_c - 1)]``, held after ``h_c``; heading unwrapped as in the plan).
+    replay : tuple of ReplayPoint
+        The replay predictions completed this sample (one per tau = 1..h_p, fewer at the start).
+    peers : tuple of str
+        The peers whose plans entered eq. 27 this sample.
+    """
 
     t_s: float
-    setpoints: np.ndarray  # (3,) sent to the autopilot: speed [m/s], heading [rad, wrapped], z [m]
+    setpoints: np.ndarray
     plan: PlanResult
-    uav_m: np.ndarray  # (h_p, 3) predicted UAV positions (eq. 24)
-    target_m: np.ndarray | None  # (h_p, 3)
+    uav_m: np.ndarray
+    target_m: np.ndarray | None
     obstacles: dict[str, Prediction]
     disturbance: DisturbanceEstimate
     problem: PlanningProblem
+    disturbance_m: np.ndarray | None = None
+    setpoints_plan: np.ndarray | None = None
+    replay: tuple[ReplayPoint, ...] = ()
+    peers: tuple[str, ...] = ()
 
 
 def wrap(a: float) -> float:
     return math.atan2(math.sin(a), math.cos(a))
+
+
+def enlarged(Q_obj_m2: np.ndarray, Q_uav_m2: np.ndarray, direction: np.ndarray | None = None) -> np.ndarray:
+    """Outer ellipsoid(s) of the Minkowski sum of two centred ellipsoids, tangent to it along ``direction``.
+
+    ``Q = (1 + 1/p) Q1 + (1 + p) Q2`` holds the sum for every ``p > 0``; with
+    ``p = sqrt(l^T Q1 l / l^T Q2 l)`` its support in direction ``l`` is the sum's,
+    ``sqrt(l^T Q1 l) + sqrt(l^T Q2 l)`` (exact contact along ``l``); without a direction
+    (or a null one) the trace-minimal member (:func:`~flightsim.geometry.ellipsoid.minkowski_outer`).
+
+    Parameters
+    ----------
+    Q_obj_m2, Q_uav_m2 : ndarray, shape (3, 3) or (h, 3, 3)
+    direction : ndarray, shape (3,) or (h, 3), optional
+
+    Returns
+    -------
+    ndarray, shape (h, 3, 3) (or (3, 3) for 2-D inputs and no direction)
+    """
+    Q1 = np.asarray(Q_obj_m2, dtype=float)
+    Q2 = np.asarray(Q_uav_m2, dtype=float)
+    if direction is None:
+        if Q1.ndim == 2 and Q2.ndim == 2:
+            return minkowski_outer(Q1, Q2)
+        Q1, Q2 = np.broadcast_arrays(Q1, Q2)
+        return np.array([minkowski_outer(a, b) for a, b in zip(Q1, Q2)])
+    d = np.atleast_2d(np.asarray(direction, dtype=float))
+    h = d.shape[0]
+    Q1 = np.broadcast_to(Q1, (h, 3, 3))
+    Q2 = np.broadcast_to(Q2, (h, 3, 3))
+    a = np.einsum("ti,tij,tj->t", d, Q1, d)
+    b = np.einsum("ti,tij,tj->t", d, Q2, d)
+    tr = np.sqrt(np.trace(Q1, axis1=1, axis2=2) / np.trace(Q2, axis1=1, axis2=2))
+    ok = (a > 1e-12 * np.trace(Q1, axis1=1, axis2=2)) & (b > 1e-12 * np.trace(Q2, axis1=1, axis2=2))
+    p = np.where(ok, np.sqrt(np.where(ok, a, 1.0) / np.where(ok, b, 1.0)), tr)
+    return (1.0 + 1.0 / p)[:, None, None] * Q1 + (1.0 + p)[:, None, None] * Q2
 
 
 class TCU:
@@ -110,19 +251,26 @@ class TCU:
         Estimation models of the object classes it may meet (the model database).
     position_m, speed_mps, heading_rad : the UAV's initial state (settled flight)
     config : TCUConfig
+    uav_id : str
+        This UAV's id (what :meth:`broadcast` signs, and which peer plans are its own).
     """
 
     def __init__(self, uav_model: ObjectModel, classes: dict[str, MotionModel], position_m, speed_mps: float,
-                 heading_rad: float, config: TCUConfig | None = None) -> None:
-        self.config = config or TCUConfig()
+                 heading_rad: float, config: TCUConfig | None = None, uav_id: str = "") -> None:
+        self.config = c = config or TCUConfig()
         self.classes = classes
+        self.uav_id = uav_id
         p = np.asarray(position_m, dtype=float)
-        self.internal = InternalModel(uav_model, p, [speed_mps, heading_rad, p[2]])
-        self.observer = DisturbanceObserver(uav_model.ts_s, self.config.disturbance_rate_noise_mps,
-                                            self.config.position_noise_m)
-        self.planner = Planner(self.config.planner)
-        _kernels.warm_up()
+        self.internal = InternalModel(uav_model, p, [speed_mps, heading_rad, p[2]], c.position_update)
         self.ts_s = uav_model.ts_s
+        if c.disturbance == "wind":
+            self.observer = WindObserver(self.ts_s, c.position_noise_m, c.wind_noise_mps, c.offset_noise_m,
+                                         trapezoid=self.internal.trapezoid)
+        else:
+            self.observer = DisturbanceObserver(self.ts_s, c.disturbance_rate_noise_mps, c.position_noise_m,
+                                                model=c.disturbance, offset_noise_m=c.offset_noise_m)
+        self.planner = Planner(c.planner)
+        _kernels.warm_up()
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:  # deterministic: seed kept for the component API
@@ -132,13 +280,24 @@ class TCU:
         self.prev_plan: np.ndarray | None = None
         #: This sample's (track, estimate) per object, for logs (cleared each sample).
         self.estimates: dict = {}
+        self._prev_heading: float | None = None
+        #: Replay snapshots: [t_made_s, steps done, DisturbanceEstimate, along-track displacement (2,)].
+        self._snapshots: deque = deque()
+        #: The last h_p plans' predictions (t_made_s, uav_m (h_p, 3)), for the mismatch statistics.
+        self._plans: deque = deque(maxlen=self.config.h_p)
+        h = self.config.h_p
+        self._mm_sum = np.zeros((h, 3, 3))
+        self._mm_w = np.zeros(h)
+
+    # --- estimation ------------------------------------------------------------------
 
     def _track(self, rep: ObjectReport, t_s: float) -> Prediction | None:
         tr = self.tracks.get(rep.object_id)
         if tr is None:
             if rep.object_class not in self.classes:
                 raise KeyError(f"no model for object class {rep.object_class!r}")
-            tr = self.tracks[rep.object_id] = Track(self.classes[rep.object_class], rep.object_id)
+            tr = self.tracks[rep.object_id] = Track(self.classes[rep.object_class], rep.object_id,
+                                                    **self.config.track_options)
         est = tr.step(t_s, list(rep.measurements), self.config.h_p)
         if tr.dropped:
             del self.tracks[rep.object_id]
@@ -146,33 +305,132 @@ class TCU:
             self.estimates[rep.object_id] = (tr, est)
         return None if est is None else est.prediction
 
+    def _mismatch_update(self, t_s: float, measured_m: np.ndarray) -> None:
+        """Fold this sample's measured position into the per-tau mismatch statistics."""
+        lam = self.config.mismatch_memory
+        for t_made, uav_m in self._plans:
+            tau = int(round((t_s - t_made) / self.ts_s))
+            if 1 <= tau <= uav_m.shape[0]:
+                e = uav_m[tau - 1] - measured_m
+                self._mm_sum[tau - 1] = lam * self._mm_sum[tau - 1] + np.outer(e, e)
+                self._mm_w[tau - 1] = lam * self._mm_w[tau - 1] + 1.0
+
+    def mismatch_cov(self) -> np.ndarray:
+        """Variance of this UAV's own prediction at each tau, (h_p, 3, 3) [m^2].
+
+        The forgetting mean of ``(uav_m made tau samples ago - measured position)``
+        outer products, blended with a prior of three samples of
+        ``(position_noise + tau ts 1 m/s)^2`` per axis, each axis floored at
+        ``mismatch_floor_m^2``.
+        """
+        c = self.config
+        tau = np.arange(1, c.h_p + 1)
+        prior = ((c.position_noise_m + tau * self.ts_s * 1.0) ** 2)[:, None, None] * np.eye(3)[None]
+        n0 = 3.0
+        cov = (self._mm_sum + n0 * prior) / (self._mm_w + n0)[:, None, None]
+        d = np.einsum("tii->ti", cov)
+        add = np.maximum(c.mismatch_floor_m**2 - d, 0.0)
+        return cov + add[:, :, None] * np.eye(3)[None]
+
+    # --- the planning problem --------------------------------------------------------
+
+    def dr_max(self) -> np.ndarray:
+        """Eq. 32's bounds per sample, the heading's limited by ``bank_limit_rad`` (see :class:`TCUConfig`)."""
+        c = self.config
+        dr = np.asarray(c.dr_max, dtype=float).copy()
+        if c.bank_limit_rad is not None:
+            rate = G_MPS2 * math.tan(c.bank_limit_rad) / max(c.speed_range_mps[1], 1e-3)
+            dr[1] = min(dr[1], rate * self.ts_s)
+        return dr
+
+    def _nominal(self, y_free: np.ndarray, phi: np.ndarray, d_add: np.ndarray, dist: DisturbanceEstimate):
+        """The warm-start plan's positions (h_p, 3) and headings (h_p,): last plan shifted (or the
+        setpoints held), for the headings that turn the safety ellipsoid and the contact directions."""
+        c = self.config
+        if self.prev_plan is None:
+            R = np.tile(self.internal.r_applied, c.h_c)
+        else:
+            p = np.vstack([self.prev_plan[1:], self.prev_plan[-1:]])
+            R = p[:c.h_c].reshape(-1)
+        y = y_free + phi @ R
+        xy = motion_positions(y, self.internal.position_m, self.ts_s, self.internal.trapezoid,
+                              dist.wind_mps if dist.has_wind else None)
+        P = np.column_stack([xy, y[1:, 2]]) + d_add
+        return P, y[1:, 1]
+
+    def _term(self, centers_m, cov_m2, Q_other, Q_safe, nominal_m, k1_ref_E, d_pred, sweep=None):
+        """One moving object's eq. 27 term (enlarged, weighted), or None if it cannot matter."""
+        c = self.config
+        E = enlarged(Q_other, Q_safe, nominal_m - centers_m)
+        if sweep is not None:
+            E = swept(E, sweep)
+            k1_ref_E = E[0]
+        M = cov_m2 + E
+        if not self._may_matter(centers_m, M, d_pred):
+            return None
+        det_e = float(np.linalg.det(k1_ref_E))
+        k1_i = c.k1 * det_e ** (1.0 / 6.0) * math.sqrt(det_e)
+        return ObstacleTerm(np.ascontiguousarray(centers_m, dtype=float), M, k1_i)
+
     def problem(self, t_s: float, uav_position_m, target: ObjectReport | None,
-                obstacles: list[ObjectReport]) -> tuple[PlanningProblem, dict, np.ndarray | None, DisturbanceEstimate]:
+                obstacles: list[ObjectReport], peers=(), target_path_m=None
+                ) -> tuple[PlanningProblem, dict, np.ndarray | None, DisturbanceEstimate]:
         """Update the estimators with this sample's information and build the planning problem."""
         c = self.config
         self.estimates = {}
-        dist = self.observer.step(np.asarray(uav_position_m, dtype=float) - self.internal.position_m)
-        target_pred = self._track(target, t_s) if target is not None else None
+        meas = np.asarray(uav_position_m, dtype=float)
+        th_now = float(self.internal.outputs[1])
+        heads = None if self._prev_heading is None else (self._prev_heading, th_now)
+        dist = self.observer.step(meas - self.internal.position_m, heads)
+        self._mismatch_update(t_s, meas)
+        if target_path_m is not None:
+            target_m = np.array(target_path_m, dtype=float).reshape(-1, 3)
+            if target_m.shape != (c.h_p, 3) or not np.all(np.isfinite(target_m)):
+                raise ValueError(f"target_path_m must be a finite ({c.h_p}, 3) array, got shape {target_m.shape}")
+            target_id = None
+        else:
+            target_pred = self._track(target, t_s) if target is not None else None
+            target_m = None if target_pred is None else target_pred.position_m
+            target_id = None if target is None else target.object_id
         reported = {o.object_id for o in obstacles}
         if c.forget_unreported_obstacles:
-            for oid in [k for k in self.tracks if k not in reported and (target is None or k != target.object_id)]:
+            for oid in [k for k in self.tracks if k not in reported and k != target_id]:
                 del self.tracks[oid]
-        terms, preds = [], {}
-        Q_safe = c.safety.shape()
+        y_free, phi = self.internal.responses(c.h_c, c.h_p)
         d_pred = dist.predict(c.h_p, self.ts_s)
+        nominal, headings = self._nominal(y_free, phi, d_pred, dist)
+        Q_safe_ref = c.safety.shape()
+        Q_safe = (np.broadcast_to(Q_safe_ref, (c.h_p, 3, 3)) if c.safety.is_sphere
+                  else np.array([c.safety.shape(yaw_offset_rad=h) for h in headings]))
+        terms, preds = [], {}
         for rep in obstacles:
             pred = self._track(rep, t_s)
             if pred is None:
                 continue
             preds[rep.object_id] = pred
-            E = minkowski_outer(rep.shape.shape(), Q_safe)
-            M = pred.cov_m2 + E
-            if not self._may_matter(pred.position_m, M, d_pred):
+            Q_obj = rep.shape.shape()
+            term = self._term(pred.position_m, pred.cov_m2, Q_obj, Q_safe, nominal,
+                              minkowski_outer(Q_obj, Q_safe_ref), d_pred)
+            if term is not None:
+                terms.append(term)
+        used = []
+        for peer in peers:
+            if peer.uav_id == self.uav_id and self.uav_id:
                 continue
-            det_e = float(np.linalg.det(E))
-            k1_i = c.k1 * det_e ** (1.0 / 6.0) * math.sqrt(det_e)
-            terms.append(ObstacleTerm(pred.position_m, M, k1_i))
-        y_free, phi = self.internal.responses(c.h_c, c.h_p)
+            sh = shift_plan(peer, t_s, self.ts_s, c.h_p)
+            if sh is None:
+                continue
+            pos, cov, hd = sh
+            Q_peer = (np.broadcast_to(peer.safety.shape(), (c.h_p, 3, 3)) if peer.safety.is_sphere
+                      else np.array([peer.safety.shape(yaw_offset_rad=h) for h in hd]))
+            own_prev = np.vstack([self.internal.position_m[None], nominal[:-1]])
+            peer_prev = np.vstack([2 * pos[:1] - pos[1:2], pos[:-1]]) if c.h_p > 1 else pos
+            rel = (pos - peer_prev) - (nominal - own_prev)
+            term = self._term(pos, cov, Q_peer, Q_safe, nominal, None, d_pred, sweep=rel)
+            if term is not None:
+                terms.append(term)
+                used.append(peer.uav_id)
+        self._used_peers = tuple(used)
         th = self.internal.outputs[1]
         r_prev = self.internal.r_applied.copy()
         r_prev[1] = th + wrap(r_prev[1] - th)
@@ -180,16 +438,18 @@ class TCU:
         if c.sensor is not None:
             sensor_center = np.array(uav_position_m, dtype=float)  # a copy: the caller moves on
             sensor_Qinv = np.linalg.inv(c.sensor.shape(yaw_offset_rad=th))
+        dr = self.dr_max()
         problem = PlanningProblem(
             ts_s=self.ts_s, h_c=c.h_c, h_p=c.h_p, y_free=y_free, phi=phi, p0_m=self.internal.position_m.copy(),
             dist_m=d_pred, r_prev=r_prev,
             r_lo=np.array([c.speed_range_mps[0], th - c.heading_span_rad, c.z_range_m[0]]),
             r_hi=np.array([c.speed_range_mps[1], th + c.heading_span_rad, c.z_range_m[1]]),
-            dr_lo=-np.asarray(c.dr_max), dr_hi=np.asarray(c.dr_max), lam=np.asarray(c.lam),
-            target_m=None if target_pred is None else target_pred.position_m, obstacles=tuple(terms), k2=c.k2,
+            dr_lo=-dr, dr_hi=dr, lam=np.asarray(c.lam),
+            target_m=target_m, obstacles=tuple(terms), k2=c.k2,
             sensor_center_m=sensor_center, sensor_Qinv=sensor_Qinv,
-            speed_lo_mps=c.speed_range_mps[0], speed_hi_mps=c.speed_range_mps[1])
-        return problem, preds, None if target_pred is None else target_pred.position_m, dist
+            speed_lo_mps=c.speed_range_mps[0], speed_hi_mps=c.speed_range_mps[1],
+            trapezoid=self.internal.trapezoid, wind_mps=dist.wind_mps.copy() if dist.has_wind else None)
+        return problem, preds, target_m, dist
 
     #: An obstacle term is left out of the planning problem when its eq. 27 potential is below
     #: exp(-PRUNE_EXPONENT) of its weight everywhere the UAV can reach within the horizon: at
@@ -199,32 +459,89 @@ class TCU:
     def _may_matter(self, centers_m: np.ndarray, M_m2: np.ndarray, d_pred_m: np.ndarray) -> bool:
         """Whether an obstacle's potential (eq. 27) can be felt anywhere the UAV can be over the horizon.
 
-        At step tau the predicted UAV position is ``p0 + ts sum_(j<tau) s_j [cos, sin] + d(tau)``
+        At step tau the predicted UAV position is ``p0 + ts sum_(j<tau) v_j + d(tau)``
         (eq. 24), so horizontally it is within ``tau ts v_max`` of ``p0 + d(tau)``, with ``v_max``
         1.5 times the fastest speed the bounds allow (the internal model's speed response may
-        overshoot its setpoint). The exponent of eq. 27, ``chi^T (k2 M)^-1 chi / 2``, is at least
-        ``|chi_xy|^2 / (2 k2 tr M)``; an obstacle whose bound exceeds :attr:`PRUNE_EXPONENT` at
-        every step contributes nothing (with many obstacles shared by a large fleet, most do not).
+        overshoot its setpoint) plus the along-track disturbance's largest speed. The exponent of
+        eq. 27, ``chi^T (k2 M)^-1 chi / 2``, is at least ``|chi_xy|^2 / (2 k2 tr M)``; an obstacle
+        whose bound exceeds :attr:`PRUNE_EXPONENT` at every step contributes nothing (with many
+        obstacles shared by a large fleet, most do not).
         """
         c = self.config
         tau = np.arange(1, c.h_p + 1)
-        v_max = 1.5 * max(c.speed_range_mps[1], abs(float(self.internal.outputs[0])))
+        w = getattr(self.observer, "_x", None)
+        v_w = float(np.sum(np.abs(w[2:]))) if isinstance(self.observer, WindObserver) else 0.0
+        v_max = 1.5 * max(c.speed_range_mps[1], abs(float(self.internal.outputs[0]))) + v_w
         reach = tau * self.ts_s * v_max
         rel = centers_m[:, :2] - (self.internal.position_m[:2] + d_pred_m[:, :2])
         gap = np.maximum(np.sqrt(np.sum(rel * rel, axis=1)) - reach, 0.0)
         expo = gap * gap / (2.0 * c.k2 * np.trace(M_m2, axis1=1, axis2=2))
         return bool(np.min(expo) <= self.PRUNE_EXPONENT)
 
+    # --- one sample -------------------------------------------------------------------
+
     def step(self, t_s: float, uav_position_m, target: ObjectReport | None = None,
-             obstacles: list[ObjectReport] | tuple = ()) -> PlanRecord:
-        """One TCU sample: estimate, predict, solve; the returned setpoints are applied from ``t_s``."""
-        problem, preds, target_m, dist = self.problem(t_s, uav_position_m, target, list(obstacles))
+             obstacles: list[ObjectReport] | tuple = (), peers=(), target_path_m=None) -> PlanRecord:
+        """One TCU sample: estimate, predict, solve; the returned setpoints are applied from ``t_s``.
+
+        Parameters
+        ----------
+        t_s : float
+        uav_position_m : (3,) the UAV's measured position now [m]
+        target : ObjectReport, optional
+            The target the mission manager gives (tracked, eqs. 23, 30-31).
+        obstacles : sequence of ObjectReport
+        peers : sequence of PeerPlan
+            Other UAVs' plans (:meth:`broadcast`), possibly made samples ago: moving obstacles
+            of eq. 27 (module docstring).
+        target_path_m : ndarray, shape (h_p, 3), optional
+            A known path to track instead of ``target`` (no track is made for it): the
+            positions at ``t_s + tau ts``, tau = 1..h_p (a loiter point moving on a circle).
+        """
+        c = self.config
+        problem, preds, target_m, dist = self.problem(t_s, uav_position_m, target, list(obstacles), peers,
+                                                      target_path_m)
         # The internal model's heading is unwrapped and so are the plans: last sample's plan is on
         # the same branch as this sample's bounds.
         res = self.planner.solve(problem, self.prev_plan)
-        _, P, _ = problem.trajectory(res.R.reshape(-1))
+        y, P, _ = problem.trajectory(res.R.reshape(-1))
+        own = np.column_stack([motion_positions(y, problem.p0_m, self.ts_s, problem.trapezoid), y[1:, 2]])
+        taus = np.minimum(np.arange(c.h_p), c.h_c - 1)
         r0 = res.R[0].copy()
+        th0 = float(self.internal.outputs[1])
+        # Replay snapshot of this sample, then every snapshot one step on with r0.
+        self._snapshots.append([float(t_s), 0, dist, np.zeros(2)])
         self.internal.advance(r0)
+        th1 = float(self.internal.outputs[1])
+        self._prev_heading = th0
+        replay = self._advance_snapshots(th0, th1)
         self.prev_plan = res.R.copy()
+        self._plans.append((float(t_s), P.copy()))
         out = np.array([r0[0], wrap(r0[1]), r0[2]])
-        return PlanRecord(t_s, out, res, P.copy(), target_m, preds, dist, problem)
+        return PlanRecord(t_s, out, res, P.copy(), target_m, preds, dist, problem, P - own, res.R[taus].copy(),
+                          replay, self._used_peers)
+
+    def _advance_snapshots(self, th0: float, th1: float) -> tuple[ReplayPoint, ...]:
+        H = WindObserver.regressor
+        U = 0.5 * (H(th0) + H(th1)) if self.internal.trapezoid else H(th0)
+        out = []
+        for snap in self._snapshots:
+            t_made, k, est, acc = snap
+            k += 1
+            if est.has_wind:
+                acc = acc + self.ts_s * (U @ est.wind_mps)
+            snap[1], snap[3] = k, acc
+            pos = self.internal.position_m + est.offset_m + k * self.ts_s * est.rate_mps
+            pos[:2] += acc
+            out.append(ReplayPoint(t_made, k, pos))
+        while self._snapshots and self._snapshots[0][1] >= self.config.h_p:
+            self._snapshots.popleft()
+        return tuple(out)
+
+    def broadcast(self, rec: PlanRecord) -> PeerPlan:
+        """What this UAV sends its linked peers after the sample of ``rec``: its eq. 24 prediction
+        ``rec.uav_m``, the variance per tau of its own measured mismatch (:meth:`mismatch_cov`),
+        its safety ellipsoid and its planned headings."""
+        y, _, _ = rec.problem.trajectory(rec.plan.R.reshape(-1))
+        return PeerPlan(self.uav_id, float(rec.t_s), rec.uav_m.copy(), self.mismatch_cov(), self.config.safety,
+                        y[1:, 1].copy())

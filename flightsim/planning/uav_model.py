@@ -1,62 +1,146 @@
 """The UAV's own prediction (paper section 4.3, eq. 24): internal model plus disturbance observer.
 
 * **Deterministic part**: the UAV's identified G(z) runs as an internal model beside
-  the real UAV, driven by the very setpoints sent to the autopilot, with the motion
-  equations (11) for its position. It is never corrected by measurements (the
+  the real UAV, driven by the very setpoints sent to the autopilot, with motion
+  equations for its position. It is never corrected by measurements (the
   internal-model structure of GlobPC, Desbiens et al. 2000): what it misses is the
-  disturbance.
-* **Stochastic part**: the disturbance ``xi = n_measured - n_model`` is observed with
-  an integrating model per axis, ``xi(k+1) = xi(k) + ts w(k)``, ``w(k+1) = w(k) + e``:
-  a constant wind or a model gain error makes the position error a ramp, which is
-  non-stationary. The observer is the steady-state Kalman filter of that model (an
-  alpha-beta filter) and the prediction extrapolates the ramp,
-  ``xi(k+tau) = xi_hat + tau ts w_hat``.
+  disturbance. The position update is either the paper's eq. 11 (forward Euler,
+  ``p(k+1) = p(k) + ts v(k)``) or the trapezoidal rule
+  ``p(k+1) = p(k) + ts (v(k) + v(k+1)) / 2`` (:data:`POSITION_UPDATES`), with
+  ``v = s [cos theta, sin theta]`` the planar velocity of the model's outputs.
+* **Stochastic part**: the disturbance ``xi = n_measured - n_model`` is observed and
+  predicted over the horizon by one of :data:`DISTURBANCES`:
+
+  - ``"offset"``: the paper's integrating disturbance model, ``xi(k+1) = xi(k) + e``
+    per axis (a random walk, its steady-state Kalman filter); prediction
+    ``xi(k+tau) = xi_hat``, constant;
+  - ``"ramp"``: a doubly integrating model per axis, ``xi(k+1) = xi(k) + ts w(k)``,
+    ``w(k+1) = w(k) + e`` (an alpha-beta filter); prediction
+    ``xi(k+tau) = xi_hat + tau ts w_hat``;
+  - ``"wind"``: the autopilot holds airspeed and course over ground, so a wind ``w``
+    (and an error ``b`` of the model's speed) changes the ground speed along the track
+    and nothing across it: the ground velocity is ``(s + a(theta)) u(theta)`` with
+    ``u = [cos theta, sin theta]`` and ``a(theta) = b + w_n cos theta + w_e sin theta``.
+    A time-varying Kalman filter estimates ``[xi_x, xi_y, b, w_n, w_e]`` from the
+    residuals, the headings of the internal model giving the regressor; ``z`` has the
+    offset model. The prediction is an offset plus the along-track term, which turns
+    with the planned track: it enters the motion equations of the plan
+    (:class:`~flightsim.planning.problem.PlanningProblem` ``wind_mps``), not as a fixed
+    additive trajectory.
+
+Every estimate is a :class:`DisturbanceEstimate`: an additive part (offset and rate,
+``xi_add(k+tau) = offset + tau ts rate``) and the along-track coefficients
+``wind_mps = [b, w_n, w_e]`` (zero for ``offset`` and ``ramp``).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg import solve_discrete_are
 
 from flightsim.identification.model import ObjectModel
 
+#: Position updates of the internal model and of the plan's prediction.
+POSITION_UPDATES = ("trapezoid", "euler")
+#: Disturbance models (module docstring).
+DISTURBANCES = ("wind", "ramp", "offset")
+
+
+def ground_velocity(s: float, theta: float, wind_mps=None) -> np.ndarray:
+    """Planar ground velocity ``(s + a(theta)) [cos theta, sin theta]`` [m/s], shape (2,).
+
+    ``wind_mps`` = ``[b, w_n, w_e]`` [m/s] (None: zero), ``a = b + w_n cos theta + w_e sin theta``.
+    """
+    c, sn = math.cos(theta), math.sin(theta)
+    g = s
+    if wind_mps is not None:
+        g += wind_mps[0] + wind_mps[1] * c + wind_mps[2] * sn
+    return np.array([g * c, g * sn])
+
+
+def motion_positions(y: np.ndarray, p0_m, ts_s: float, trapezoid: bool, wind_mps=None) -> np.ndarray:
+    """Planar positions of the motion equations from outputs ``y`` (n+1, 3) at k..k+n.
+
+    Returns (n, 2): ``[x, y](k+tau)``, tau = 1..n, from ``p0_m[:2]`` at k (Euler, eq. 11:
+    ``p += ts v(k+tau-1)``; trapezoid: ``p += ts (v(k+tau-1) + v(k+tau)) / 2``). The
+    reference of :func:`flightsim.planning._kernels.evaluate`.
+    """
+    v = np.array([ground_velocity(r[0], r[1], wind_mps) for r in y])
+    step = 0.5 * (v[:-1] + v[1:]) if trapezoid else v[:-1]
+    return np.asarray(p0_m, dtype=float)[:2] + ts_s * np.cumsum(step, axis=0)
+
 
 @dataclass(frozen=True, slots=True)
 class DisturbanceEstimate:
-    """Observed disturbance at ``k``: offset [m] and drift rate [m/s], shape (3,) each."""
+    """Observed disturbance at ``k`` (eq. 24's stochastic part).
+
+    Attributes
+    ----------
+    offset_m : ndarray, shape (3,)
+        ``xi_hat(k)`` [m].
+    rate_mps : ndarray, shape (3,)
+        Drift rate of the additive part [m/s] (zero for ``offset`` and ``wind``).
+    wind_mps : ndarray, shape (3,)
+        ``[b, w_n, w_e]`` [m/s], the along-track ground-speed error coefficients (module
+        docstring); zero for ``offset`` and ``ramp``.
+    """
 
     offset_m: np.ndarray
     rate_mps: np.ndarray
+    wind_mps: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     def predict(self, h_p: int, ts_s: float) -> np.ndarray:
-        """``xi(k+tau)`` for tau = 1..h_p, shape (h_p, 3)."""
+        """The additive part ``xi_add(k+tau) = offset + tau ts rate`` for tau = 1..h_p, shape (h_p, 3) [m].
+
+        The along-track part (``wind_mps``) depends on the planned headings: the plan's
+        motion equations add it (:class:`~flightsim.planning.problem.PlanningProblem`).
+        """
         tau = np.arange(1, h_p + 1)[:, None]
         return self.offset_m + tau * ts_s * self.rate_mps
 
+    @property
+    def has_wind(self) -> bool:
+        return bool(np.any(self.wind_mps != 0.0))
+
 
 class DisturbanceObserver:
-    """Steady-state Kalman filter of ``[xi, w]`` per axis (integrating disturbance model).
+    """Steady-state Kalman filter of ``[xi, w]`` per axis (``"ramp"``: integrating drift), or of
+    ``xi`` alone (``"offset"``: the paper's integrating disturbance).
 
     Parameters
     ----------
     ts_s : float
     rate_noise_mps : float
-        Standard deviation of the drift-rate random walk per sample [m/s].
+        Standard deviation of the drift-rate random walk per sample [m/s] (``"ramp"``).
     meas_noise_m : float
         Standard deviation of the position measurement [m].
+    model : {"ramp", "offset"}
+    offset_noise_m : float
+        Standard deviation of the offset random walk per sample [m] (``"offset"``).
     """
 
-    def __init__(self, ts_s: float, rate_noise_mps: float = 0.3, meas_noise_m: float = 2.0) -> None:
+    def __init__(self, ts_s: float, rate_noise_mps: float = 0.3, meas_noise_m: float = 2.0, model: str = "ramp",
+                 offset_noise_m: float = 1.0) -> None:
+        if model not in ("ramp", "offset"):
+            raise ValueError(f"DisturbanceObserver model must be 'ramp' or 'offset', not {model!r}")
         self.ts_s = ts_s
-        A = np.array([[1.0, ts_s], [0.0, 1.0]])
-        C = np.array([[1.0, 0.0]])
-        Q = np.diag([1e-6, rate_noise_mps**2])
+        self.model = model
+        if model == "ramp":
+            A = np.array([[1.0, ts_s], [0.0, 1.0]])
+            C = np.array([[1.0, 0.0]])
+            Q = np.diag([1e-6, rate_noise_mps**2])
+        else:
+            A = np.array([[1.0, 0.0], [0.0, 0.0]])  # the rate row is kept at zero
+            C = np.array([[1.0, 0.0]])
+            Q = np.diag([offset_noise_m**2, 1e-12])
         R = np.array([[meas_noise_m**2]])
         P = solve_discrete_are(A.T, C.T, Q, R)
         self.gain = (P @ C.T / (C @ P @ C.T + R)).reshape(2)  # (alpha, beta / ts)
+        if model == "offset":
+            self.gain[1] = 0.0
         self._A = A
         self.reset()
 
@@ -64,8 +148,9 @@ class DisturbanceObserver:
         self._x = np.zeros((2, 3))  # rows: offset, rate; columns: x, y, z
         self._started = False
 
-    def step(self, residual_m: np.ndarray) -> DisturbanceEstimate:
-        """Update with ``xi(k) = n_measured(k) - n_model(k)`` and return the estimate at ``k``."""
+    def step(self, residual_m: np.ndarray, headings_rad=None) -> DisturbanceEstimate:
+        """Update with ``xi(k) = n_measured(k) - n_model(k)`` and return the estimate at ``k``
+        (``headings_rad`` is not used: the interface of :class:`WindObserver`)."""
         r = np.asarray(residual_m, dtype=float)
         if not self._started:
             self._x = np.vstack([r, np.zeros(3)])
@@ -74,6 +159,80 @@ class DisturbanceObserver:
             pred = self._A @ self._x
             self._x = pred + np.outer(self.gain, r - pred[0])
         return DisturbanceEstimate(self._x[0].copy(), self._x[1].copy())
+
+
+class WindObserver:
+    """Kalman filter of the ``"wind"`` disturbance model (module docstring).
+
+    State ``[xi_x, xi_y, b, w_n, w_e]``: over the period from ``k-1`` to ``k`` the planar
+    residual grows by ``ts H [b, w_n, w_e]`` with ``H = u [1, cos theta, sin theta]``
+    (2 x 3) at the internal model's heading(s) over that period (the mean of both ends
+    with the trapezoidal position update, the start with Euler: the discretisation of
+    the plan's own motion equations), plus a random walk of ``offset_noise_m`` for what
+    the model cannot explain (cross-track errors of the heading response). ``z`` has
+    the offset model of :class:`DisturbanceObserver`.
+
+    Parameters
+    ----------
+    ts_s : float
+    meas_noise_m : float
+        Standard deviation of the position measurement [m].
+    wind_noise_mps : float
+        Random walk of ``b``, ``w_n``, ``w_e`` per sample [m/s] (gusts, a changing wind).
+    offset_noise_m : float
+        Random walk of ``xi_x``, ``xi_y`` per sample [m].
+    wind_prior_mps : float
+        Prior standard deviation of ``w_n``, ``w_e`` (and of ``b``, a quarter of it).
+    trapezoid : bool
+        The position update the regressor follows.
+    """
+
+    def __init__(self, ts_s: float, meas_noise_m: float = 2.0, wind_noise_mps: float = 0.05,
+                 offset_noise_m: float = 1.0, wind_prior_mps: float = 5.0, trapezoid: bool = True) -> None:
+        self.ts_s = ts_s
+        self.R = meas_noise_m**2 * np.eye(2)
+        self.Q = np.diag([offset_noise_m**2, offset_noise_m**2, wind_noise_mps**2, wind_noise_mps**2,
+                          wind_noise_mps**2])
+        self.P0 = np.diag([meas_noise_m**2, meas_noise_m**2, (wind_prior_mps / 4) ** 2, wind_prior_mps**2,
+                           wind_prior_mps**2])
+        self.trapezoid = trapezoid
+        self.z_observer = DisturbanceObserver(ts_s, meas_noise_m=meas_noise_m, model="offset",
+                                              offset_noise_m=offset_noise_m)
+        self.reset()
+
+    def reset(self, seed: int | None = None) -> None:  # deterministic: seed kept for the component API
+        self._x = np.zeros(5)
+        self._P = self.P0.copy()
+        self._started = False
+        self.z_observer.reset()
+
+    @staticmethod
+    def regressor(theta: float) -> np.ndarray:
+        """``H = u [1, cos theta, sin theta]``, shape (2, 3)."""
+        c, s = math.cos(theta), math.sin(theta)
+        return np.array([[c, c * c, c * s], [s, s * c, s * s]])
+
+    def step(self, residual_m: np.ndarray, headings_rad=None) -> DisturbanceEstimate:
+        """Update with ``xi(k)`` (3,); ``headings_rad`` = (theta(k-1), theta(k)) of the internal model."""
+        r = np.asarray(residual_m, dtype=float)
+        z = self.z_observer.step(r)
+        if not self._started or headings_rad is None:
+            self._x[:2] = r[:2]
+            self._started = True
+        else:
+            th0, th1 = headings_rad
+            H = 0.5 * (self.regressor(th0) + self.regressor(th1)) if self.trapezoid else self.regressor(th0)
+            F = np.eye(5)
+            F[:2, 2:] = self.ts_s * H
+            x = F @ self._x
+            P = F @ self._P @ F.T + self.Q
+            S = P[:2, :2] + self.R
+            K = P[:, :2] @ np.linalg.inv(S)
+            self._x = x + K @ (r[:2] - x[:2])
+            self._P = (np.eye(5) - K[:, :2] @ np.eye(5)[:2]) @ P
+            self._P = 0.5 * (self._P + self._P.T)
+        off = np.array([self._x[0], self._x[1], z.offset_m[2]])
+        return DisturbanceEstimate(off, np.zeros(3), self._x[2:].copy())
 
 
 class InternalModel:
@@ -85,12 +244,17 @@ class InternalModel:
         The UAV's identified closed-loop model (at the TCU period).
     position_m : (3,) initial NED position [m]
     outputs : (3,) initial speed [m/s], heading [rad], z [m]; the model starts settled there.
+    position_update : {"trapezoid", "euler"}
+        The planar position update (module docstring; ``"euler"`` is the paper's eq. 11).
     """
 
-    def __init__(self, model: ObjectModel, position_m, outputs) -> None:
+    def __init__(self, model: ObjectModel, position_m, outputs, position_update: str = "trapezoid") -> None:
+        if position_update not in POSITION_UPDATES:
+            raise ValueError(f"position_update must be one of {POSITION_UPDATES}, not {position_update!r}")
         self.model = model
         self.ts_s = model.ts_s
         self.A, self.B, self.C = model.A_G, model.B_G, model.C_G
+        self.trapezoid = position_update == "trapezoid"
         self._p0 = np.asarray(position_m, dtype=float).copy()
         self._y0 = np.asarray(outputs, dtype=float).copy()
         self.reset()
@@ -108,12 +272,15 @@ class InternalModel:
         return self.C @ self.x
 
     def advance(self, r: np.ndarray) -> None:
-        """Apply setpoints ``r`` (3,) over one period."""
-        y = self.outputs
-        self.position_m[0] += self.ts_s * y[0] * math.cos(y[1])
-        self.position_m[1] += self.ts_s * y[0] * math.sin(y[1])
+        """Apply setpoints ``r`` (3,) over one period (eq. 11 or the trapezoidal rule for x, y)."""
+        y0 = self.outputs
         self.x = self.A @ self.x + self.B @ np.asarray(r, dtype=float)
-        self.position_m[2] = (self.C @ self.x)[2]
+        y1 = self.C @ self.x
+        v = ground_velocity(y0[0], y0[1])
+        if self.trapezoid:
+            v = 0.5 * (v + ground_velocity(y1[0], y1[1]))
+        self.position_m[:2] += self.ts_s * v
+        self.position_m[2] = y1[2]
         self.r_applied = np.asarray(r, dtype=float).copy()
 
     def responses(self, h_c: int, h_p: int) -> tuple[np.ndarray, np.ndarray]:
