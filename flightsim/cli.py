@@ -163,16 +163,20 @@ def _run(args: argparse.Namespace) -> int:
     from flightsim.resources import default_scenario
 
     sc = load_scenario(args.scenario or default_scenario())
-    print(f"{sc.name}: {len(sc.uavs)} UAVs, {len(sc.obstacles)} obstacles, cooperation "
+    print(f"{sc.name}: {len(sc.uavs)} UAVs, {len(sc.targets)} target(s), {len(sc.obstacles)} obstacles, cooperation "
           f"{'on' if sc.cooperation else 'off'}, up to {sc.duration_s:g} s -> {args.out}")
     summary = Mission(sc).run(args.out, progress=not args.quiet, overwrite=args.overwrite)
     if not args.no_plots:
         from flightsim.study.mission_plots import plot_run
 
         print("figures: " + ", ".join(str(p) for p in plot_run(args.out)))
-    times = ", ".join(f"{k} {v['intercept_time_s']}" for k, v in summary["uavs"].items())
+    if len(sc.targets) == 1:
+        times = ", ".join(f"{k} {v['intercept_time_s']}" for k, v in summary["uavs"].items())
+    else:
+        times = ", ".join(f"{k} " + (" ".join(f"{tid}@{ts}" for tid, ts in v["interceptions"]) or "none")
+                          for k, v in summary["uavs"].items())
     print(f"{summary['status']}: mission time {summary['mission_time_s']} s, collisions {summary['collisions']}, "
-          f"intercepts: {times}; planner p95 {summary['planner']['solve_ms_p95']} ms, "
+          f"UAV-UAV {summary['uav_collisions']}, intercepts: {times}; planner p95 {summary['planner']['solve_ms_p95']} ms, "
           f"fallbacks {summary['planner']['fallbacks']}; wall {summary['wall_time_s']} s")
     return {"completed": 0, "timeout": 0, "interrupted": 130, "failed": 1}[summary["status"]]
 
@@ -274,12 +278,16 @@ def _init(args: argparse.Namespace) -> int:
 RUN_OUTPUTS = """\
 outputs in --out (units in the column names; the same scenario and seed give byte-identical CSVs):
   trajectories.csv   every object every log_dt_s: position, speed, heading; UAVs also setpoints, airspeed, roll
-  events.csv         detect, lose, link_up/down, intercept, collision, planner fallbacks, failures
+  events.csv         detect, lose, link_up/down, assign, intercept, loiter, collision, uav_collision,
+                     planner fallbacks, failures
   predictions.csv    every TCU's estimate and prediction of every object it knows, tau = 0..h_p
-  measurements.csv   every measurement a TCU received
-  summary.json       status, mission time, collisions, per-UAV interception, clearance, bank; planner stats
+  measurements.csv   every measurement, once, with the UAVs it reached
+  plans.csv          every UAV's own predicted path (eq. 24) per sample and tau, its replay, and the
+                     position JSBSim reached
+  summary.json       status, mission time, collisions, per-UAV interceptions, clearance, bank, loiter;
+                     per target who intercepted it; link statistics; plan errors; planner stats
   SCENARIO.toml      a copy of the scenario
-  plan.png, view3d.png, time.png   the figures (unless --no-plots)
+  plan.png, view3d.png, time.png, mismatch.png   the figures (unless --no-plots)
 
 --out must be a new or empty folder: a folder holding a previous run is refused unless
 --overwrite, which first removes everything that run left (figures and exports included).
@@ -355,7 +363,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="run folder (new or empty, or see --overwrite)")
     p.add_argument("--overwrite", action="store_true", help="replace a previous run in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--no-plots", action="store_true", help="skip the figures (plan.png, view3d.png, time.png)")
+    p.add_argument("--no-plots", action="store_true", help="skip the figures (plan.png, view3d.png, time.png, mismatch.png)")
     p.set_defaults(func=_run)
 
     p = add("plot", "draw a run's figures: plan view, 3-D view, time plots",

@@ -40,6 +40,7 @@ from tqdm import tqdm
 from flightsim.estimation.ekf import Measurement
 from flightsim.estimation.motion import MotionModel
 from flightsim.estimation.noise import NoiseConfig
+from flightsim.estimation.track import Track
 from flightsim.estimation.trackfile import PRED_COLUMNS, estimate_rows
 from flightsim.flight.autopilot import Setpoints
 from flightsim.flight.vehicle import FLYING, Vehicle
@@ -47,7 +48,10 @@ from flightsim.geometry import _kernels as _gk
 from flightsim.geometry.ellipsoid import Body, body_intersects, separation_bound
 from flightsim.identification.model import load_model
 from flightsim.mission import sensing
+from flightsim.mission.comm import Network, Packet, carry_forward, track_velocity
+from flightsim.mission.manager import MissionManager, TargetView, UAVView
 from flightsim.mission.objects import ModelFleet, discretize
+from flightsim.mission.planlog import PLAN_COLUMNS, PlanLog
 from flightsim.mission.runfolder import RUNNING, RunFolder
 from flightsim.mission.scenario import JSBSIM_PREFIX, Scenario, UAVSpec
 from flightsim.mission.truth import TruthObject
@@ -75,10 +79,18 @@ class UAVAgent:
     vehicle: Vehicle
     tcu: TCU
     setpoints: np.ndarray
-    intercept_s: float | None = None
+    intercept_s: float | None = None  # its last interception
     contact: set = field(default_factory=set)
     detected: set = field(default_factory=set)
-    peak_bank_deg: float = 0.0
+    peak_bank_deg: float = 0.0  # up to its last interception (the loiter's apart)
+    loiter_peak_bank_deg: float = 0.0
+    loitering: bool = False  # its work is done: it holds a standoff circle
+    loiter_since_s: float | None = None
+    turn_sq: list = field(default_factory=lambda: [0.0, 0, 0.0, 0])  # sum of squared heading rates, count: mission, loiter
+    last_heading: float | None = None
+    biased: bool = False  # its sensor carries a bias
+    plan_out: object | None = None  # its last PeerPlan, sent with the next packet
+    peer_plans: dict = field(default_factory=dict)  # source -> the last PeerPlan received
     solve_ms: list = field(default_factory=list)
     fallbacks: int = 0
     safety_body: Body | None = None  # fixed when the safety ellipsoid is a sphere (turning does not change it)
@@ -92,6 +104,7 @@ class MissionLog:
         self._events = folder.writer("events.csv", EVENT_COLUMNS)
         self._pred = folder.writer("predictions.csv", PREDICTION_COLUMNS)
         self._meas = folder.writer("measurements.csv", MEASUREMENT_COLUMNS)
+        self.plans = folder.writer("plans.csv", PLAN_COLUMNS)
         self._folder = folder
 
     def event(self, t_s: float, event: str, oid: str, other: str) -> None:
@@ -141,7 +154,16 @@ def _tcu_config(sc: Scenario, u: UAVSpec) -> TCUConfig:
     p = sc.planner
     kw = {k: v for k, v in (("h_c", p.h_c), ("h_p", p.h_p), ("lam", p.lam), ("k1", p.k1), ("k2", p.k2),
                              ("dr_max", p.dr_max)) if v is not None}
-    return TCUConfig(**{**{f: getattr(base, f) for f in base.__dataclass_fields__}, **kw,
+    extra = {}
+    fields_ = base.__dataclass_fields__
+    if "track_options" in fields_:
+        extra["track_options"] = sc.estimation.track_options()
+    if "bank_limit_rad" in fields_:
+        extra["bank_limit_rad"] = u.bank_limit_rad
+    for key in ("disturbance", "position_update"):
+        if getattr(p, key) is not None and key in fields_:
+            extra[key] = getattr(p, key)
+    return TCUConfig(**{**{f: getattr(base, f) for f in base.__dataclass_fields__}, **kw, **extra,
                         "safety": u.safety, "sensor": u.sensor,
                         "speed_range_mps": p.speed_range_mps or u.speed_range_mps,
                         "z_range_m": (u.z_range_m[0], u.z_range_m[1]),
@@ -178,16 +200,29 @@ class Mission:
         for t in shared:
             systems[t] = discretize([ch.continuous for ch in load_model(t, ts_s=sc.ts_s).channels], dt)
         self._fleets = {t: ModelFleet(systems[t], dt) for t in shared}
-        self.objects = [TruthObject(o, sc.fdm_rate_hz, sc.ts_s, sc.seed, systems, self._fleets) for o in specs]
-        self.target = self.objects[0]
+        self.objects = [TruthObject(o, sc.fdm_rate_hz, sc.ts_s, sc.seed, systems, self._fleets,
+                                    **self._vehicle_kw(k + len(sc.uavs))) for k, o in enumerate(specs)]
+        self.targets = [o for o in self.objects if o.kind == "target"]
         self.uavs = []
-        for u in sc.uavs:
-            v = Vehicle(u.aircraft, u.position_m, u.heading_rad, u.speed_mps, seed=sc.seed, rate_hz=sc.fdm_rate_hz)
+        for k, u in enumerate(sc.uavs):
+            v = Vehicle(u.aircraft, u.position_m, u.heading_rad, u.speed_mps, seed=sc.seed, rate_hz=sc.fdm_rate_hz,
+                        **self._vehicle_kw(k), **({"mismatch": u.mismatch} if u.mismatch is not None else {}))
             tcu = TCU(load_model(u.model, ts_s=sc.ts_s), self.classes, u.position_m, u.speed_mps, u.heading_rad,
                       _tcu_config(sc, u))
             self.uavs.append(UAVAgent(u, v, tcu, np.array([u.speed_mps, u.heading_rad, u.position_m[2]]),
-                                      safety_body=Body.of(u.safety.shape()) if u.safety.is_sphere else None))
+                                      safety_body=Body.of(u.safety.shape()) if u.safety.is_sphere else None,
+                                      biased=bool(np.any(u.sensor_bias_m != 0.0))))
         self.links: set[tuple[str, str]] = set()
+        ms = sc.mission
+        self.manager = MissionManager(ms.policy, [u.id for u in sc.uavs], [o.id for o in self.targets], ms.order,
+                                      ms.loiter_radius_m, ms.loiter_point_m,
+                                      {u.id: u.targets for u in sc.uavs if u.targets is not None})
+        # The manager's own track of each target (section 3: it gives the TCUs the target's measurements).
+        self._target_tracks = {o.id: Track(self.classes[o.id], o.id) for o in self.targets}
+        self._target_views: dict[str, TargetView] = {}
+        self.network = Network(sc.comm, sc.seed, sc.ts_s)
+        self._drift = sc.weather is not None and getattr(sc.weather, "drift_objects", False)
+        self.plan_log = PlanLog(None, sc.ts_s)
         self.t_s = 0.0
         self.collisions = 0
         self.log: MissionLog | None = None
@@ -202,6 +237,8 @@ class Mission:
                              & np.array([o.body.sphere is not None for o in self.objects])[None, :])
         self._both_spheres = self._sphere_pair.copy()
         self._sphere_pair &= self._obstacle[None, :]
+        #: (N, M) UAV-target pairs whose contact no longer matters.
+        self._settled = np.zeros((len(self.uavs), len(self.objects)), dtype=bool)
         #: (N, M) smallest clearance so far, UAV safety ellipsoid to obstacle [m] (inf for targets).
         self._min_clear = np.full((len(self.uavs), len(self.objects)), math.inf)
         self._index = {o.id: j for j, o in enumerate(self.objects)}
@@ -221,6 +258,15 @@ class Mission:
         self._uav_spheres_all = all(a.safety_body is not None for a in self.uavs)
         #: (N, M, 3) last closest point on each UAV's safety ellipsoid to each object (NaN: none yet).
         self._closest = np.full((len(self.uavs), len(self.objects), 3), np.nan)
+
+    def _vehicle_kw(self, k: int) -> dict:
+        """Weather for the ``k``-th JSBSim vehicle, with a turbulence seed of its own (JSBSim's default
+        seed is the same for every instance: every aircraft would meet the same gusts)."""
+        w = self.sc.weather
+        if w is None:
+            return {}
+        seed = int(np.random.SeedSequence([self.sc.seed, 0x7475726B, k]).generate_state(1)[0] & 0x7FFFFFFF)
+        return {"weather": w, "turbulence_seed": seed}
 
     # --- states, read once per instant ---------------------------------------------
 
@@ -242,7 +288,7 @@ class Mission:
         ust, _ = self._states()
         pu, po, dist = self._arrays()
         obs = np.nonzero(self._obstacle)[0]
-        # Own detections and their measurements (Fig. 4).
+        # Own detections and their measurements (Fig. 4), each sensor with its own bias.
         seen_idx = sensing.detections(pu, [s.heading_rad for s in ust], [a.spec.sensor for a in self.uavs], po[obs],
                                       [self.objects[j].body for j in obs], dist[:, obs])
         own: dict[str, dict[str, Measurement]] = {}
@@ -250,14 +296,17 @@ class Mission:
             seen = {}
             for k in idx:
                 o = self.objects[obs[k]]
-                seen[o.id] = Measurement(t, self._measure(po[obs[k]]), R, a.spec.id)
+                z = self._measure(po[obs[k]])
+                if a.biased:
+                    z = z + a.spec.sensor_bias_m
+                seen[o.id] = Measurement(t, z, R, a.spec.id)
             for oid in sorted(set(seen) - a.detected):
                 self._event(t, "detect", a.spec.id, oid)
             for oid in sorted(a.detected - set(seen)):
                 self._event(t, "lose", a.spec.id, oid)
             a.detected = set(seen)
             own[a.spec.id] = seen
-        # Links (Fig. 5) and what each UAV learns through them; without cooperation nothing is
+        # Links (Fig. 5) and what each UAV receives through them; without cooperation nothing is
         # sent, so there are no links to report.
         ids = [a.spec.id for a in self.uavs]
         links = (sensing.links(ids, [s.position_m for s in ust], [s.heading_rad for s in ust],
@@ -267,25 +316,54 @@ class Mission:
         for pair in sorted(self.links - links):
             self._event(t, "link_down", *pair)
         self.links = links
-        known = sensing.shared(own, sensing.groups(ids, links, sc.cooperation))
+        packets = {a.spec.id: Packet(a.spec.id, t, own[a.spec.id], a.plan_out) for a in self.uavs}
+        arrived = self.network.step(t, ids, links, packets)
         shapes = {o.id: o.spec.shape for o in self.objects}
-        tgt_pos = self.target.state()[0]
-        tgt_meas = Measurement(t, self._measure(tgt_pos), R, "mission manager")
-        target_report = ObjectReport(self.target.id, self.target.id, (tgt_meas,), self.target.spec.shape)
-        if self.log is not None:
-            self.log.measurements(self.target.id, tgt_meas, ids)
-            for a in self.uavs:  # each measurement once, with the UAVs it reached (its own and its group)
-                for oid, m in own[a.spec.id].items():
-                    self.log.measurements(oid, m, [u for u in ids if any(x is m for x in known[u].get(oid, ()))])
-        for a, s in zip(self.uavs, ust):
-            reports = [ObjectReport(oid, oid, tuple(ms), shapes[oid]) for oid, ms in known[a.spec.id].items()]
-            rec = a.tcu.step(t, self._measure(s.position_m), target_report, reports)
+        # The mission manager measures every target, keeps its own track of each and picks the TCUs' targets.
+        tgt_reports = {}
+        for o in self.targets:
+            m = Measurement(t, self._measure(o.state()[0]), R, "mission manager")
+            tgt_reports[o.id] = ObjectReport(o.id, o.id, (m,), o.spec.shape)
             if self.log is not None:
-                self.log.predictions(a.spec.id, a.tcu.estimates)
+                self.log.measurements(o.id, m, ids)
+        self._manage(t, ust, tgt_reports)
+        if self.log is not None:
+            for a in self.uavs:  # each measurement once, with the UAVs it reaches (its own and its group)
+                reach = self.network.reached.get(a.spec.id, ())
+                for oid, m in own[a.spec.id].items():
+                    self.log.measurements(oid, m, [a.spec.id, *reach])
+        avoid = sc.mission.avoid_uavs
+        for a, s in zip(self.uavs, ust):
+            uid = a.spec.id
+            known: dict[str, list] = {oid: [m] for oid, m in own[uid].items()}
+            for d in arrived[uid]:
+                for oid, m in d.packet.measurements.items():
+                    known.setdefault(oid, []).append(m if m.t_s >= t else self._forward(a, oid, m, t))
+                if avoid and d.hops == 1 and d.packet.plan is not None:
+                    a.peer_plans[d.packet.source] = d.packet.plan
+            reports = [ObjectReport(oid, oid, tuple(ms), shapes[oid]) for oid, ms in sorted(known.items())]
+            kw = {}
+            if avoid and a.peer_plans:
+                h_p = a.tcu.config.h_p
+                a.peer_plans = {k: v for k, v in a.peer_plans.items() if t - v.t_s < (h_p - 0.5) * sc.ts_s}
+                kw["peers"] = tuple(a.peer_plans[k] for k in sorted(a.peer_plans))
+            tid = self.manager.assigned[uid]
+            if self.manager.done(uid):
+                self._start_loiter(a, t)
+                kw["target_path_m"] = self._loiter_path(a, s)
+                target = None
+            else:
+                target = tgt_reports[tid]
+            rec = a.tcu.step(t, self._measure(s.position_m), target, reports, **kw)
+            if self.log is not None:
+                self.log.predictions(uid, a.tcu.estimates)
+            self.plan_log.add(uid, t, rec)
+            if avoid and sc.cooperation and hasattr(a.tcu, "broadcast"):
+                a.plan_out = a.tcu.broadcast(rec)
             a.solve_ms.append(rec.plan.solve_s * 1e3)
             if rec.plan.status != OPTIMAL:
                 a.fallbacks += 1
-                self._event(t, rec.plan.status, a.spec.id, "")
+                self._event(t, rec.plan.status, uid, "")
             # The plan is inside the bounds up to round-off; the autopilot's envelope check is exact.
             lo_s, hi_s = a.spec.speed_range_mps
             lo_z, hi_z = a.spec.z_range_m
@@ -293,6 +371,56 @@ class Mission:
                            min(max(rec.setpoints[2], lo_z), hi_z)])
             a.setpoints = sp
             a.vehicle.set_setpoints(Setpoints(*sp))
+
+    def _forward(self, a: UAVAgent, oid: str, m: Measurement, t_s: float) -> Measurement:
+        """A late measurement moved to this sample with the receiving TCU's own track of the object."""
+        tr = a.tcu.tracks.get(oid)
+        vel = track_velocity(tr) if tr is not None else None
+        env = self.classes[oid].model.envelope
+        bound = env.speed_max_mps if env is not None else 50.0
+        return carry_forward(m, t_s, None if vel is None else vel[0], None if vel is None else vel[1], bound,
+                             self.classes[oid].noise.accel_allowance_mps2)
+
+    def _manage(self, t_s: float, ust, reports: dict[str, ObjectReport]) -> None:
+        """The manager's target tracks and its choice of targets (events ``assign``)."""
+        h_p = max(a.tcu.config.h_p for a in self.uavs)
+        views = {}
+        for o in self.targets:
+            m = reports[o.id].measurements[0]
+            est = self._target_tracks[o.id].step(t_s, [m], h_p)
+            if est is None or not est.confirmed:
+                pos, vel = m.position_m, np.zeros(3)
+                path = np.repeat(pos[None], h_p, axis=0)
+            else:
+                tr = self._target_tracks[o.id]
+                v = track_velocity(tr)
+                vel = v[0] if v is not None else np.zeros(3)
+                pos = tr.motion.S @ est.x_filt
+                path = est.prediction.position_m
+            views[o.id] = TargetView(o.id, np.asarray(pos, dtype=float), vel, path, float(o.body.r_out))
+        self._target_views = views
+        for uid, tid in self.manager.step(t_s, self._uav_views(ust), views):
+            self._event(t_s, "assign", uid, tid or "")
+
+    def _uav_views(self, ust) -> list[UAVView]:
+        return [UAVView(a.spec.id, np.asarray(s.position_m, dtype=float), np.array([s.vn_mps, s.ve_mps, s.vd_mps]),
+                        a.spec.speed_range_mps[1] if self.sc.planner.speed_range_mps is None
+                        else self.sc.planner.speed_range_mps[1], a.spec.bank_limit_rad, float(a.spec.safety.radii[1]))
+                for a, s in zip(self.uavs, ust)]
+
+    def _start_loiter(self, a: UAVAgent, t_s: float) -> None:
+        if not a.loitering:
+            a.loitering = True
+            a.loiter_since_s = t_s
+            self._event(t_s, "loiter", a.spec.id, self.manager.last_target(a.spec.id) or "")
+
+    def _loiter_path(self, a: UAVAgent, s) -> np.ndarray:
+        u = UAVView(
+            a.spec.id, np.asarray(s.position_m, dtype=float), np.array([s.vn_mps, s.ve_mps, s.vd_mps]),
+            float(a.tcu.config.speed_range_mps[1]), a.spec.bank_limit_rad, float(a.spec.safety.radii[1]))
+        lo, hi = a.tcu.config.speed_range_mps
+        speed = min(max(s.speed_xy_mps, lo), hi)
+        return self.manager.loiter_path(u, self._target_views, speed, a.tcu.config.h_p, self.sc.ts_s)
 
     # --- between samples -----------------------------------------------------------
 
@@ -328,7 +456,11 @@ class Mission:
         ust, _ = self._states()
         pu, po, dist = self._arrays()
         for a, s in zip(self.uavs, ust):
-            a.peak_bank_deg = max(a.peak_bank_deg, abs(math.degrees(s.roll_rad)))
+            bank = abs(math.degrees(s.roll_rad))
+            if a.loitering:
+                a.loiter_peak_bank_deg = max(a.loiter_peak_bank_deg, bank)
+            else:
+                a.peak_bank_deg = max(a.peak_bank_deg, bank)
         live = np.ones(dist.shape, dtype=bool) if near is None else near
         ii, jj = np.nonzero(live)
         if ii.size == 0:
@@ -368,9 +500,12 @@ class Mission:
             touching = body_intersects(pu[i], ba, po[j], o.body)
             if touching and o.id not in a.contact:
                 if o.kind == "target":
-                    if a.intercept_s is None:
+                    if self.manager.record(a.spec.id, o.id, t_s):
                         a.intercept_s = t_s
                         self._event(t_s, "intercept", a.spec.id, o.id)
+                        self._settled[i, j] = True
+                        if self.manager.policy == "assign":
+                            self._settled[:, j] = True
                 else:
                     self.collisions += 1
                     self._event(t_s, "collision", a.spec.id, o.id)
@@ -422,9 +557,9 @@ class Mission:
         gap = dist - self._r_uav[:, None] - self._r_obj[None, :]
         # speeds can grow within the interval: allow 10 m/s more for each
         near = gap <= (v_u[:, None] + v_o[None, :] + 20.0) * horizon_s + 1.0
-        for i, a in enumerate(self.uavs):
-            if a.intercept_s is not None:  # intercepted once is enough: flying around it later needs no fine steps
-                near[i, self._target_cols] = False
+        # A pair whose interception is recorded (visit-all), or a target someone intercepted (assign),
+        # needs no fine steps: flying around it later changes nothing.
+        near &= ~self._settled
         pu = self._arrays()[0]
         duu = np.sqrt(np.sum((pu[:, None, :] - pu[None, :, :]) ** 2, axis=2))
         gap_uu = duu - self._r_uav[:, None] - self._r_uav[None, :]
@@ -449,6 +584,9 @@ class Mission:
                     return st
             for f in self._fleets.values():
                 f.advance(chunk * dt)
+            if self._drift:
+                for o in self.objects:
+                    o.drift(self.sc.weather.wind_ned_mps(self.t_s, o.state()[0][2]), chunk * dt)
             for o in self.objects:
                 st = o.advance(chunk)
                 if st != FLYING:
@@ -468,6 +606,21 @@ class Mission:
 
     # --- logging and the whole run ---------------------------------------------------
 
+    def _log_instant(self) -> None:
+        """Trajectory rows and heading-rate statistics at a log instant."""
+        ust, _ = self._states()
+        dt = self.sc.log_dt_s
+        for a, s in zip(self.uavs, ust):
+            if a.last_heading is not None:
+                rate = math.degrees(math.atan2(math.sin(s.heading_rad - a.last_heading),
+                                               math.cos(s.heading_rad - a.last_heading))) / dt
+                k = 2 if a.loitering else 0
+                a.turn_sq[k] += rate * rate
+                a.turn_sq[k + 1] += 1
+            a.last_heading = s.heading_rad
+        if self.log is not None:
+            self.log.trajectories(self._rows())
+
     def _rows(self) -> list[list[str]]:
         rows = []
         t = f"{self.t_s:.3f}"
@@ -481,6 +634,14 @@ class Mission:
             rows.append([t, o.id, o.kind, *(f"{v:.3f}" for v in pos), f"{spd:.3f}", f"{_wrap_deg(hd):.3f}",
                          "", "", "", "", ""])
         return rows
+
+    def _reached(self) -> None:
+        """The plans' predicted positions for this instant, reached (when it is a TCU sample)."""
+        k = self.t_s / self.sc.ts_s
+        if abs(k - round(k)) < 1e-6:
+            ust, _ = self._states()
+            self.plan_log.reached(self.t_s, {a.spec.id: np.round(np.asarray(s.position_m, dtype=float), 3)
+                                             for a, s in zip(self.uavs, ust)})
 
     def _event(self, t_s: float, event: str, oid: str, other: str) -> None:
         if self.log is not None:
@@ -509,6 +670,7 @@ class Mission:
             folder.write_text(Path(sc.source).name, sc.text)
             folder.write_json("summary.json", self._summary(RUNNING, None, 0.0))
             self.log = MissionLog(folder)
+            self.plan_log = PlanLog(self.log.plans, sc.ts_s)
             wall0 = time.perf_counter()
             status, mission_time, why = "timeout", None, None
             steps_ts = round(sc.ts_s * sc.fdm_rate_hz)
@@ -523,9 +685,10 @@ class Mission:
                     self._contacts(0.0)
                     self._uav_contacts(0.0)
                     for _ in range(n_samples):
+                        self._reached()
                         self._sample()
                         for _ in range(steps_ts // steps_log):
-                            self.log.trajectories(self._rows())
+                            self._log_instant()
                             if self._advance(steps_log) != FLYING:
                                 status = "failed"
                                 break
@@ -533,11 +696,12 @@ class Mission:
                         bar.update(round(self.t_s - bar.n, 3))
                         if status == "failed":
                             break
-                        if all(a.intercept_s is not None for a in self.uavs):
+                        if self.manager.complete:
                             status = "completed"
-                            mission_time = round(max(a.intercept_s for a in self.uavs), 3)
+                            mission_time = round(self.manager.complete_s, 3)
                             break
-                    self.log.trajectories(self._rows())
+                    self._log_instant()
+                    self._reached()
             except KeyboardInterrupt as exc:
                 status, why = "interrupted", str(exc) or "SIGINT"
             except Exception as exc:  # keep the rows and say what happened, then let it surface
@@ -549,12 +713,29 @@ class Mission:
                     bar.total = bar.n
                     bar.refresh()
                 bar.close()
+                self.plan_log.close()
                 summary = self._summary(status, mission_time, time.perf_counter() - wall0)
                 if why is not None:
                     summary["interrupted_by"] = why
                 folder.write_json("summary.json", summary)
                 self.log = None
         return summary
+
+    def _uav_summary(self, i: int, a: UAVAgent) -> dict:
+        def rms(k):
+            n = a.turn_sq[k + 1]
+            return round(math.sqrt(a.turn_sq[k] / n), 3) if n else None
+
+        out = {"intercept_time_s": None if a.intercept_s is None else round(a.intercept_s, 3),
+               "interceptions": [[tid, round(ts, 3)] for tid, ts in self.manager.interceptions[a.spec.id]],
+               "min_clearance_m": {o.id: round(float(self._min_clear[i, j]), 3)
+                                   for j, o in sorted(enumerate(self.objects), key=lambda jo: jo[1].id)
+                                   if o.kind == "obstacle" and math.isfinite(self._min_clear[i, j])},
+               "peak_bank_deg": round(a.peak_bank_deg, 2), "heading_rate_rms_dps": rms(0)}
+        if a.loitering:
+            out["loiter"] = {"since_s": round(a.loiter_since_s, 3), "peak_bank_deg": round(a.loiter_peak_bank_deg, 2),
+                             "heading_rate_rms_dps": rms(2)}
+        return out
 
     def _summary(self, status: str, mission_time: float | None, wall_s: float) -> dict:
         all_ms = np.concatenate([np.asarray(a.solve_ms) for a in self.uavs]) if self.uavs else np.zeros(0)
@@ -575,11 +756,12 @@ class Mission:
             "min_uav_separation_m": {"/".join(sorted((a.spec.id, b.spec.id))): round(float(self._min_sep[i, j]), 3)
                                      for i, a in enumerate(self.uavs) for j, b in enumerate(self.uavs)
                                      if j > i and math.isfinite(self._min_sep[i, j])},
-            "uavs": {a.spec.id: {"intercept_time_s": None if a.intercept_s is None else round(a.intercept_s, 3),
-                                 "min_clearance_m": {o.id: round(float(self._min_clear[i, j]), 3)
-                                                     for j, o in sorted(enumerate(self.objects), key=lambda jo: jo[1].id)
-                                                     if o.kind == "obstacle" and math.isfinite(self._min_clear[i, j])},
-                                 "peak_bank_deg": round(a.peak_bank_deg, 2)} for i, a in enumerate(self.uavs)},
+            "uavs": {a.spec.id: self._uav_summary(i, a) for i, a in enumerate(self.uavs)},
+            "targets": {tid: {"intercepted_by": [[u, round(ts, 3)] for u, ts in by]}
+                        for tid, by in self.manager.intercepted_by.items()},
+            "policy": self.manager.policy,
+            "comm": self.network.stats.as_dict(),
+            "plan_error_m": self.plan_log.errors(),
             "planner": {"solves": int(all_ms.size), "solve_ms_median": pct(50), "solve_ms_p95": pct(95),
                         "solve_ms_max": round(float(all_ms.max()), 3) if all_ms.size else None,
                         "fallbacks": int(sum(a.fallbacks for a in self.uavs))},

@@ -14,19 +14,22 @@ from __future__ import annotations
 import itertools
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
 from flightsim.errors import InputError
+from flightsim.estimation.bias import BiasConfig
 from flightsim.estimation.noise import NoiseConfig, noise_from_table
+from flightsim.estimation.track import ESTIMATORS, STARTS
 from flightsim.flight import aircraft as aircraft_mod
 from flightsim.flight.autopilot import Setpoints, load_gains
 from flightsim.geometry.ellipsoid import Ellipsoid, intersects
 from flightsim.identification.model import DEFAULT_ENVELOPE, ObjectModel, load_model
 from flightsim.io.fields import Table, parse_toml, read_text, validate_origin
+from flightsim.mission.comm import CommConfig
 from flightsim.resources import find_file
 
 #: Geodetic origin of the NED frame for exports: Universite Laval, Quebec City (where the paper was
@@ -54,6 +57,12 @@ MAX_SEED = 2**63 - 1
 MAX_WEIGHT = 1e6
 #: Planner rate limits per sample (eq. 32): speed [m/s], heading [deg], z [m].
 MAX_DR = (50.0, 180.0, 500.0)
+#: Largest sensor bias per axis [m].
+MAX_BIAS_M = 1_000.0
+#: Largest link latency [TCU samples].
+MAX_LATENCY_SAMPLES = 20
+#: Mission-manager policies (scenarios/README.md, "[mission]").
+POLICIES = ("visit-all", "assign")
 
 
 @dataclass(frozen=True, slots=True)
@@ -91,6 +100,40 @@ class UAVSpec:
     comm: Ellipsoid
     speed_range_mps: tuple[float, float]
     z_range_m: tuple[float, float]
+    bank_limit_rad: float = math.radians(30.0)  # the autopilot's bank limit
+    sensor_bias_m: np.ndarray = field(default_factory=lambda: np.zeros(3))  # added to its measurements
+    mismatch: object | None = None  # flightsim.flight.weather.Mismatch: the airframe flown against its model
+    targets: tuple[str, ...] | None = None  # visit-all: the targets it must intercept (None: all)
+
+
+@dataclass(frozen=True, slots=True)
+class MissionSpec:
+    """What the mission manager asks of the fleet (section 3)."""
+
+    policy: str = "visit-all"  # every UAV intercepts every target; "assign": each target once, by any UAV
+    order: tuple[str, ...] = ()  # visit-all: the order of the targets (empty: nearest predicted first)
+    loiter_radius_m: float | None = None  # standoff circle after a UAV's work (None: from its bank limit)
+    loiter_point_m: np.ndarray | None = None  # fixed loiter centre (None: the UAV's last target)
+    avoid_uavs: bool = True  # linked UAVs exchange plans and avoid each other (eq. 27)
+
+
+@dataclass(frozen=True, slots=True)
+class EstimationSpec:
+    """Options of every track the TCUs start (:class:`~flightsim.estimation.track.Track`; None: its default)."""
+
+    estimator: str | None = None
+    start: str | None = None
+    estimate_bias: bool = False
+
+    def track_options(self) -> dict:
+        out: dict = {}
+        if self.estimator is not None:
+            out["estimator"] = self.estimator
+        if self.start is not None:
+            out["start"] = self.start
+        if self.estimate_bias:
+            out["bias"] = BiasConfig()
+        return out
 
 
 @dataclass(frozen=True, slots=True)
@@ -104,6 +147,8 @@ class PlannerSpec:
     k2: float | None = None
     dr_max: tuple[float, float, float] | None = None
     speed_range_mps: tuple[float, float] | None = None
+    disturbance: str | None = None
+    position_update: str | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -123,6 +168,10 @@ class Scenario:
     targets: tuple[ObjectSpec, ...]
     obstacles: tuple[ObjectSpec, ...]
     origin: tuple[float, float, float] = DEFAULT_ORIGIN
+    mission: MissionSpec = field(default_factory=MissionSpec)
+    comm: CommConfig = field(default_factory=CommConfig)
+    weather: object | None = None  # flightsim.flight.weather.Weather; None: calm
+    estimation: EstimationSpec = field(default_factory=EstimationSpec)
 
 
 def _aircraft(t: Table, key: str, name: str) -> aircraft_mod.AircraftSource:
@@ -157,11 +206,11 @@ def _airframe(t: Table, key: str, name: str) -> tuple[aircraft_mod.AircraftSourc
     if hit is not None and hit[2] == _stamp(hit[0]):
         return hit[0], hit[1]
     src = _aircraft(t, key, name)
-    env = load_gains(src.gains_path).envelope
+    gains = load_gains(src.gains_path)
     if len(_AIRFRAMES) > 64:
         _AIRFRAMES.clear()
-    _AIRFRAMES[ck] = (src, env, _stamp(src))
-    return src, env
+    _AIRFRAMES[ck] = (src, gains.envelope, _stamp(src), gains.bank_max_rad)
+    return src, gains.envelope
 
 
 def _resolve(t: Table, key: str, base: Path) -> Path:
@@ -296,6 +345,7 @@ def _uav(t: Table, base: Path, ts_s: float) -> UAVSpec:
     uid = t.string("id", required=True)
     name = t.string("aircraft", required=True)
     _, env = _airframe(t, "aircraft", name)
+    bank = _AIRFRAMES[(name, os.environ.get(aircraft_mod.SEARCH_ENV, ""))][3]
     model = _resolve(t, "model", base)
     m = _check_model(t, "model", model, ts_s)
     if m.meta.get("declared_ts_s", 0.0) == 0.0:
@@ -305,9 +355,20 @@ def _uav(t: Table, base: Path, ts_s: float) -> UAVSpec:
     speed = t.number("speed_mps", required=True, min=env.speed_min_mps, max=env.speed_max_mps)
     if not env.z_min_m <= pos[2] <= env.z_max_m:
         raise t.error("position_m", f"z = {pos[2]:g} m outside the airframe's [{env.z_min_m:g}, {env.z_max_m:g}] m")
+    bias = _vec3(t, "sensor_bias_m", default=[0.0, 0.0, 0.0], lo=-MAX_BIAS_M, hi=MAX_BIAS_M)
+    own_targets = None
+    if t.has("targets"):
+        raw = t._get("targets", None, True)
+        if not isinstance(raw, list) or not raw or not all(isinstance(v, str) for v in raw):
+            raise t.error("targets", "expected a non-empty list of target ids")
+        own_targets = tuple(raw)
+    mismatch = None
+    if t.has("mismatch"):
+        from flightsim.flight.weather import mismatch_from_table
+        mismatch = mismatch_from_table(t.table("mismatch"))
     out = UAVSpec(uid, name, model, pos, heading, speed, Ellipsoid(_radii(t, "safety_radii_m", "safety")),
                   Ellipsoid(_radii(t, "sensor_radii_m", "sensor")), Ellipsoid(_radii(t, "comm_radii_m", "comm")),
-                  (env.speed_min_mps, env.speed_max_mps), (env.z_min_m, env.z_max_m))
+                  (env.speed_min_mps, env.speed_max_mps), (env.z_min_m, env.z_max_m), bank, bias, mismatch, own_targets)
     t.done()
     return out
 
@@ -332,12 +393,74 @@ def _planner(t: Table) -> PlannerSpec:
                           t.number("speed_max_mps", required=True, min=0.0, max=1000.0))
                          if t.has("speed_min_mps") or t.has("speed_max_mps") else None),
     )
+    for key in ("disturbance", "position_update"):
+        if t.has(key):
+            from flightsim.planning import tcu as tcu_mod
+            allowed = getattr(tcu_mod, {"disturbance": "DISTURBANCES", "position_update": "POSITION_UPDATES"}[key],
+                              None)
+            val = t.string(key, required=True)
+            if allowed is not None and val not in allowed:
+                raise t.error(key, f"{val!r} is not one of {', '.join(allowed)}")
+            spec = _replace(spec, **{key: val})
     if spec.speed_range_mps is not None and spec.speed_range_mps[0] >= spec.speed_range_mps[1]:
         raise t.error("speed_max_mps", "must exceed speed_min_mps")
     if spec.h_c is not None and spec.h_p is not None and spec.h_c > spec.h_p:
         raise t.error("h_c", f"must be <= h_p ({spec.h_p})")
     t.done()
     return spec
+
+
+def _replace(obj, **kw):
+    return type(obj)(**{**{f: getattr(obj, f) for f in obj.__dataclass_fields__}, **kw})
+
+
+def _choice(t: Table, key: str, allowed: tuple[str, ...], default: str | None) -> str | None:
+    if not t.has(key):
+        return default
+    val = t.string(key, required=True)
+    if val not in allowed:
+        raise t.error(key, f"{val!r} is not one of {', '.join(allowed)}")
+    return val
+
+
+def _mission(t: Table, targets: tuple) -> MissionSpec:
+    policy = _choice(t, "policy", POLICIES, "visit-all")
+    ids = [o.id for o in targets]
+    order: tuple[str, ...] = ()
+    if t.has("order"):
+        raw = t._get("order", None, True)
+        if not isinstance(raw, list) or not all(isinstance(v, str) for v in raw):
+            raise t.error("order", "expected a list of target ids")
+        for i, v in enumerate(raw):
+            if v not in ids:
+                raise t.error(f"order[{i}]", f"unknown target {v!r} (targets: {', '.join(ids)})")
+        if len(set(raw)) != len(raw) or set(raw) != set(ids):
+            raise t.error("order", f"must list every target once: {', '.join(ids)}")
+        if policy != "visit-all":
+            raise t.error("order", "an order is for policy = \"visit-all\"")
+        order = tuple(raw)
+    radius = (t.number("loiter_radius_m", required=True, min=1.0, max=RADII_RANGE_M["comm"][1])
+              if t.has("loiter_radius_m") else None)
+    point = _position(t, "loiter_point_m") if t.has("loiter_point_m") else None
+    out = MissionSpec(policy, order, radius, point, t.boolean("avoid_uavs", True))
+    t.done()
+    return out
+
+
+def _comm(t: Table) -> CommConfig:
+    loss = t.number("loss", 0.0, min=0.0, max=1.0)
+    if loss >= 1.0:
+        raise t.error("loss", f"must be < 1 (a link that loses every packet is no link), got {loss:g}")
+    out = CommConfig(loss, t.integer("latency_samples", 0, min=0, max=MAX_LATENCY_SAMPLES))
+    t.done()
+    return out
+
+
+def _estimation(t: Table) -> EstimationSpec:
+    out = EstimationSpec(_choice(t, "estimator", ESTIMATORS, None), _choice(t, "start", STARTS, None),
+                         t.boolean("estimate_bias", False))
+    t.done()
+    return out
 
 
 def load_scenario(path: str | Path, text: str | None = None) -> Scenario:
@@ -387,9 +510,25 @@ def load_scenario(path: str | Path, text: str | None = None) -> Scenario:
     if not uavs:
         raise top.error("uav", "needs at least one [[uav]]")
     targets = tuple(_object(t, "target", base, ts_s) for t in top.tables("target", required=True))
-    if len(targets) != 1:
-        raise top.error("target", f"needs exactly one [[target]], got {len(targets)}")
+    if not targets:
+        raise top.error("target", "needs at least one [[target]]")
     obstacles = tuple(_object(t, "obstacle", base, ts_s) for t in top.tables("obstacle"))
+    mission = _mission(top.table("mission", required=False), targets)
+    tids = [o.id for o in targets]
+    for i, u in enumerate(uavs):
+        for j, v in enumerate(u.targets or ()):
+            if v not in tids:
+                raise InputError(src, f"uav[{i}].targets[{j}]", f"unknown target {v!r} (targets: {', '.join(tids)})")
+        if u.targets is not None and mission.policy != "visit-all":
+            raise InputError(src, f"uav[{i}].targets", "a UAV's own targets are for [mission] policy = \"visit-all\"")
+    comm = _comm(top.table("comm", required=False))
+    estimation = _estimation(top.table("estimation", required=False))
+    weather = None
+    if top.has("wind"):
+        from flightsim.flight.weather import weather_from_table
+        weather = weather_from_table(top.table("wind"))
+        if getattr(weather, "calm", False):
+            weather = None
     top.done()
     seen: set[str] = set()
     for group, items in (("uav", uavs), ("target", targets), ("obstacle", obstacles)):
@@ -399,7 +538,7 @@ def load_scenario(path: str | Path, text: str | None = None) -> Scenario:
             seen.add(it.id)
     check_no_overlap(src, uavs, targets, obstacles)
     return Scenario(src, text, name, seed, duration_s, ts_s, fdm_rate_hz, log_dt_s, cooperation,
-                    sigma, planner, uavs, targets, obstacles, origin)
+                    sigma, planner, uavs, targets, obstacles, origin, mission, comm, weather, estimation)
 
 
 def check_no_overlap(source: str, uavs, targets, obstacles) -> None:

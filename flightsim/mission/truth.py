@@ -18,12 +18,15 @@ class TruthObject:
     """A target or obstacle as it really moves: its truth model or a JSBSim aircraft, on its schedule."""
 
     def __init__(self, spec: ObjectSpec, fdm_rate_hz: float, ts_s: float, seed: int = 0,
-                 systems: dict | None = None, fleets: dict | None = None) -> None:
+                 systems: dict | None = None, fleets: dict | None = None, weather=None,
+                 turbulence_seed: int | None = None) -> None:
         """``systems``: a cache of discretized truth models shared by the objects of one mission
         (path -> :func:`~flightsim.mission.objects.discretize` result), so that many objects of one
         model are discretized once. ``fleets``: truth model path -> :class:`ModelFleet` for models
         that several objects share; such an object is a member of its fleet, which the mission
-        advances once for all of them (this object's :meth:`advance` then does nothing)."""
+        advances once for all of them (this object's :meth:`advance` then does nothing).
+        ``weather``: a JSBSim object flies in it (with ``turbulence_seed``); a model object drifts
+        with its steady wind when the mission calls :meth:`drift`."""
         self.spec = spec
         self.id, self.kind = spec.id, spec.kind
         self.dt_s = 1.0 / fdm_rate_hz
@@ -34,8 +37,9 @@ class TruthObject:
         self.fleet: ModelFleet | None = None
         self.slot = -1
         if spec.truth.startswith(JSBSIM_PREFIX):
+            kw = {} if weather is None else {"weather": weather, "turbulence_seed": turbulence_seed}
             self.vehicle = Vehicle(spec.truth[len(JSBSIM_PREFIX):], spec.position_m, first.heading_rad, first.speed_mps,
-                                   seed=seed, rate_hz=fdm_rate_hz)
+                                   seed=seed, rate_hz=fdm_rate_hz, **kw)
             self.vehicle.set_setpoints(Setpoints(*r0))
         else:
             systems = {} if systems is None else systems
@@ -49,6 +53,9 @@ class TruthObject:
             else:
                 self.model = ModelObject(None, spec.position_m, r0, dt_s=self.dt_s, system=system)
         self._next = 1
+        #: Displacement by the wind so far [m] and the wind now [m/s] (model objects that drift).
+        self.drift_m = np.zeros(3)
+        self._wind_mps = np.zeros(3)
         self.Q = spec.shape.shape()
         self.radii = spec.shape.radii
         self.body = Body.of(self.Q)
@@ -74,10 +81,21 @@ class TruthObject:
             self.model.advance(n_steps * self.dt_s)
         return FLYING
 
+    def drift(self, wind_mps: np.ndarray, duration_s: float) -> None:
+        """A model object carried by the horizontal wind ``wind_mps`` (3,) for ``duration_s`` (JSBSim ones fly in it)."""
+        if self.vehicle is None:
+            w = np.array([wind_mps[0], wind_mps[1], 0.0])
+            self.drift_m = self.drift_m + w * duration_s
+            self._wind_mps = w
+
     def state(self) -> tuple[np.ndarray, float, float]:
-        """Position [m], horizontal speed [m/s], heading [rad]."""
+        """Position [m], horizontal speed over ground [m/s], course [rad]."""
         if self.vehicle is not None:
             s = self.vehicle.state()
             return s.position_m, s.speed_xy_mps, s.heading_rad
         s = self.model.state() if self.model is not None else self.fleet.state(self.slot)
-        return s.position_m, s.speed_mps, s.heading_rad
+        if not self._wind_mps.any() and not self.drift_m.any():
+            return s.position_m, s.speed_mps, s.heading_rad
+        vx = s.speed_mps * math.cos(s.heading_rad) + self._wind_mps[0]
+        vy = s.speed_mps * math.sin(s.heading_rad) + self._wind_mps[1]
+        return s.position_m + self.drift_m, math.hypot(vx, vy), math.atan2(vy, vx)

@@ -1,0 +1,243 @@
+"""The communication network between UAVs (paper section 4.2, Fig. 5), with packet loss and latency.
+
+Each TCU sample every UAV sends one packet over each of its links: its own obstacle
+measurements of the sample, what it relays, and its last plan (issue 14: inter-UAV
+avoidance). The links are those of :func:`flightsim.mission.sensing.links`.
+
+* **Relay**: with cooperation a UAV passes on what it receives, so a packet reaches every
+  UAV connected to its source through links that are up (the paper's group sharing); a
+  plan is only used by the source's direct neighbours (a far UAV's plan does not matter).
+* **Loss**: every directed link drops its packet of a sample with probability ``loss``,
+  one draw per directed link per sample (seeded: the scenario seed and a stream of its own,
+  so the measurement noise is the same whatever the loss).
+* **Latency**: each hop takes ``latency_samples`` TCU periods; a packet relayed over ``h``
+  hops arrives ``h * latency_samples`` samples after it was sent, and its measurements keep
+  their own time stamps (:func:`carry_forward` moves them to the receiving sample).
+
+With ``loss = 0`` and ``latency_samples = 0`` a UAV receives exactly the measurements of its
+connected group in the same sample (:func:`flightsim.mission.sensing.shared`'s order: its
+own first, then by source id), which is what the paper describes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from flightsim.estimation.ekf import Measurement
+
+#: Stream key of the network's random generator (beside the scenario seed).
+_STREAM = 0x636F6D6D  # "comm"
+
+
+@dataclass(frozen=True, slots=True)
+class CommConfig:
+    """Link faults.
+
+    Attributes
+    ----------
+    loss : float
+        Probability in [0, 1) that a directed link drops a sample's packet.
+    latency_samples : int
+        TCU periods each hop takes (0: the same sample).
+    """
+
+    loss: float = 0.0
+    latency_samples: int = 0
+
+    @property
+    def ideal(self) -> bool:
+        return self.loss == 0.0 and self.latency_samples == 0
+
+
+@dataclass(frozen=True, slots=True)
+class Packet:
+    """What one UAV sends in one sample."""
+
+    source: str
+    t_s: float
+    measurements: dict  # object id -> Measurement (the source's own)
+    plan: object | None = None  # the source's PeerPlan, or None
+
+
+@dataclass(frozen=True, slots=True)
+class Delivery:
+    """A packet as it reaches one UAV: after ``hops`` links, in the sample it arrives."""
+
+    packet: Packet
+    hops: int
+
+
+@dataclass
+class CommStats:
+    """Counts over a run (``summary.json`` ``comm``)."""
+
+    sent: int = 0  # packets put on a directed link
+    lost: int = 0
+    delivered: int = 0  # (packet, receiver) pairs delivered
+    delivered_late: int = 0  # of them, after at least one sample
+    ideal_deliveries: int = 0  # (packet, receiver) pairs a fault-free network would have delivered at once
+
+    def as_dict(self) -> dict:
+        kept = self.delivered / self.ideal_deliveries if self.ideal_deliveries else None
+        return {"packets_sent": self.sent, "packets_lost": self.lost, "deliveries": self.delivered,
+                "deliveries_late": self.delivered_late, "deliveries_without_faults": self.ideal_deliveries,
+                "cooperation_kept": None if kept is None else round(kept, 4)}
+
+
+class Network:
+    """The links' behaviour over a run: loss draws, relay and a queue of late packets.
+
+    Parameters
+    ----------
+    config : CommConfig
+    seed : int
+        The scenario seed (the loss stream is derived from it).
+    ts_s : float
+        The TCU period [s].
+    """
+
+    def __init__(self, config: CommConfig, seed: int, ts_s: float) -> None:
+        self.config = config
+        self.ts_s = ts_s
+        self._seed = seed
+        self.reset(seed)
+
+    def reset(self, seed: int | None = None) -> None:
+        if seed is not None:
+            self._seed = seed
+        self.rng = np.random.default_rng([self._seed, _STREAM])
+        self._queue: deque[tuple[int, str, Delivery]] = deque()  # (arrival sample, receiver, delivery)
+        self.stats = CommStats()
+        self._k = 0
+        #: Per source, the UAVs its last packet reaches (now or later), sorted.
+        self.reached: dict[str, list[str]] = {}
+
+    def _up(self, ids: list[str], links: set[tuple[str, str]]) -> dict[str, list[str]]:
+        """Directed links that carry their packet this sample (one loss draw each, in a fixed order)."""
+        out: dict[str, list[str]] = {i: [] for i in ids}
+        directed = sorted([(a, b) for a, b in links] + [(b, a) for a, b in links])
+        if self.config.loss > 0.0 and directed:
+            kept = self.rng.random(len(directed)) >= self.config.loss
+        else:
+            kept = np.ones(len(directed), dtype=bool)
+        self.stats.sent += len(directed)
+        self.stats.lost += int(np.count_nonzero(~kept))
+        for (a, b), ok in zip(directed, kept):
+            if ok:
+                out[a].append(b)
+        for v in out.values():
+            v.sort()
+        return out
+
+    @staticmethod
+    def _reach(source: str, adj: dict[str, list[str]]) -> dict[str, int]:
+        """Hops from ``source`` to every UAV its packet reaches (breadth first)."""
+        hops = {source: 0}
+        frontier = [source]
+        while frontier:
+            nxt = []
+            for u in frontier:
+                for v in adj[u]:
+                    if v not in hops:
+                        hops[v] = hops[u] + 1
+                        nxt.append(v)
+            frontier = nxt
+        return hops
+
+    def step(self, t_s: float, ids: list[str], links: set[tuple[str, str]],
+             packets: dict[str, Packet]) -> dict[str, list[Delivery]]:
+        """Send this sample's packets and return, per UAV, what arrives now (ordered by source id).
+
+        Parameters
+        ----------
+        t_s : float
+            This sample [s].
+        ids : list of str
+            Every UAV.
+        links : set of (str, str)
+            The links of this sample.
+        packets : dict
+            Per UAV, its packet of this sample.
+        """
+        k = self._k
+        self._k += 1
+        lat = self.config.latency_samples
+        adj = self._up(ids, links)
+        full = {i: [] for i in ids}
+        for a, b in links:
+            full[a].append(b)
+            full[b].append(a)
+        for src in sorted(packets):
+            pk = packets[src]
+            ideal = self._reach(src, full)
+            self.stats.ideal_deliveries += len(ideal) - 1
+            got = self._reach(src, adj)
+            self.reached[src] = sorted(r for r in got if r != src)
+            for r, h in got.items():
+                if r != src:
+                    self._queue.append((k + h * lat, r, Delivery(pk, h)))
+        out: dict[str, list[Delivery]] = {i: [] for i in ids}
+        keep: deque = deque()
+        for arrival, r, d in self._queue:
+            if arrival <= k:
+                out[r].append(d)
+                self.stats.delivered += 1
+                if d.packet.t_s < t_s:
+                    self.stats.delivered_late += 1
+            else:
+                keep.append((arrival, r, d))
+        self._queue = keep
+        for v in out.values():
+            v.sort(key=lambda d: (d.packet.source, d.packet.t_s))
+        return out
+
+
+def carry_forward(m: Measurement, t_s: float, velocity_mps: np.ndarray | None, velocity_cov: np.ndarray | None,
+                  speed_bound_mps: float, accel_mps2: float = 1.0) -> Measurement:
+    """A measurement taken at ``m.t_s`` moved to the sample ``t_s`` by the receiver's own prediction.
+
+    The position moves by ``v dt`` (``dt = t_s - m.t_s``) with the receiving track's velocity
+    estimate, and the covariance grows by ``dt^2 Cov(v)`` plus a manoeuvre allowance
+    ``(a dt^2 / 2)^2`` per axis. With no track yet, the object could have gone anywhere
+    within ``speed_bound_mps dt``: the position stays and the variance grows by that squared.
+
+    Parameters
+    ----------
+    m : Measurement
+    t_s : float
+        The receiving sample [s].
+    velocity_mps : ndarray, shape (3,), or None
+    velocity_cov : ndarray, shape (3, 3), or None
+        Its covariance [m^2/s^2].
+    speed_bound_mps : float
+    accel_mps2 : float
+    """
+    dt = t_s - m.t_s
+    if dt <= 0.0:
+        return m
+    if velocity_mps is None:
+        cov = m.cov_m2 + np.eye(3) * (speed_bound_mps * dt) ** 2
+        return Measurement(t_s, np.asarray(m.position_m, dtype=float).copy(), cov, m.source)
+    pos = np.asarray(m.position_m, dtype=float) + dt * np.asarray(velocity_mps, dtype=float)
+    cov = m.cov_m2 + dt * dt * np.asarray(velocity_cov, dtype=float) + np.eye(3) * (0.5 * accel_mps2 * dt * dt) ** 2
+    return Measurement(t_s, pos, cov, m.source)
+
+
+def track_velocity(track) -> tuple[np.ndarray, np.ndarray] | None:
+    """A track's velocity estimate (3,) and covariance (3, 3) from its speed and heading (first order)."""
+    ekf = getattr(track, "ekf", None)
+    if ekf is None:
+        return None
+    mm = track.motion
+    x, P = ekf.x_filt, ekf.P_filt
+    s, th = float(x[mm.i_s]), float(x[mm.i_theta])
+    c, sn = math.cos(th), math.sin(th)
+    v = np.array([s * c, s * sn, 0.0])
+    J = np.zeros((3, mm.n))
+    J[0, mm.i_s], J[0, mm.i_theta] = c, -s * sn
+    J[1, mm.i_s], J[1, mm.i_theta] = sn, s * c
+    return v, J @ P @ J.T
