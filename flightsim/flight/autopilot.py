@@ -25,10 +25,12 @@ class Setpoints:
     ----------
     speed_mps : float
         Horizontal speed setpoint r_s, m/s (held as true airspeed; equal in calm
-        level flight).
+        level flight; in a wind the ground speed is the airspeed plus the wind along
+        the track).
     heading_rad : float
         Horizontal heading (course over ground) setpoint r_theta, rad from north,
-        clockwise (NED).
+        clockwise (NED). Held as the direction of the horizontal ground velocity,
+        so in a wind the aircraft crabs and its track, not its nose, points there.
     z_m : float
         Altitude setpoint r_z as NED z, m (negative up).
     """

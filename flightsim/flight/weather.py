@@ -321,17 +321,16 @@ def weather_from_table(t: Table) -> Weather:
     speed = t.number("speed_mps", 0.0, min=0.0, max=WIND_SPEED_MAX_MPS)
     from_deg = t.number("from_deg", 0.0, min=-360.0, max=360.0)
     profile: list[tuple[float, float, float]] = []
-    if has_profile:
-        points = t.tables("profile", required=True)
-        if not points:
-            raise t.error("profile", "expected a non-empty list of {z_m, speed_mps, from_deg} tables")
-        for pt in points:
-            z = pt.number("z_m", required=True, min=-PROFILE_Z_ABS_MAX_M, max=PROFILE_Z_ABS_MAX_M)
-            if any(z == q[0] for q in profile):
-                raise pt.error("z_m", f"a second point at z_m = {z:g}")
-            profile.append((z, pt.number("speed_mps", required=True, min=0.0, max=WIND_SPEED_MAX_MPS),
-                            pt.number("from_deg", required=True, min=-360.0, max=360.0)))
-            pt.done()
+    points = t.tables("profile")
+    if has_profile and not points:
+        raise t.error("profile", "expected a non-empty list of {z_m, speed_mps, from_deg} tables")
+    for pt in points:
+        z = pt.number("z_m", required=True, min=-PROFILE_Z_ABS_MAX_M, max=PROFILE_Z_ABS_MAX_M)
+        if any(z == q[0] for q in profile):
+            raise pt.error("z_m", f"a second point at z_m = {z:g}")
+        profile.append((z, pt.number("speed_mps", required=True, min=0.0, max=WIND_SPEED_MAX_MPS),
+                        pt.number("from_deg", required=True, min=-360.0, max=360.0)))
+        pt.done()
     gusts = []
     for g in t.tables("gust"):
         amp = g.number("amplitude_mps", 0.0, min=0.0, max=GUST_AMPLITUDE_MAX_MPS)
@@ -346,8 +345,9 @@ def weather_from_table(t: Table) -> Weather:
         ))
         g.done()
     turb = None
-    if t.has("turbulence"):
-        tt = t.table("turbulence")
+    raw_turb = t.mapping("turbulence")
+    if raw_turb is not None:
+        tt = Table(raw_turb, t.source, t.name("turbulence"))
         model = tt.string("model", "milspec")
         if model not in TURBULENCE_MODELS:
             raise tt.error("model", f"must be one of {', '.join(repr(m) for m in TURBULENCE_MODELS)}, got {model!r}")
