@@ -57,7 +57,7 @@ from flightsim.planning.mpc import Planner, PlannerConfig, PlanResult
 from flightsim.planning.peers import PeerPlan, shift_plan, swept
 from flightsim.planning.problem import ObstacleTerm, PlanningProblem
 from flightsim.planning.uav_model import (DISTURBANCES, POSITION_UPDATES, DisturbanceEstimate, DisturbanceObserver,
-                                          InternalModel, WindObserver, motion_positions)
+                                          InternalModel, MixtureObserver, WindObserver, motion_positions)
 
 __all__ = ["TCU", "TCUConfig", "ObjectReport", "PlanRecord", "ReplayPoint", "PeerPlan", "enlarged", "wrap"]
 
@@ -78,8 +78,9 @@ class TCUConfig:
         ``min(dr_max[1], g tan(bank_limit) / v ts)`` with ``v`` the top of
         ``speed_range_mps`` (the slowest turn rate over the speeds the plan may choose);
         None: ``dr_max[1]``.
-    disturbance : {"wind", "ramp", "offset"}
-        The disturbance model of eq. 24 (:mod:`flightsim.planning.uav_model`).
+    disturbance : {"mixture", "wind", "ramp", "offset"}
+        The disturbance model of eq. 24 (:mod:`flightsim.planning.uav_model`); ``"mixture"``
+        weights the other three by their recent prediction errors (:class:`MixtureObserver`).
     offset_noise_m, wind_noise_mps : float
         Random walks per sample of the offset (``"offset"``, ``"wind"``) and of the
         along-track coefficients (``"wind"``).
@@ -108,7 +109,7 @@ class TCUConfig:
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     position_update: str = "trapezoid"
     bank_limit_rad: float | None = None
-    disturbance: str = "wind"
+    disturbance: str = "mixture"
     offset_noise_m: float = 1.0
     wind_noise_mps: float = 0.05
     track_options: dict = field(default_factory=dict)
@@ -263,15 +264,21 @@ class TCU:
         p = np.asarray(position_m, dtype=float)
         self.internal = InternalModel(uav_model, p, [speed_mps, heading_rad, p[2]], c.position_update)
         self.ts_s = uav_model.ts_s
-        if c.disturbance == "wind":
-            self.observer = WindObserver(self.ts_s, c.position_noise_m, c.wind_noise_mps, c.offset_noise_m,
-                                         trapezoid=self.internal.trapezoid)
-        else:
-            self.observer = DisturbanceObserver(self.ts_s, c.disturbance_rate_noise_mps, c.position_noise_m,
-                                                model=c.disturbance, offset_noise_m=c.offset_noise_m)
+        self.observer = self._observer(c.disturbance)
         self.planner = Planner(c.planner)
         _kernels.warm_up()
         self.reset()
+
+    def _observer(self, kind: str):
+        c = self.config
+        if kind == "wind":
+            return WindObserver(self.ts_s, c.position_noise_m, c.wind_noise_mps, c.offset_noise_m,
+                                trapezoid=self.internal.trapezoid)
+        if kind == "mixture":
+            return MixtureObserver({k: self._observer(k) for k in ("offset", "ramp", "wind")}, self.ts_s, c.h_p,
+                                   self.internal.trapezoid)
+        return DisturbanceObserver(self.ts_s, c.disturbance_rate_noise_mps, c.position_noise_m, model=kind,
+                                   offset_noise_m=c.offset_noise_m)
 
     def reset(self, seed: int | None = None) -> None:  # deterministic: seed kept for the component API
         self.internal.reset()
@@ -281,6 +288,7 @@ class TCU:
         #: This sample's (track, estimate) per object, for logs (cleared each sample).
         self.estimates: dict = {}
         self._prev_heading: float | None = None
+        self._wind_now = None
         #: Replay snapshots: [t_made_s, steps done, DisturbanceEstimate, along-track displacement (2,)].
         self._snapshots: deque = deque()
         #: The last h_p plans' predictions (t_made_s, uav_m (h_p, 3)), for the mismatch statistics.
@@ -382,6 +390,7 @@ class TCU:
         th_now = float(self.internal.outputs[1])
         heads = None if self._prev_heading is None else (self._prev_heading, th_now)
         dist = self.observer.step(meas - self.internal.position_m, heads)
+        self._wind_now = dist.wind_mps if dist.has_wind else None
         self._mismatch_update(t_s, meas)
         if target_path_m is not None:
             target_m = np.array(target_path_m, dtype=float).reshape(-1, 3)
@@ -469,8 +478,7 @@ class TCU:
         """
         c = self.config
         tau = np.arange(1, c.h_p + 1)
-        w = getattr(self.observer, "_x", None)
-        v_w = float(np.sum(np.abs(w[2:]))) if isinstance(self.observer, WindObserver) else 0.0
+        v_w = float(np.sum(np.abs(self._wind_now))) if self._wind_now is not None else 0.0
         v_max = 1.5 * max(c.speed_range_mps[1], abs(float(self.internal.outputs[0]))) + v_w
         reach = tau * self.ts_s * v_max
         rel = centers_m[:, :2] - (self.internal.position_m[:2] + d_pred_m[:, :2])

@@ -28,6 +28,9 @@
     (:class:`~flightsim.planning.problem.PlanningProblem` ``wind_mps``), not as a fixed
     additive trajectory.
 
+  - ``"mixture"``: the three side by side, weighted by their recent prediction errors
+    (:class:`MixtureObserver`).
+
 Every estimate is a :class:`DisturbanceEstimate`: an additive part (offset and rate,
 ``xi_add(k+tau) = offset + tau ts rate``) and the along-track coefficients
 ``wind_mps = [b, w_n, w_e]`` (zero for ``offset`` and ``ramp``).
@@ -46,7 +49,7 @@ from flightsim.identification.model import ObjectModel
 #: Position updates of the internal model and of the plan's prediction.
 POSITION_UPDATES = ("trapezoid", "euler")
 #: Disturbance models (module docstring).
-DISTURBANCES = ("wind", "ramp", "offset")
+DISTURBANCES = ("mixture", "wind", "ramp", "offset")
 
 
 def ground_velocity(s: float, theta: float, wind_mps=None) -> np.ndarray:
@@ -182,18 +185,23 @@ class WindObserver:
     offset_noise_m : float
         Random walk of ``xi_x``, ``xi_y`` per sample [m].
     wind_prior_mps : float
-        Prior standard deviation of ``w_n``, ``w_e`` (and of ``b``, a quarter of it).
+        Prior standard deviation of ``w_n``, ``w_e``.
+    speed_bias_prior_mps : float
+        Prior standard deviation of ``b`` (its random walk scaled alike); 0 (the default)
+        keeps ``b = 0``: in straight flight ``b`` and the along-track wind cannot be told
+        apart, and an estimate free to wander between them mispredicts the next turn.
     trapezoid : bool
         The position update the regressor follows.
     """
 
     def __init__(self, ts_s: float, meas_noise_m: float = 2.0, wind_noise_mps: float = 0.05,
-                 offset_noise_m: float = 1.0, wind_prior_mps: float = 5.0, trapezoid: bool = True) -> None:
+                 offset_noise_m: float = 1.0, wind_prior_mps: float = 5.0, trapezoid: bool = True,
+                 speed_bias_prior_mps: float = 0.0) -> None:
         self.ts_s = ts_s
         self.R = meas_noise_m**2 * np.eye(2)
-        self.Q = np.diag([offset_noise_m**2, offset_noise_m**2, wind_noise_mps**2, wind_noise_mps**2,
-                          wind_noise_mps**2])
-        self.P0 = np.diag([meas_noise_m**2, meas_noise_m**2, (wind_prior_mps / 4) ** 2, wind_prior_mps**2,
+        qb = (speed_bias_prior_mps * wind_noise_mps / max(wind_prior_mps, 1e-9)) ** 2
+        self.Q = np.diag([offset_noise_m**2, offset_noise_m**2, qb + 1e-12, wind_noise_mps**2, wind_noise_mps**2])
+        self.P0 = np.diag([meas_noise_m**2, meas_noise_m**2, speed_bias_prior_mps**2 + 1e-12, wind_prior_mps**2,
                            wind_prior_mps**2])
         self.trapezoid = trapezoid
         self.z_observer = DisturbanceObserver(ts_s, meas_noise_m=meas_noise_m, model="offset",
@@ -298,3 +306,79 @@ class InternalModel:
             S = self.A @ S
             S[:, 3 * j:3 * j + 3] += self.B
         return y_free, phi
+
+
+class MixtureObserver:
+    """The ``"mixture"`` disturbance model: ``offset``, ``ramp`` and ``wind`` run side by side and
+    are weighted by how well each has predicted lately.
+
+    Each sample every hypothesis's predictions of the residual made over the last ``h_p``
+    samples (its replays: its estimate then, driven along the internal model's headings
+    since) are compared with the residual now; ``J_i`` is the forgetting mean of their
+    squared errors over all steps ahead. The weights are ``pi_i ~ J_i^-power`` (all equal
+    until every hypothesis has been scored), and the estimate is the weighted sum of the
+    hypotheses' (every part of it is linear: offset, rate and along-track coefficients).
+
+    Parameters
+    ----------
+    observers : dict of str to observer
+        The hypotheses (:class:`DisturbanceObserver`, :class:`WindObserver`).
+    ts_s : float
+    h_p : int
+    trapezoid : bool
+        The position update (for the along-track part of the replays).
+    memory : float
+        Forgetting factor per sample of ``J``.
+    power : float
+    """
+
+    def __init__(self, observers: dict, ts_s: float, h_p: int, trapezoid: bool = True, memory: float = 0.95,
+                 power: float = 2.0) -> None:
+        self.observers = dict(observers)
+        self.ts_s, self.h_p, self.trapezoid = ts_s, h_p, trapezoid
+        self.memory, self.power = memory, power
+        self.reset()
+
+    def reset(self, seed: int | None = None) -> None:  # deterministic: seed kept for the component API
+        for ob in self.observers.values():
+            ob.reset()
+        self._pending = {k: [] for k in self.observers}  # [estimate, steps, along-track (2,)]
+        self._J = {k: 0.0 for k in self.observers}
+        self._W = 0.0
+        self.weights = {k: 1.0 / len(self.observers) for k in self.observers}
+
+    def step(self, residual_m: np.ndarray, headings_rad=None) -> DisturbanceEstimate:
+        r = np.asarray(residual_m, dtype=float)
+        if headings_rad is not None:
+            th0, th1 = headings_rad
+            H = WindObserver.regressor
+            U = 0.5 * (H(th0) + H(th1)) if self.trapezoid else H(th0)
+            lam = self.memory
+            scored = False
+            for k, pend in self._pending.items():
+                e2 = 0.0
+                for p in pend:
+                    est = p[0]
+                    p[1] += 1
+                    if est.has_wind:
+                        p[2] = p[2] + self.ts_s * (U @ est.wind_mps)
+                    pred = est.offset_m + p[1] * self.ts_s * est.rate_mps
+                    pred[:2] += p[2]
+                    e2 += float(np.sum((pred - r) ** 2))
+                    scored = True
+                self._J[k] = lam * self._J[k] + e2
+                self._pending[k] = [p for p in pend if p[1] < self.h_p]
+            if scored:
+                self._W = lam * self._W + 1.0
+        ests = {}
+        for k, ob in self.observers.items():
+            ests[k] = ob.step(r, headings_rad)
+            self._pending[k].append([ests[k], 0, np.zeros(2)])
+        if self._W > 0.0:
+            inv = {k: (self._J[k] / self._W + 1e-9) ** -self.power for k in self._J}
+            tot = sum(inv.values())
+            self.weights = {k: v / tot for k, v in inv.items()}
+        w = self.weights
+        return DisturbanceEstimate(sum(w[k] * e.offset_m for k, e in ests.items()),
+                                   sum(w[k] * e.rate_mps for k, e in ests.items()),
+                                   sum(w[k] * e.wind_mps for k, e in ests.items()))
