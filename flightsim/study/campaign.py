@@ -445,7 +445,8 @@ def plan_json(c: Campaign) -> dict:
 
 
 SUMMARY_KNOWN = {"scenario", "scenario_file", "seed", "status", "ts_s", "h_p", "mission_time_s", "collisions", "uavs",
-                 "planner", "sim_time_s", "wall_time_s", "versions"}
+                 "planner", "sim_time_s", "wall_time_s", "versions", "policy", "targets", "comm", "plan_error_m",
+                 "min_uav_separation_m"}
 
 
 def _cell(v: Any) -> str:
@@ -468,12 +469,27 @@ def _extra_keys(results: dict[str, dict]) -> list[str]:
     return sorted(keys)
 
 
+def _derived(s: dict) -> list:
+    """Scalars the table derives from nested summary fields (:data:`DERIVED`)."""
+    sep = s.get("min_uav_separation_m") or {}
+    pe = s.get("plan_error_m") or {}
+    ends = [v["replay"]["rms"][-1] for v in pe.values() if v.get("replay", {}).get("rms") and
+            v["replay"]["rms"][-1] is not None]
+    comm = s.get("comm") or {}
+    return [min(sep.values()) if sep else None, max(ends) if ends else None, comm.get("cooperation_kept")]
+
+
+#: Columns from nested summary fields: the closest two UAVs came (centres) [m], the worst UAV's replay
+#: plan error at tau = h_p (RMS) [m], and the share of a fault-free network's deliveries made.
+DERIVED = ("min_uav_separation_m", "replay_error_end_rms_m", "comm_cooperation_kept")
+
+
 def table_rows(c: Campaign, results: dict[str, dict]) -> tuple[list[str], list[list[str]], list[str], list[list[str]]]:
     """``campaign.csv`` and ``campaign-wall.csv`` as (header, rows) pairs, rows sorted by run id."""
     extra = _extra_keys(results)
     per_uav = [f"{u}_{k}" for u in c.uav_ids for k in ("intercept_time_s", "min_clearance_m", "peak_bank_deg")]
     header = (["run_id", "scenario", *(a.path for a in c.axes), "replicate", "seed", "status", "reason",
-               "mission_time_s", "collisions", *extra, "sim_time_s", "planner_solves", "planner_fallbacks", *per_uav])
+               "mission_time_s", "collisions", *extra, *DERIVED, "sim_time_s", "planner_solves", "planner_fallbacks", *per_uav])
     wall_header = ["run_id", "wall_time_s", "task_wall_s", "planner_solve_ms_median", "planner_solve_ms_p95",
                    "planner_solve_ms_max", "resumed"]
     rows, wall = [], []
@@ -484,7 +500,7 @@ def table_rows(c: Campaign, results: dict[str, dict]) -> tuple[list[str], list[l
         uavs = s.get("uavs") or {}
         cells = [r.run_id, r.scenario, *(_fmt_value(v) for _, v in r.params), r.replicate, r.seed, res["status"],
                  res.get("reason", ""), s.get("mission_time_s"), s.get("collisions"), *(s.get(k) for k in extra),
-                 s.get("sim_time_s"), pl.get("solves"), pl.get("fallbacks")]
+                 *_derived(s), s.get("sim_time_s"), pl.get("solves"), pl.get("fallbacks")]
         for u in c.uav_ids:
             us = uavs.get(u) or {}
             clear = us.get("min_clearance_m") or {}
