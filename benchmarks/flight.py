@@ -12,6 +12,12 @@ read (these machines are noisy; absolute times are not comparable across runs).
 
 Prints ``flight ratio R`` (target for this layer: R <= 1.2).
 
+The same two UAVs then fly the same schedule in weather
+(:mod:`flightsim.flight.weather`): a steady wind with moderate turbulence (all inside
+JSBSim), and a wind profile with gusts (the vehicle writes the wind at every step while
+the profile applies or a gust blows). Prints ``weather ratio`` of each against the calm
+autopilot flight.
+
     python benchmarks/flight.py [--repeat 5]
 """
 
@@ -28,6 +34,7 @@ import jsbsim
 from flightsim.flight import aircraft
 from flightsim.flight.autopilot import Setpoints
 from flightsim.flight.vehicle import Vehicle
+from flightsim.flight.weather import Gust, Weather, turbulence
 
 T_S = 220.0
 RATE_HZ = 120.0
@@ -99,6 +106,17 @@ def main() -> None:
     print(f"autopilot flight  {fb * 1e3:8.1f} ms")
     print(f"bare run() calls  {bb * 1e3:8.1f} ms")
     print(f"flight ratio {fb / bb:.3f}")
+    weathers = {
+        "wind + moderate turbulence": Weather(wind_speed_mps=5.0, wind_from_deg=270.0,
+                                              turbulence=turbulence("milspec", "moderate")),
+        "wind profile + gusts": Weather(wind_profile=((-600.0, 8.0, 280.0), (-200.0, 3.0, 260.0)),
+                                        gusts=tuple(Gust(50.0 * k, 150.0, 4.0, 90.0 * k) for k in range(4))),
+    }
+    for label, w in weathers.items():
+        wv = [Vehicle("uav", [0.0, 200.0 * i, -400.0], 0.0, 22.0, seed=i + 1, weather=w, turbulence_seed=i + 1)
+              for i in range(2)]
+        best = min(fly_autopilot(wv) for _ in range(args.repeat))
+        print(f"{label:28s} {best * 1e3:8.1f} ms  weather ratio {best / fb:.3f}")
 
 
 if __name__ == "__main__":

@@ -5,6 +5,13 @@ initial NED position, heading and speed, and a seed; trimmed in level flight; th
 stepped at the FDM rate while it holds the setpoints it is given. Its state comes
 back as a :class:`VehicleState` in SI units and the local NED frame.
 
+A vehicle may fly in weather (:mod:`flightsim.flight.weather`: steady wind with an
+altitude profile, 1-cosine gusts, JSBSim's Dryden turbulence on a generator of its own)
+and with an airframe mismatch (mass, drag and thrust factors). The autopilot holds true
+airspeed and the ground course (the direction of the horizontal ground velocity), so in
+a wind the aircraft crabs; it starts trimmed that way. Without weather and mismatch
+(or with calm weather and unit factors) it flies exactly, bit for bit, as in calm air.
+
 Local frame: x north, y east, z down, origin on the reference ellipsoid at
 latitude/longitude 0. Geodetic positions are mapped to it by the local
 linearization x = M dlat, y = N cos(lat0) dlon (M, N the WGS-84 radii of
@@ -25,7 +32,7 @@ from scipy.optimize import least_squares
 from flightsim.errors import AircraftError
 from flightsim.flight import aircraft as aircraft_mod
 from flightsim.flight.autopilot import AutopilotGains, Setpoints, load_gains
-from flightsim.flight.weather import TURBULENCE_MODELS, Mismatch, Weather
+from flightsim.flight.weather import TURBULENCE_MODELS, Mismatch, Weather, interpolate_profile
 from flightsim.units import FT_PER_M, M_PER_FT
 
 # WGS-84 radii of curvature at the frame origin (latitude 0).
@@ -72,6 +79,8 @@ _WIND_PROPS = (
     "atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps", "atmosphere/randomseed",
     "ic/vn-fps", "ic/ve-fps", "ic/vd-fps", "ic/vw-mag-fps", "ic/vw-dir-deg", "ic/theta-rad", "ic/phi-rad",
 )
+# The altitude change after which a wind profile is looked up again [m].
+_PROFILE_STEP_M = 0.05
 # Airframe mismatch: properties the airframe's XML must expose (aircraft/uav/uav.xml does).
 _MISMATCH_PROPS = ("mismatch/mass-scale", "mismatch/drag-scale", "mismatch/thrust-scale",
                    "inertia/pointmass-weight-lbs", "inertia/empty-weight-lbs")
@@ -339,9 +348,13 @@ class Vehicle:
         """After the trim: the turbulence on (seeded), the gust schedule cleared, the winds of t = 0."""
         w, fdm = self.weather, self._fdm
         self._wind_set = False
+        self._wind_z_m = math.nan
+        self._profile = w.profile_ne()
+        self._h_ft = self._node["position/h-sl-ft"].get_double_value
+        self._t = self._node["simulation/sim-time-sec"].get_double_value
         #: Airspeed [m/s] at which each gust is crossed (fixed when it begins), None before.
         self._gust_speed: list[float | None] = [None] * len(w.gusts)
-        self._gust_active = False
+        self._gust_live = list(range(len(w.gusts)))
         self._gust_next_s = min((g.t_s for g in w.gusts), default=math.inf)
         if w.turbulence is not None:
             # A generator of the vehicle's own (atmosphere/randomseed), new at every
@@ -354,38 +367,46 @@ class Vehicle:
         self._update_weather()
 
     def _update_weather(self) -> None:
-        """Steady wind at the vehicle's altitude and the gusts at the time of the next FDM step."""
+        """Steady wind at the vehicle's altitude and the gusts, for the FDM step about to run."""
         w, n = self.weather, self._wnode
         if w.varies_with_altitude or not self._wind_set:
-            wn, we = w.steady_ne_mps(-self._node["position/h-sl-ft"].get_double_value() * M_PER_FT)
-            n["atmosphere/wind-north-fps"].set_double_value(wn * FT_PER_M)
-            n["atmosphere/wind-east-fps"].set_double_value(we * FT_PER_M)
-            n["atmosphere/wind-down-fps"].set_double_value(0.0)
+            z_m = -self._h_ft() * M_PER_FT
+            # Rewritten once the altitude has moved 5 cm: the wind is off by at most
+            # 0.05 m x its shear (5e-4 m/s for 10 m/s per km), and level flight costs nothing.
+            if not abs(z_m - self._wind_z_m) < _PROFILE_STEP_M:
+                wn, we = interpolate_profile(self._profile, z_m) if self._profile else w.steady_ne_mps(z_m)
+                n["atmosphere/wind-north-fps"].set_double_value(wn * FT_PER_M)
+                n["atmosphere/wind-east-fps"].set_double_value(we * FT_PER_M)
+                n["atmosphere/wind-down-fps"].set_double_value(0.0)
+                self._wind_z_m = z_m
             self._wind_set = True
         if not w.gusts:
             return
-        t = self._node["simulation/sim-time-sec"].get_double_value()
-        if not self._gust_active and t < self._gust_next_s - 1e-9:
+        t = self._t()
+        if t < self._gust_next_s - 1e-9:
             return
+        # Gusts begun and not yet passed; each is crossed at the airspeed it met the vehicle at.
         gn = ge = gd = 0.0
-        active = False
-        nxt = math.inf
-        for k, g in enumerate(w.gusts):
+        live = self._gust_live
+        for k in list(live):
+            g = w.gusts[k]
             if t < g.t_s - 1e-9:
-                nxt = min(nxt, g.t_s)
                 continue
             v = self._gust_speed[k]
             if v is None:
                 v = self._gust_speed[k] = max(self._node["velocities/vt-fps"].get_double_value() * M_PER_FT, 1.0)
-            if t <= g.end_s(v) + 1e-9:
-                active = True
-                a, b, c = g.velocity_ned_mps(t, v)
-                gn, ge, gd = gn + a, ge + b, gd + c
+            if t > g.end_s(v) + 1e-9:
+                live.remove(k)
+                continue
+            a, b, c = g.velocity_ned_mps(t, v)
+            gn, ge, gd = gn + a, ge + b, gd + c
         n["atmosphere/gust-north-fps"].set_double_value(gn * FT_PER_M)
         n["atmosphere/gust-east-fps"].set_double_value(ge * FT_PER_M)
         n["atmosphere/gust-down-fps"].set_double_value(gd * FT_PER_M)
-        self._gust_active = active
-        self._gust_next_s = nxt
+        if not live:
+            self._gust_next_s = math.inf
+        elif all(self._gust_speed[k] is None for k in live):  # none blowing: sleep till the next
+            self._gust_next_s = min(w.gusts[k].t_s for k in live)
 
     def wind_ned_mps(self) -> np.ndarray:
         """The air's velocity at the vehicle now (steady + gust + turbulence, JSBSim's total), NED, m/s (3,)."""

@@ -227,22 +227,15 @@ class Weather:
     def varies_with_altitude(self) -> bool:
         return len(self.wind_profile) > 1
 
+    def profile_ne(self) -> tuple[tuple[float, float, float], ...]:
+        """The profile as (z_m, north_mps, east_mps) points, sorted by z (empty: uniform wind)."""
+        return tuple((z, *_toward(s, d)) for z, s, d in self.wind_profile)
+
     def steady_ne_mps(self, z_m: float) -> tuple[float, float]:
         """Steady wind (north, east) [m/s] at NED altitude ``z_m`` (a float)."""
-        prof = self.wind_profile
-        if not prof:
+        if not self.wind_profile:
             return _toward(self.wind_speed_mps, self.wind_from_deg)
-        if len(prof) == 1 or z_m <= prof[0][0]:
-            return _toward(prof[0][1], prof[0][2])
-        if z_m >= prof[-1][0]:
-            return _toward(prof[-1][1], prof[-1][2])
-        i = 1
-        while prof[i][0] < z_m:
-            i += 1
-        (z0, s0, d0), (z1, s1, d1) = prof[i - 1], prof[i]
-        (n0, e0), (n1, e1) = _toward(s0, d0), _toward(s1, d1)
-        w = (z_m - z0) / (z1 - z0)
-        return n0 + w * (n1 - n0), e0 + w * (e1 - e0)
+        return interpolate_profile(self.profile_ne(), z_m)
 
     def steady_ned_mps(self, z_m) -> np.ndarray:
         """Steady wind velocity of the air in NED [m/s]: (3,) for a scalar ``z_m``, (n, 3) for (n,)."""
@@ -281,6 +274,20 @@ class Weather:
 
 
 CALM = Weather()
+
+
+def interpolate_profile(points: tuple[tuple[float, float, float], ...], z_m: float) -> tuple[float, float]:
+    """Wind (north, east) [m/s] at ``z_m`` from (z_m, north, east) points sorted by z: linear, held beyond."""
+    if len(points) == 1 or z_m <= points[0][0]:
+        return points[0][1], points[0][2]
+    if z_m >= points[-1][0]:
+        return points[-1][1], points[-1][2]
+    i = 1
+    while points[i][0] < z_m:
+        i += 1
+    (z0, n0, e0), (z1, n1, e1) = points[i - 1], points[i]
+    w = (z_m - z0) / (z1 - z0)
+    return n0 + w * (n1 - n0), e0 + w * (e1 - e0)
 
 
 def weather_from_table(t: Table) -> Weather:
