@@ -100,6 +100,12 @@ class Gust:
     updraft_mps: float = 0.0
     hold_m: float = 0.0
 
+    def __post_init__(self) -> None:
+        values = (self.t_s, self.length_m, self.amplitude_mps, self.from_deg, self.updraft_mps, self.hold_m)
+        if not all(math.isfinite(x) for x in values) or self.length_m <= 0.0 or self.hold_m < 0.0 \
+                or self.amplitude_mps < 0.0:
+            raise ValueError(f"a gust needs finite values, length_m > 0, hold_m >= 0, amplitude_mps >= 0: {self}")
+
     def factor(self, x_m: float) -> float:
         """Shape factor in [0, 1] after ``x_m`` of air travelled since the gust began."""
         d, h = self.length_m, self.hold_m
@@ -136,45 +142,48 @@ class Turbulence:
     severity : int
         Probability-of-exceedance index 1..7 of MIL-F-8785C Fig. 7
         (``atmosphere/turbulence/milspec/severity``): light = 3, moderate = 4,
-        severe = 6. It scales turbulence above 2000 ft; JSBSim blends it with the
-        low-altitude model between 1000 and 2000 ft.
+        severe = 6 (the words are accepted too). It scales the turbulence above
+        2000 ft; JSBSim blends it with the low-altitude model between 1000 and 2000 ft.
     wind_20ft_mps : float
         Wind speed 20 ft above ground, W20 [m/s] (0..40), which scales the
         low-altitude model (below 1000 ft: sigma_w = 0.1 W20).
 
-    Give either or both to :func:`turbulence`; the record always holds both
-    (see :data:`SEVERITY_W20_MPS` for the one derived from the other).
+    Give either or both; the one left out is derived from the other: severity only,
+    W20 from :data:`SEVERITY_W20_MPS`; W20 only, the severity whose W20 in that table
+    is nearest (the higher on a tie). Bad values raise ``ValueError``.
     """
 
-    model: str
+    model: str = "milspec"
     severity: int | None = None
     wind_20ft_mps: float | None = None
+
+    def __post_init__(self) -> None:
+        severity, w20 = self.severity, self.wind_20ft_mps
+        if self.model not in TURBULENCE_MODELS:
+            raise ValueError(f"model must be one of {', '.join(TURBULENCE_MODELS)}, got {self.model!r}")
+        if isinstance(severity, str):
+            if severity not in SEVERITY_WORDS:
+                raise ValueError(f"severity must be 1..7 or one of {', '.join(SEVERITY_WORDS)}, got {severity!r}")
+            severity = SEVERITY_WORDS[severity]
+        if severity is None and w20 is None:
+            raise ValueError("give a severity or wind_20ft_mps")
+        if severity is not None and (isinstance(severity, bool) or not isinstance(severity, (int, float))
+                                     or int(severity) != severity or not 1 <= severity <= 7):
+            raise ValueError(f"severity must be an integer 1..7, got {severity!r}")
+        if w20 is not None and not (math.isfinite(w20) and 0.0 <= w20 <= WIND_20FT_MAX_MPS):
+            raise ValueError(f"wind_20ft_mps must be within [0, {WIND_20FT_MAX_MPS:g}], got {w20!r}")
+        if w20 is None:
+            w20 = SEVERITY_W20_MPS[int(severity)]
+        if severity is None:
+            severity = min(SEVERITY_W20_MPS, key=lambda k: (abs(SEVERITY_W20_MPS[k] - w20), -k))
+        object.__setattr__(self, "severity", int(severity))
+        object.__setattr__(self, "wind_20ft_mps", float(w20))
 
 
 def turbulence(model: str = "milspec", severity: int | str | None = None,
                wind_20ft_mps: float | None = None) -> Turbulence:
-    """A complete :class:`Turbulence`: the missing one of severity and W20 derived.
-
-    Severity only: W20 from :data:`SEVERITY_W20_MPS`. W20 only: the severity whose W20 in
-    that table is nearest (the higher on a tie). Raises ``ValueError`` on bad values.
-    """
-    if model not in TURBULENCE_MODELS:
-        raise ValueError(f"model must be one of {', '.join(TURBULENCE_MODELS)}, got {model!r}")
-    if isinstance(severity, str):
-        if severity not in SEVERITY_WORDS:
-            raise ValueError(f"severity must be 1..7 or one of {', '.join(SEVERITY_WORDS)}, got {severity!r}")
-        severity = SEVERITY_WORDS[severity]
-    if severity is None and wind_20ft_mps is None:
-        raise ValueError("give a severity or wind_20ft_mps")
-    if severity is not None and (isinstance(severity, bool) or int(severity) != severity or not 1 <= severity <= 7):
-        raise ValueError(f"severity must be an integer 1..7, got {severity!r}")
-    if wind_20ft_mps is not None and not (math.isfinite(wind_20ft_mps) and 0.0 <= wind_20ft_mps <= WIND_20FT_MAX_MPS):
-        raise ValueError(f"wind_20ft_mps must be within [0, {WIND_20FT_MAX_MPS:g}], got {wind_20ft_mps!r}")
-    if wind_20ft_mps is None:
-        wind_20ft_mps = SEVERITY_W20_MPS[int(severity)]
-    if severity is None:
-        severity = min(SEVERITY_W20_MPS, key=lambda k: (abs(SEVERITY_W20_MPS[k] - wind_20ft_mps), -k))
-    return Turbulence(model, int(severity), float(wind_20ft_mps))
+    """``Turbulence(model, severity, wind_20ft_mps)``: the missing one of severity and W20 derived."""
+    return Turbulence(model, severity, wind_20ft_mps)
 
 
 @dataclass(frozen=True, slots=True)
@@ -209,6 +218,9 @@ class Weather:
 
     def __post_init__(self) -> None:
         prof = tuple(sorted((float(z), float(s), float(d)) for z, s, d in self.wind_profile))
+        speeds = [self.wind_speed_mps, self.wind_from_deg] + [x for p in prof for x in p]
+        if not all(math.isfinite(x) for x in speeds) or self.wind_speed_mps < 0 or any(p[1] < 0 for p in prof):
+            raise ValueError("wind speeds must be finite and >= 0, directions finite")
         if any(b[0] == a[0] for a, b in zip(prof, prof[1:])):
             raise ValueError("wind_profile: two points at the same z_m")
         if prof and self.wind_speed_mps != 0.0:
@@ -393,6 +405,12 @@ class Mismatch:
     mass_scale: float = 1.0
     drag_scale: float = 1.0
     thrust_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("mass_scale", "drag_scale", "thrust_scale"):
+            x = getattr(self, name)
+            if not (math.isfinite(x) and 0.0 < x <= MISMATCH_SCALE_MAX):
+                raise ValueError(f"{name} must be within (0, {MISMATCH_SCALE_MAX:g}], got {x!r}")
 
     @property
     def nominal(self) -> bool:
