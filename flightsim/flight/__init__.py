@@ -1,1 +1,1 @@
-"""Flight layer: JSBSim aircraft, the autopilot holding the Fig. 1 setpoints, vehicles."""
+"""Flight layer: JSBSim aircraft, the autopilot holding the Fig. 1 setpoints, vehicles, weather and mismatch."""

@@ -31,6 +31,20 @@ project's choice, so that a gust passes (with ``hold_m = 0`` it is the full "1 -
 bump, peak ``A`` at ``x = d``). An aircraft crosses the gust at the true airspeed it has
 when the gust begins (``x = V_a (t - t_s)``), so a gust of length ``d`` peaks
 ``d / V_a`` seconds after ``t_s``. Gusts add; overlapping gusts are allowed.
+
+JSBSim has a 1-cosine gust of its own (``atmosphere/cosine-gust/*``: start, steady and
+end durations in seconds); it works in jsbsim 1.3.3, but it is one gust at a time,
+started by a property write at whatever step the caller manages, and timed in seconds
+rather than air distance. The vehicle therefore writes the shape above into
+``atmosphere/gust-*-fps`` (the same term of JSBSim's total wind) itself, step by step,
+so that it is exactly :meth:`Weather.gust_ned_mps` at every step.
+
+Turbulence seeding: FGWinds draws from the FDM's generator (``simulation/randomseed``,
+seeded alike in every instance) unless ``atmosphere/randomseed`` is written, which gives
+it a generator of its own, created anew (so restarted) at each write. The vehicle writes
+it after every trim with its ``turbulence_seed``, and switches the turbulence on only
+then: the trim's evaluations draw nothing, and a vehicle's stream depends on its seed
+alone.
 """
 
 from __future__ import annotations
