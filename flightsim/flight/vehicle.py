@@ -155,7 +155,8 @@ class Vehicle:
     speed_mps : float
         Initial true airspeed, m/s; the vehicle starts trimmed in level flight.
     seed : int
-        Seed of JSBSim's random generator (turbulence).
+        Seed of the FDM's random generator (``simulation/randomseed``); the
+        turbulence has a generator of its own (``turbulence_seed``).
     rate_hz : float
         FDM integration rate, Hz.
     vet : bool

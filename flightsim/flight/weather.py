@@ -393,7 +393,8 @@ def weather_from_table(t: Table) -> Weather:
                 severity = SEVERITY_WORDS[word]
             else:
                 severity = tt.integer("severity", required=True, min=1, max=7)
-        w20 = tt.number("wind_20ft_mps", min=0.0, max=WIND_20FT_MAX_MPS) if tt.has("wind_20ft_mps") else None
+        w20 = tt.number("wind_20ft_mps", 0.0, min=0.0, max=WIND_20FT_MAX_MPS)
+        w20 = w20 if tt.has("wind_20ft_mps") else None
         if severity is None and w20 is None:
             raise tt.error(None, "give severity (1..7, light, moderate, severe) or wind_20ft_mps")
         tt.done()
