@@ -8,8 +8,16 @@ import pytest
 from flightsim.errors import AircraftError, InputError
 from flightsim.flight.autopilot import Setpoints
 from flightsim.flight.vehicle import Vehicle, VehicleState
-from flightsim.flight.weather import (CALM, SEVERITY_W20_MPS, Gust, Mismatch, Weather, mismatch_from_table,
-                                      turbulence, weather_from_table)
+from flightsim.flight.weather import (
+    CALM,
+    SEVERITY_W20_MPS,
+    Gust,
+    Mismatch,
+    Weather,
+    mismatch_from_table,
+    turbulence,
+    weather_from_table,
+)
 from flightsim.io.fields import Table
 from tests.conftest import fly
 

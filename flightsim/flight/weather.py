@@ -49,6 +49,7 @@ alone.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -235,7 +236,7 @@ class Weather:
         speeds = [self.wind_speed_mps, self.wind_from_deg] + [x for p in prof for x in p]
         if not all(math.isfinite(x) for x in speeds) or self.wind_speed_mps < 0 or any(p[1] < 0 for p in prof):
             raise ValueError("wind speeds must be finite and >= 0, directions finite")
-        if any(b[0] == a[0] for a, b in zip(prof, prof[1:])):
+        if any(b[0] == a[0] for a, b in itertools.pairwise(prof)):
             raise ValueError("wind_profile: two points at the same z_m")
         if prof and self.wind_speed_mps != 0.0:
             raise ValueError("give wind_speed_mps or wind_profile, not both")
