@@ -102,6 +102,23 @@ def test_course_and_airspeed_held_in_tail_and_cross_wind():
         assert np.mean([s.speed_xy_mps for s in late]) == pytest.approx(ground_mps, abs=0.15)
 
 
+@pytest.mark.parametrize("wind_from_deg,start_deg,step_deg", [(0.0, 0.0, 30.0), (90.0, 90.0, 30.0),
+                                                               (270.0, 0.0, -60.0)])
+def test_course_answers_a_step_in_wind_as_in_calm_air(wind_from_deg, start_deg, step_deg):
+    """The bank is commanded for the ground course's turn rate (V_g, crab), so G(z) holds in wind.
+
+    With the calm-air bank (true airspeed) the course lagged or led the calm response
+    by 3.6, 3.6 and 3.3 deg in these cases (the ground speed is 17..27 m/s at 22 m/s in 5 m/s)."""
+    def course(weather):
+        v = Vehicle("uav", [0.0, 0.0, -400.0], math.radians(start_deg), 22.0, seed=1, weather=weather)
+        states = fly(v, Setpoints(22.0, math.radians(start_deg + step_deg), -400.0), 30.0)
+        return np.array([wrap_deg(math.degrees(s.heading_rad) - start_deg) for s in states])
+
+    calm, windy = course(None), course(Weather(wind_speed_mps=5.0, wind_from_deg=wind_from_deg))
+    assert np.abs(windy - calm).max() < 1.5
+    assert abs(windy[-1] - step_deg) < 0.5
+
+
 def test_wind_follows_the_altitude_profile_as_the_vehicle_climbs():
     w = Weather(wind_profile=((-600.0, 8.0, 270.0), (-300.0, 2.0, 250.0)))
     v = Vehicle("uav", [0.0, 0.0, -400.0], 0.0, 22.0, seed=1, weather=w)

@@ -11,6 +11,7 @@
               elevator  = trim - PI(theta_cmd - theta) + k_q q
     course    chidot_cmd = clip(PI(wrap(chi_sp - chi)), +/-turn rate)
               phi_cmd  = shaped, rate-limited clip(atan(V chidot_cmd / g), +/-bank)
+                         (V = V_t in calm air; V_g / cos(chi - psi) in a wind)
               aileron  = trim + k_phi (phi_cmd - phi) + k_p (phidot_cmd - p)
     yaw       rudder   = trim + k_beta beta - k_r washout(r)
 
@@ -34,6 +35,7 @@
   <property value="0"> ap/setpoint/vt-fps </property>
   <property value="0"> ap/setpoint/course-rad </property>
   <property value="0"> ap/setpoint/h-sl-ft </property>
+  <property value="0"> ap/wind-turn </property>  <!-- 1: turn coordination on the ground course (in wind) -->
 
   <property value="0"> ap/trim/throttle </property>
   <property value="0"> ap/trim/elevator </property>
@@ -222,11 +224,28 @@
       <function> <property> ap/course-pi </property> </function>
       <clipto> <min> -ap/limit/turn-rate-rps </min> <max> ap/limit/turn-rate-rps </max> </clipto>
     </fcs_function>
+    <!-- In a wind the ground course turns at chidot = g tan(phi) cos(chi - psi) / V_g
+         (Beard and McLain 2012, eq. 9.14), not at g tan(phi) / V_a: with ap/wind-turn
+         set (the vehicle sets it when it flies in weather) the bank uses the ground
+         speed and the crab, so the course loop answers as in calm air in any wind.
+         Unset (calm air), this is exactly the calm-air bank command. -->
     <fcs_function name="ap/bank-cmd-raw-rad">
       <function>
         <atan>
           <quotient>
-            <product> <property> velocities/vt-fps </property> <property> ap/turn-rate-cmd-raw-rps </property> </product>
+            <product>
+              <ifthen>
+                <gt> <property> ap/wind-turn </property> <value> 0.5 </value> </gt>
+                <quotient>
+                  <property> velocities/vg-fps </property>
+                  <max> <value> 0.5 </value>
+                    <cos> <difference> <property> ap/course-rad </property> <property> attitude/psi-rad </property> </difference> </cos>
+                  </max>
+                </quotient>
+                <property> velocities/vt-fps </property>
+              </ifthen>
+              <property> ap/turn-rate-cmd-raw-rps </property>
+            </product>
             <value> 32.174 </value>
           </quotient>
         </atan>

@@ -62,7 +62,7 @@ _CONTROL_PROPS = ("fcs/throttle-cmd-norm", "fcs/elevator-cmd-norm", "fcs/aileron
 _AP_PROPS = (
     "ap/engaged", "ap/setpoint/vt-fps", "ap/setpoint/course-rad", "ap/setpoint/h-sl-ft",
     "ap/trim/throttle", "ap/trim/elevator", "ap/trim/aileron", "ap/trim/rudder", "ap/trim/theta-rad",
-    "ap/bank-cmd-rad",
+    "ap/bank-cmd-rad", "ap/wind-turn",
 )
 _IC_PROPS = (
     "ic/lat-geod-rad", "ic/long-gc-rad", "ic/h-sl-ft", "ic/psi-true-rad", "ic/vt-fps",
@@ -280,6 +280,8 @@ class Vehicle:
         # included) to its declared value, so the gains are written after it.
         for name, value in self.gains.properties().items():
             fdm[name] = value
+        if w is not None:
+            fdm["ap/wind-turn"] = 1.0  # bank for the ground course's turn rate (flightsim_autopilot.xml)
         if self.mismatch is not None:
             self._apply_mismatch()
         self._trim(speed, (heading, wind_ne) if in_wind else None)
