@@ -249,6 +249,10 @@ class Vehicle:
     def reset(self, seed: int) -> None:
         """Put the vehicle back at its initial condition, trimmed, integrators zeroed.
 
+        In weather: trimmed in the steady wind at its start altitude (airspeed and
+        ground course as given, crabbed), the gusts rescheduled from t = 0, and the
+        turbulence generator seeded afresh from ``turbulence_seed`` (or ``seed``).
+
         Parameters
         ----------
         seed : int

@@ -3,8 +3,8 @@
 The air a :class:`~flightsim.flight.vehicle.Vehicle` flies in is a :class:`Weather`:
 
 * a **steady wind**, uniform or varying with altitude (``wind_profile``), set through
-  JSBSim's ``atmosphere/wind-{north,east,down}-fps`` and kept up with the vehicle's
-  altitude at every FDM step;
+  JSBSim's ``atmosphere/wind-{north,east,down}-fps``; a profile is looked up again
+  before an FDM step whenever the vehicle's altitude has moved 5 cm;
 * **discrete gusts** (:class:`Gust`), the 1-cosine shape of MIL-F-8785C, written into
   JSBSim's ``atmosphere/gust-{north,east,down}-fps`` at every step while one is
   blowing;
@@ -17,7 +17,7 @@ Frame and conventions: NED (x north, y east, z down), SI units, angles in degree
 at the boundary (``from_deg``). A wind "from" 270 deg comes from the west and blows the
 air east: its velocity is ``-speed (cos from, sin from, 0)`` in NED.
 
-Gust shape (MIL-F-8785C, 3.7.5, the discrete gust as a function of the distance ``x``
+Gust shape (the discrete gust of MIL-F-8785C as a function of the distance ``x``
 the aircraft has flown through the air since the gust began, ``d`` = ``length_m``,
 ``h`` = ``hold_m``, ``A`` = the amplitude)::
 
