@@ -312,9 +312,10 @@ class Vehicle:
                         wind_ne_mps: tuple[float, float]) -> None:
         """Initial condition in level flight at airspeed ``speed_mps`` on the ground course ``course_rad``.
 
-        JSBSim's own IC setters mix up the sign of the wind between the true-airspeed
-        and the ground-velocity bookkeeping (jsbsim 1.3: ``ic/vt-fps`` in a wind gives
-        another airspeed), so the state is given as JSBSim propagates it: the body
+        JSBSim's IC airspeed setters do not hold in a wind (jsbsim 1.3.3: with an IC
+        wind of 16.4 ft/s across, ``ic/vt-fps = 72.2`` flies at 72.38 ft/s: the IC keeps
+        its true-airspeed vector as ground velocity plus wind, while the aerodynamics
+        use ground velocity minus wind), so the state is given as JSBSim propagates it: the body
         attitude, the ground velocity and the IC wind (which ``run_ic`` copies into
         the atmosphere). Wind triangle: ground velocity ``v_g = g u`` along the course
         ``u``, air velocity ``v_a = v_g - w`` of magnitude ``speed_mps``; the body yaws
