@@ -4,7 +4,8 @@ Two sets of planning problems (paper section 4.4, eqs. 25-35):
 
 * **synthetic** (:func:`problems`): a fixed, seeded set built the way the TCU builds
   them: the UAV's identified G(z) as internal model at a random speed, heading and
-  altitude, a disturbance ramp, a target 1-3 km away on a predicted straight track, and
+  altitude, the trapezoidal position update, a disturbance ramp (and in two of three an
+  along-track wind, :mod:`flightsim.planning.uav_model`), a target 1-3 km away on a predicted straight track, and
   0-3 obstacles (150-400 m radius) near the way to it with predicted tracks whose
   variance grows along the horizon; (h_c, h_p) = (3, 10), (5, 10) and (5, 20).
 * **recorded** (``benchmarks/data/planner_problems.npz``): problems captured from real
@@ -39,6 +40,11 @@ C >= 0.99). CasADi is a benchmark-only dependency (``pip install casadi``)::
 
     python benchmarks/planner.py [--n 120] [--seed 7] [--loaded] [--missions [--all-missions]] [--slsqp]
     python benchmarks/planner.py --record          # re-capture the recorded set
+    python benchmarks/planner.py --disturbances [--seeds 7 8] [--models mixture wind ramp offset]
+
+``--disturbances`` flies paper case 2 in calm air, a 5 m/s wind and moderate turbulence
+(the shipped scenarios) with each disturbance model of eq. 24 and prints the replay plan
+error at tau = 1, 5, 10 (issue 11).
 """
 
 from __future__ import annotations
@@ -85,6 +91,8 @@ def problems(n: int, seed: int) -> list[tuple[PlanningProblem, np.ndarray]]:
         r_prev = im.r_applied.copy()
         y_free, phi = im.responses(h_c, h_p)
         dist = DisturbanceEstimate(rng.normal(0, 3, 3), rng.normal(0, 0.5, 3) * [1, 1, 0.1])
+        # the TCU's defaults: the trapezoidal update and, in two of three, an along-track wind
+        wind = np.array([0.0, *rng.normal(0, 3.0, 2)]) if i % 3 else None
         bearing = heading + rng.uniform(-2.0, 2.0)
         rng_t = rng.uniform(1000, 3000)
         t0 = im.position_m + rng_t * np.array([math.cos(bearing), math.sin(bearing), 0.0])
@@ -116,7 +124,8 @@ def problems(n: int, seed: int) -> list[tuple[PlanningProblem, np.ndarray]]:
             dr_lo=-np.asarray(cfg.dr_max), dr_hi=np.asarray(cfg.dr_max), lam=np.asarray(cfg.lam),
             target_m=target, obstacles=tuple(obstacles), k2=cfg.k2,
             sensor_center_m=im.position_m + dist.offset_m, sensor_Qinv=np.linalg.inv(sensor.shape()),
-            speed_lo_mps=cfg.speed_range_mps[0], speed_hi_mps=cfg.speed_range_mps[1])
+            speed_lo_mps=cfg.speed_range_mps[0], speed_hi_mps=cfg.speed_range_mps[1],
+            trapezoid=cfg.position_update == "trapezoid", wind_mps=wind)
         prev = np.tile(r_prev, (h_c, 1))
         prev[:, 1] += rng.uniform(-0.2, 0.2) * np.minimum(1, np.arange(h_c))
         out.append((prob, prev))
@@ -143,7 +152,8 @@ def save_problems(path: Path, items: list[tuple[str, PlanningProblem, np.ndarray
         if pid is None:
             phis.append(np.asarray(p.phi, dtype=float))
             pid = len(phis) - 1
-        flags = (p.target_m is not None) | ((p.sensor_Qinv is not None) << 1) | ((prev is not None) << 2)
+        flags = ((p.target_m is not None) | ((p.sensor_Qinv is not None) << 1) | ((prev is not None) << 2)
+                 | (bool(p.trapezoid) << 3) | ((p.wind_mps is not None) << 4))
         meta.append([p.h_c, p.h_p, len(p.obstacles), pid, flags, sources.index(src)])
         parts = [np.array([getattr(p, k) for k in _SCAL], dtype=float)] + [np.asarray(getattr(p, k), float) for k in _VEC]
         parts += [p.y_free, p.dist_m]
@@ -153,6 +163,8 @@ def save_problems(path: Path, items: list[tuple[str, PlanningProblem, np.ndarray
             parts += [p.sensor_center_m, p.sensor_Qinv]
         if prev is not None:
             parts.append(np.asarray(prev, float).reshape(p.h_c, 3))
+        if p.wind_mps is not None:
+            parts.append(np.asarray(p.wind_mps, float))
         for ob in p.obstacles:
             parts += [ob.position_m, ob.M_m2[:, iu[0], iu[1]], [ob.k1]]
         flat.append(np.concatenate([np.ravel(np.asarray(a, dtype=float)) for a in parts]))
@@ -188,6 +200,9 @@ def load_problems(path: Path = RECORDED) -> list[tuple[str, PlanningProblem, np.
         if flags & 2:
             kw["sensor_center_m"], kw["sensor_Qinv"] = take(3), take(3, 3)
         prev = take(h_c, 3) if flags & 4 else None
+        kw["trapezoid"] = bool(flags & 8)
+        if flags & 16:
+            kw["wind_mps"] = take(3)
         obs = []
         for _ in range(n_obs):
             position = take(h_p, 3)
@@ -295,15 +310,19 @@ class IpoptReference:
         sc, sQ = ca.SX.sym("sc", 3), ca.SX.sym("sQ", 3, 3)
         slo, shi = ca.SX.sym("slo"), ca.SX.sym("shi")
         eps, ts = ca.SX.sym("eps"), ca.SX.sym("ts")
+        trap, wind = ca.SX.sym("trap"), ca.SX.sym("wind", 3)  # position update (1: trapezoid), [b, w_n, w_e]
         obs = [(ca.SX.sym(f"op{i}", h_p, 3), [ca.SX.sym(f"oM{i}_{t}", 3, 3) for t in range(h_p)],
                 ca.SX.sym(f"oc{i}", h_p)) for i in range(n_obs)]
         y = [p_yf[:, c] + ca.mtimes(p_phi[c], R) for c in range(3)]
         s, th, zz = y
         px, py = [], []
         ax, ay = p0[0], p0[1]
+        gs = [s[t] + wind[0] + wind[1] * ca.cos(th[t]) + wind[2] * ca.sin(th[t]) for t in range(h_p + 1)]
+        vx = [gs[t] * ca.cos(th[t]) for t in range(h_p + 1)]
+        vy = [gs[t] * ca.sin(th[t]) for t in range(h_p + 1)]
         for t in range(h_p):
-            ax = ax + ts * s[t] * ca.cos(th[t])
-            ay = ay + ts * s[t] * ca.sin(th[t])
+            ax = ax + ts * ((1 - trap) * vx[t] + trap * 0.5 * (vx[t] + vx[t + 1]))
+            ay = ay + ts * ((1 - trap) * vy[t] + trap * 0.5 * (vy[t] + vy[t + 1]))
             px.append(ax + dist[t, 0])
             py.append(ay + dist[t, 1])
         pz = [zz[t + 1] + dist[t, 2] for t in range(h_p)]
@@ -344,7 +363,7 @@ class IpoptReference:
             S2 = s[t + 1] ** 2 + zdot**2
             g.append((shi**2 - S2) / ref)
         params = [ca.vec(p_yf)] + [ca.vec(p) for p in p_phi] + [p0, ca.vec(dist), r_prev, lam, drlo, drhi,
-                                                              ca.vec(tgt), sc, ca.vec(sQ), slo, shi, eps, ts]
+                                                              ca.vec(tgt), sc, ca.vec(sQ), slo, shi, eps, ts, trap, wind]
         for op, Minv, coef in obs:
             params += [ca.vec(op)] + [ca.vec(m) for m in Minv] + [coef]
         nlp = {"x": R, "p": ca.vertcat(*params), "f": j, "g": ca.vertcat(*g)}
@@ -364,7 +383,8 @@ class IpoptReference:
         vals = [vec(p.y_free)] + [vec(p.phi[:, c, :]) for c in range(3)] + [
             p.p0_m, vec(p.dist_m), p.r_prev, p.lam, p.dr_lo, p.dr_hi,
             vec(p.target_m if p.target_m is not None else np.zeros((p.h_p, 3))), p.sensor_center_m,
-            vec(p.sensor_Qinv), [p.speed_lo_mps], [p.speed_hi_mps], [p.eps_m], [p.ts_s]]
+            vec(p.sensor_Qinv), [p.speed_lo_mps], [p.speed_hi_mps], [p.eps_m], [p.ts_s], [float(p.trapezoid)],
+            p.wind_mps if p.wind_mps is not None else np.zeros(3)]
         for ob in p.obstacles:
             Minv = np.linalg.inv(p.k2 * ob.M_m2)
             coef = ob.k1 / np.sqrt(np.linalg.det(ob.M_m2))
@@ -485,6 +505,43 @@ def mission_tails(loaded: bool, recorded_too: bool = False) -> None:
               f"mission {s['status']} {s.get('mission_time_s')} s, {s['collisions']} collisions", flush=True)
 
 
+#: Weathers and disturbance models of ``--disturbances`` (issue 11).
+WEATHERS = ("paper-case-2", "paper-case-2-wind", "paper-case-2-turbulence")
+
+
+def disturbance_study(seeds: list[int], models: list[str]) -> None:
+    """Paper case 2 in calm air, a 5 m/s wind and moderate turbulence, with each disturbance model
+    (``[planner] disturbance``): the replay plan error per tau (``summary.json`` ``plan_error_m``,
+    RMS pooled over the UAVs and seeds) at tau = 1, 5, 10, mission time, collisions, fallbacks."""
+    import re
+
+    from flightsim.mission.runner import Mission
+    from flightsim.mission.scenario import load_scenario
+    from flightsim.resources import data_root
+
+    print("scenario                  model    replay RMS tau=1   5     10 [m]   mission [s]  collisions  fallbacks")
+    for name in WEATHERS:
+        base = (data_root() / f"scenarios/{name}.toml").read_text()
+        for model in models:
+            sq = {1: [], 5: [], 10: []}
+            times, coll, fb = [], 0, 0
+            for seed in seeds:
+                text = re.sub(r"(?m)^seed = \d+", f"seed = {seed}", base)
+                text = text.replace("[planner]\n", f'[planner]\ndisturbance = "{model}"\n', 1)
+                with tempfile.TemporaryDirectory() as d:
+                    path = Path(d) / f"{name}.toml"
+                    path.write_text(text)
+                    s = Mission(load_scenario(path)).run(Path(d) / "run", progress=False)
+                for errs in s["plan_error_m"].values():
+                    for tau, acc in sq.items():
+                        acc.append(errs["replay"]["rms"][tau - 1] ** 2)
+                times.append(s.get("mission_time_s") or math.nan)
+                coll += s["collisions"] + s.get("uav_collisions", 0)
+                fb += s["planner"]["fallbacks"]
+            rms = {tau: math.sqrt(np.mean(v)) for tau, v in sq.items()}
+            print(f"{name:25s} {model:8s} {rms[1]:14.1f} {rms[5]:5.1f} {rms[10]:6.1f} {np.mean(times):13.1f} "
+                  f"{coll:11d} {fb:10d}", flush=True)
+
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -499,8 +556,15 @@ def main() -> None:
     ap.add_argument("--record", action="store_true", help="re-capture the recorded set and stop")
     ap.add_argument("--record-obstacles", type=int, default=50, help="kept per mission, with obstacles")
     ap.add_argument("--record-free", type=int, default=10, help="kept per mission, without")
+    ap.add_argument("--disturbances", action="store_true",
+                    help="fly paper case 2 in calm, wind and turbulence with each disturbance model and stop")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[7], help="with --disturbances")
+    ap.add_argument("--models", nargs="+", default=["mixture", "wind", "ramp", "offset"], help="with --disturbances")
     args = ap.parse_args()
     with threadpool_limits(limits=1):
+        if args.disturbances:
+            disturbance_study(args.seeds, args.models)
+            return
         if args.record:
             record(RECORDED, args.record_obstacles, args.record_free, args.seed)
             return

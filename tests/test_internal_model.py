@@ -14,8 +14,13 @@ from flightsim.estimation.noise import NoiseConfig
 from flightsim.geometry.ellipsoid import Ellipsoid, minkowski_outer, touch_scale
 from flightsim.identification.model import load_model
 from flightsim.planning.tcu import TCU, ObjectReport, TCUConfig, enlarged
-from flightsim.planning.uav_model import (DisturbanceObserver, InternalModel, MixtureObserver, WindObserver,
-                                          motion_positions)
+from flightsim.planning.uav_model import (
+    DisturbanceObserver,
+    InternalModel,
+    MixtureObserver,
+    WindObserver,
+    motion_positions,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 TS = 2.0

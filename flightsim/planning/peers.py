@@ -61,7 +61,7 @@ def shift_plan(peer: PeerPlan, t_s: float, ts_s: float, h_p: int
     held and grown by ``(EXTRAPOLATION_SIGMA_MPS * extra time)^2`` per axis. Returns None
     for a plan from the future or one entirely elapsed (``l >= h``).
     """
-    lag = int(round((t_s - peer.t_s) / ts_s))
+    lag = round((t_s - peer.t_s) / ts_s)
     P = np.asarray(peer.positions_m, dtype=float).reshape(-1, 3)
     C = np.asarray(peer.cov_m2, dtype=float).reshape(-1, 3, 3)
     h = P.shape[0]

@@ -56,10 +56,18 @@ from flightsim.planning import _kernels
 from flightsim.planning.mpc import Planner, PlannerConfig, PlanResult
 from flightsim.planning.peers import PeerPlan, shift_plan, swept
 from flightsim.planning.problem import ObstacleTerm, PlanningProblem
-from flightsim.planning.uav_model import (DISTURBANCES, POSITION_UPDATES, DisturbanceEstimate, DisturbanceObserver,
-                                          InternalModel, MixtureObserver, WindObserver, motion_positions)
+from flightsim.planning.uav_model import (
+    DISTURBANCES,
+    POSITION_UPDATES,
+    DisturbanceEstimate,
+    DisturbanceObserver,
+    InternalModel,
+    MixtureObserver,
+    WindObserver,
+    motion_positions,
+)
 
-__all__ = ["TCU", "TCUConfig", "ObjectReport", "PlanRecord", "ReplayPoint", "PeerPlan", "enlarged", "wrap"]
+__all__ = ["TCU", "ObjectReport", "PeerPlan", "PlanRecord", "ReplayPoint", "TCUConfig", "enlarged", "wrap"]
 
 G_MPS2 = 9.80665
 
@@ -317,7 +325,7 @@ class TCU:
         """Fold this sample's measured position into the per-tau mismatch statistics."""
         lam = self.config.mismatch_memory
         for t_made, uav_m in self._plans:
-            tau = int(round((t_s - t_made) / self.ts_s))
+            tau = round((t_s - t_made) / self.ts_s)
             if 1 <= tau <= uav_m.shape[0]:
                 e = uav_m[tau - 1] - measured_m
                 self._mm_sum[tau - 1] = lam * self._mm_sum[tau - 1] + np.outer(e, e)
