@@ -291,6 +291,22 @@ def test_wind_table_reads_every_key():
         == Mismatch(1.2, 1.3, 1.0)
 
 
+def test_the_documented_wind_table_parses_with_the_profile_too():
+    import tomllib
+
+    from flightsim.flight import weather as weather_mod
+
+    doc = weather_mod.weather_from_table.__doc__
+    block = doc[doc.index("        [wind]\n"):doc.index("    Raises")]
+    text = "\n".join(line[8:] for line in block.splitlines())
+    w = weather_from_table(Table(tomllib.loads(text)["wind"], "doc.toml", "wind"))
+    assert w.wind_speed_mps == 5.0 and len(w.gusts) == 1 and w.turbulence.severity == 4
+    uncommented = "\n".join(line.replace("# ", "", 1) if "profile" in line or "z_m =" in line or line.strip() == "# ]"
+                             else line for line in text.splitlines() if not line.startswith(("speed_mps = 5", "from_deg = 270")))
+    p = weather_from_table(Table(tomllib.loads(uncommented)["wind"], "doc.toml", "wind"))
+    assert len(p.wind_profile) == 2
+
+
 @pytest.mark.parametrize("data,field", [
     ({"speed_mps": 61.0}, "wind.speed_mps"),
     ({"speed_mps": -1.0}, "wind.speed_mps"),

@@ -320,29 +320,29 @@ def interpolate_profile(points: tuple[tuple[float, float, float], ...], z_m: flo
 def weather_from_table(t: Table) -> Weather:
     """Read a scenario's ``[wind]`` table (all keys optional; unknown keys are errors).
 
-    Keys::
+    Keys (every one optional; without ``[wind]``, or with nothing in it, the air is calm)::
 
         [wind]
-        speed_mps = 5.0          # steady wind, 0..60 m/s
-        from_deg = 270.0         # direction it blows FROM, deg, -360..360 (270: from the west)
-        profile = [              # instead of speed_mps/from_deg: wind against NED altitude z
-          { z_m = -100.0, speed_mps = 3.0, from_deg = 250.0 },   # (components linear in z,
-          { z_m = -600.0, speed_mps = 8.0, from_deg = 280.0 },   #  constant beyond the ends)
-        ]
+        speed_mps = 5.0          # steady wind, 0..60 m/s (default 0)
+        from_deg = 270.0         # direction it blows FROM, deg, -360..360 (270: from the west; default 0)
+        # profile = [            # instead of speed_mps/from_deg: the wind against NED altitude z_m,
+        #   { z_m = -100.0, speed_mps = 3.0, from_deg = 250.0 },   # north/east components linear in z
+        #   { z_m = -600.0, speed_mps = 8.0, from_deg = 280.0 },   # between points, constant beyond
+        # ]
         drift_objects = false    # targets/obstacles under truth models drift with the steady wind
 
-        [[wind.gust]]            # any number; MIL-F-8785C 1-cosine, see flightsim.flight.weather
-        t_s = 60.0               # start, s (>= 0)
-        length_m = 120.0         # ramp-up air distance d, (0, 5000] m; peak at d/V_a after t_s
-        amplitude_mps = 5.0      # peak horizontal gust, 0..30 m/s
-        from_deg = 180.0         # it comes from (required when amplitude_mps > 0)
-        updraft_mps = 0.0        # peak vertical gust, -30..30 m/s, positive up (optional)
-        hold_m = 0.0             # air distance held at the peak before the ramp down (optional)
+        [[wind.gust]]            # any number; the MIL-F-8785C 1-cosine shape of this module's docstring
+        t_s = 60.0               # start, s (>= 0; required)
+        length_m = 120.0         # ramp-up air distance d, (0, 5000] m (required); peak d/V_a after t_s
+        amplitude_mps = 5.0      # peak horizontal gust, 0..30 m/s (default 0)
+        from_deg = 180.0         # where it comes from, deg (required when amplitude_mps > 0)
+        updraft_mps = 0.0        # peak vertical gust, -30..30 m/s, positive up (default 0)
+        hold_m = 0.0             # air distance held at the peak before the ramp down, 0..50000 m (default 0)
 
         [wind.turbulence]        # JSBSim's Dryden turbulence
-        model = "milspec"        # or "tustin"
-        severity = 4             # 1..7, or "light" (3), "moderate" (4), "severe" (6)
-        wind_20ft_mps = 15.4     # and/or the 20 ft wind W20, 0..40 m/s
+        model = "milspec"        # or "tustin" (default "milspec")
+        severity = "moderate"    # 1..7, or "light" (3), "moderate" (4), "severe" (6)
+        wind_20ft_mps = 15.4     # and/or the 20 ft wind W20, 0..40 m/s (at least one of the two)
 
     Raises
     ------
@@ -435,6 +435,10 @@ class Mismatch:
 
 def mismatch_from_table(t: Table) -> Mismatch:
     """Read a UAV's ``mismatch = {mass_scale, drag_scale, thrust_scale}`` (each optional, (0, 5], default 1).
+
+    For example ``[[uav]] ... mismatch = { mass_scale = 1.2, drag_scale = 1.3 }``: a 20 %
+    heavier, 30 % draggier airframe than the one its G(z) was identified on. Only
+    airframes that expose the ``mismatch/*`` properties (the project's ``uav``) take one.
 
     Raises
     ------
