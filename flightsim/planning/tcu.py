@@ -86,9 +86,10 @@ class TCUConfig:
         ``min(dr_max[1], g tan(bank_limit) / v ts)`` with ``v`` the top of
         ``speed_range_mps`` (the slowest turn rate over the speeds the plan may choose);
         None: ``dr_max[1]``.
-    disturbance : {"mixture", "wind", "ramp", "offset"}
+    disturbance : {"mixture", "wind", "gust", "ramp", "offset"}
         The disturbance model of eq. 24 (:mod:`flightsim.planning.uav_model`); ``"mixture"``
-        weights the other three by their recent prediction errors (:class:`MixtureObserver`).
+        weights the models of ``mixture_of`` by their recent prediction errors
+        (:class:`~flightsim.planning.uav_model.MixtureObserver`).
     offset_noise_m, wind_noise_mps : float
         Random walks per sample of the offset (``"offset"``, ``"wind"``) and of the
         along-track coefficients (``"wind"``).
@@ -118,6 +119,7 @@ class TCUConfig:
     position_update: str = "trapezoid"
     bank_limit_rad: float | None = None
     disturbance: str = "mixture"
+    mixture_of: tuple[str, ...] = ("offset", "ramp", "wind", "gust")
     offset_noise_m: float = 1.0
     wind_noise_mps: float = 0.05
     track_options: dict = field(default_factory=dict)
@@ -129,6 +131,9 @@ class TCUConfig:
             raise ValueError(f"position_update must be one of {POSITION_UPDATES}, not {self.position_update!r}")
         if self.disturbance not in DISTURBANCES:
             raise ValueError(f"disturbance must be one of {DISTURBANCES}, not {self.disturbance!r}")
+        bad = [m for m in self.mixture_of if m not in DISTURBANCES or m == "mixture"]
+        if bad or not self.mixture_of:
+            raise ValueError(f"mixture_of must name models of {DISTURBANCES[1:]}, not {self.mixture_of!r}")
         if self.bank_limit_rad is not None and not 0.0 < self.bank_limit_rad < math.pi / 2:
             raise ValueError(f"bank_limit_rad must be in (0, pi/2), not {self.bank_limit_rad!r}")
 
@@ -283,7 +288,7 @@ class TCU:
             return WindObserver(self.ts_s, c.position_noise_m, c.wind_noise_mps, c.offset_noise_m,
                                 trapezoid=self.internal.trapezoid)
         if kind == "mixture":
-            return MixtureObserver({k: self._observer(k) for k in ("offset", "ramp", "wind")}, self.ts_s, c.h_p,
+            return MixtureObserver({k: self._observer(k) for k in c.mixture_of}, self.ts_s, c.h_p,
                                    self.internal.trapezoid)
         return DisturbanceObserver(self.ts_s, c.disturbance_rate_noise_mps, c.position_noise_m, model=kind,
                                    offset_noise_m=c.offset_noise_m)
@@ -547,7 +552,7 @@ class TCU:
             if est.has_wind:
                 acc = acc + self.ts_s * (U @ est.wind_mps)
             snap[1], snap[3] = k, acc
-            pos = self.internal.position_m + est.offset_m + k * self.ts_s * est.rate_mps
+            pos = self.internal.position_m + est.additive(k, self.ts_s)
             pos[:2] += acc
             out.append(ReplayPoint(t_made, k, pos))
         while self._snapshots and self._snapshots[0][1] >= self.config.h_p:

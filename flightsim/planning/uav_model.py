@@ -28,7 +28,10 @@
     (:class:`~flightsim.planning.problem.PlanningProblem` ``wind_mps``), not as a fixed
     additive trajectory.
 
-  - ``"mixture"``: the three side by side, weighted by their recent prediction errors
+  - ``"gust"``: the ramp with a drift rate that decays over a correlation time (a
+    first-order Gauss-Markov velocity, the Dryden turbulence seen from the horizon):
+    ``xi(k+tau) = xi_hat + ts w_hat sum_(j<tau) a^j``, ``a = exp(-ts / T)``;
+  - ``"mixture"``: the others side by side, weighted by their recent prediction errors
     (:class:`MixtureObserver`).
 
 Every estimate is a :class:`DisturbanceEstimate`: an additive part (offset and rate,
@@ -49,7 +52,7 @@ from flightsim.identification.model import ObjectModel
 #: Position updates of the internal model and of the plan's prediction.
 POSITION_UPDATES = ("trapezoid", "euler")
 #: Disturbance models (module docstring).
-DISTURBANCES = ("mixture", "wind", "ramp", "offset")
+DISTURBANCES = ("mixture", "wind", "gust", "ramp", "offset")
 
 
 def ground_velocity(s: float, theta: float, wind_mps=None) -> np.ndarray:
@@ -88,21 +91,36 @@ class DisturbanceEstimate:
         Drift rate of the additive part [m/s] (zero for ``offset`` and ``wind``).
     wind_mps : ndarray, shape (3,)
         ``[b, w_n, w_e]`` [m/s], the along-track ground-speed error coefficients (module
-        docstring); zero for ``offset`` and ``ramp``.
+        docstring); zero for ``offset``, ``ramp`` and ``gust``.
+    decay : float
+        Factor per sample of the drift rate ahead (1: a ramp; ``gust``: ``exp(-ts / T)``).
+    path_m : ndarray, shape (h, 3), optional
+        The additive part at tau = 1..h given outright (``mixture``: the weighted sum of its
+        hypotheses'); it takes the place of offset, rate and decay in :meth:`additive`.
     """
 
     offset_m: np.ndarray
     rate_mps: np.ndarray
     wind_mps: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    decay: float = 1.0
+    path_m: np.ndarray | None = None
+
+    def additive(self, tau: int, ts_s: float) -> np.ndarray:
+        """The additive part ``xi_add(k+tau)`` [m], shape (3,)."""
+        if self.path_m is not None and 1 <= tau <= len(self.path_m):
+            return self.path_m[tau - 1].copy()
+        a = self.decay
+        steps = tau if a == 1.0 else (1.0 - a**tau) / (1.0 - a)
+        return self.offset_m + steps * ts_s * self.rate_mps
 
     def predict(self, h_p: int, ts_s: float) -> np.ndarray:
-        """The additive part ``xi_add(k+tau) = offset + tau ts rate`` for tau = 1..h_p, shape (h_p, 3) [m].
+        """The additive part ``xi_add(k+tau) = offset + ts rate sum_(j<tau) decay^j`` for tau = 1..h_p,
+        shape (h_p, 3) [m] (``path_m`` where given).
 
         The along-track part (``wind_mps``) depends on the planned headings: the plan's
         motion equations add it (:class:`~flightsim.planning.problem.PlanningProblem`).
         """
-        tau = np.arange(1, h_p + 1)[:, None]
-        return self.offset_m + tau * ts_s * self.rate_mps
+        return np.array([self.additive(t, ts_s) for t in range(1, h_p + 1)]).reshape(h_p, 3)
 
     @property
     def has_wind(self) -> bool:
@@ -110,8 +128,11 @@ class DisturbanceEstimate:
 
 
 class DisturbanceObserver:
-    """Steady-state Kalman filter of ``[xi, w]`` per axis (``"ramp"``: integrating drift), or of
-    ``xi`` alone (``"offset"``: the paper's integrating disturbance).
+    """Steady-state Kalman filter of ``[xi, w]`` per axis (``"ramp"``: integrating drift;
+    ``"gust"``: a drift rate that is a first-order Gauss-Markov process, ``w(k+1) = a w(k) + e``,
+    ``a = exp(-ts / gust_time_s)``, stationary deviation ``gust_sigma_mps``: the Dryden
+    turbulence's velocity seen over the horizon), or of ``xi`` alone (``"offset"``: the
+    paper's integrating disturbance).
 
     Parameters
     ----------
@@ -120,21 +141,29 @@ class DisturbanceObserver:
         Standard deviation of the drift-rate random walk per sample [m/s] (``"ramp"``).
     meas_noise_m : float
         Standard deviation of the position measurement [m].
-    model : {"ramp", "offset"}
+    model : {"ramp", "offset", "gust"}
     offset_noise_m : float
         Standard deviation of the offset random walk per sample [m] (``"offset"``).
+    gust_sigma_mps, gust_time_s : float
+        ``"gust"``: the drift rate's stationary deviation [m/s] and correlation time [s].
     """
 
     def __init__(self, ts_s: float, rate_noise_mps: float = 0.3, meas_noise_m: float = 2.0, model: str = "ramp",
-                 offset_noise_m: float = 1.0) -> None:
-        if model not in ("ramp", "offset"):
-            raise ValueError(f"DisturbanceObserver model must be 'ramp' or 'offset', not {model!r}")
+                 offset_noise_m: float = 1.0, gust_sigma_mps: float = 1.5, gust_time_s: float = 10.0) -> None:
+        if model not in ("ramp", "offset", "gust"):
+            raise ValueError(f"DisturbanceObserver model must be 'ramp', 'offset' or 'gust', not {model!r}")
         self.ts_s = ts_s
         self.model = model
+        self.decay = 1.0
         if model == "ramp":
             A = np.array([[1.0, ts_s], [0.0, 1.0]])
             C = np.array([[1.0, 0.0]])
             Q = np.diag([1e-6, rate_noise_mps**2])
+        elif model == "gust":
+            a = self.decay = math.exp(-ts_s / gust_time_s)
+            A = np.array([[1.0, ts_s], [0.0, a]])
+            C = np.array([[1.0, 0.0]])
+            Q = np.diag([1e-6, gust_sigma_mps**2 * (1.0 - a * a)])
         else:
             A = np.array([[1.0, 0.0], [0.0, 0.0]])  # the rate row is kept at zero
             C = np.array([[1.0, 0.0]])
@@ -161,7 +190,7 @@ class DisturbanceObserver:
         else:
             pred = self._A @ self._x
             self._x = pred + np.outer(self.gain, r - pred[0])
-        return DisturbanceEstimate(self._x[0].copy(), self._x[1].copy())
+        return DisturbanceEstimate(self._x[0].copy(), self._x[1].copy(), decay=self.decay)
 
 
 class WindObserver:
@@ -362,7 +391,7 @@ class MixtureObserver:
                     p[1] += 1
                     if est.has_wind:
                         p[2] = p[2] + self.ts_s * (U @ est.wind_mps)
-                    pred = est.offset_m + p[1] * self.ts_s * est.rate_mps
+                    pred = est.additive(p[1], self.ts_s)
                     pred[:2] += p[2]
                     e2 += float(np.sum((pred - r) ** 2))
                     scored = True
@@ -381,4 +410,5 @@ class MixtureObserver:
         w = self.weights
         return DisturbanceEstimate(sum(w[k] * e.offset_m for k, e in ests.items()),
                                    sum(w[k] * e.rate_mps for k, e in ests.items()),
-                                   sum(w[k] * e.wind_mps for k, e in ests.items()))
+                                   sum(w[k] * e.wind_mps for k, e in ests.items()),
+                                   path_m=sum(w[k] * e.predict(self.h_p, self.ts_s) for k, e in ests.items()))
