@@ -311,3 +311,41 @@ def test_motion_positions_reference_matches_the_internal_model():
         np.testing.assert_allclose(motion_positions(np.array(y), [0, 0, -400], TS, update == "trapezoid"), p,
                                    atol=1e-9)
     assert replace(TCUConfig(), position_update="euler").position_update == "euler"
+
+
+def test_gust_model_extrapolates_a_drift_that_decays():
+    ob = DisturbanceObserver(TS, model="gust", gust_sigma_mps=1.5, gust_time_s=10.0)
+    ramp = DisturbanceObserver(TS, model="ramp")
+    for k in range(40):
+        r = np.array([0.0, 2.0 * TS * k, 0.0])
+        e, e_ramp = ob.step(r), ramp.step(r)
+    a = math.exp(-TS / 10.0)
+    assert e.decay == pytest.approx(a)
+    p = e.predict(10, TS)
+    # offset + ts w sum_(j<tau) a^j: the drift's reach is bounded, the ramp's is not
+    np.testing.assert_allclose(p[-1], e.offset_m + TS * e.rate_mps * (1 - a**10) / (1 - a))
+    assert 0.0 < p[-1, 1] - e.offset_m[1] < e_ramp.predict(10, TS)[-1, 1] - e_ramp.offset_m[1]
+    np.testing.assert_allclose(e.additive(3, TS), p[2])
+
+
+def test_mixture_estimate_is_the_weighted_sum_of_its_hypotheses():
+    obs = {"offset": DisturbanceObserver(TS, model="offset"), "gust": DisturbanceObserver(TS, model="gust"),
+           "wind": WindObserver(TS)}
+    twins = {"offset": DisturbanceObserver(TS, model="offset"), "gust": DisturbanceObserver(TS, model="gust"),
+             "wind": WindObserver(TS)}
+    mix = MixtureObserver(obs, TS, 10)
+    rng = np.random.default_rng(2)
+    th = np.cumsum(rng.normal(0, 0.1, 30))
+    for k in range(30):
+        r = np.array([3.0, 1.0 * TS * k, 0.5]) + rng.normal(0, 2.0, 3)
+        heads = None if k == 0 else (th[k - 1], th[k])
+        est = mix.step(r, heads)
+        each = {n: o.step(r, heads) for n, o in twins.items()}
+    w = mix.weights
+    assert sum(w.values()) == pytest.approx(1.0) and min(w.values()) > 0.0
+    np.testing.assert_allclose(est.predict(10, TS), sum(w[n] * e.predict(10, TS) for n, e in each.items()))
+    np.testing.assert_allclose(est.wind_mps, sum(w[n] * e.wind_mps for n, e in each.items()))
+    with pytest.raises(ValueError, match="mixture_of"):
+        TCUConfig(mixture_of=("offset", "mixture"))
+    with pytest.raises(ValueError, match="mixture_of"):
+        TCUConfig(mixture_of=())
