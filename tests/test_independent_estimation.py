@@ -1,0 +1,300 @@
+"""Estimation pinned against independent computations: finite differences of ``f``, the sample
+covariance of Monte Carlo propagation, the structure of the noise covariances worked from the
+paper's equations, and the EKF's manoeuvre handling driven by measurements built to trigger it.
+
+Estimators are named explicitly (``detector=``/``gate=``) so that these hold whatever the defaults are.
+"""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from flightsim.estimation.ekf import Measurement, ObjectEKF, fuse, straight_line_nis
+from flightsim.estimation.motion import MotionModel
+from flightsim.estimation.noise import NoiseConfig
+from flightsim.identification.model import load_model
+
+ROOT = Path(__file__).resolve().parents[1]
+MODELS = ["obstacle", "target", "uav", "c172p"]
+
+
+def motion(name="obstacle", ts=2.0, **noise):
+    return MotionModel(load_model(ROOT / f"identification/{name}.json", ts_s=ts), NoiseConfig(**noise))
+
+
+def random_state(m, rng):
+    y = np.array([rng.uniform(5, 30), rng.uniform(-math.pi, math.pi), rng.uniform(-600, -100)])
+    r = y + rng.normal(0, [2.0, 0.3, 10.0])
+    x = m.state(r, y, rng.uniform(-500, 500, 2))
+    x[m.i_G] += rng.normal(0, 0.5, m.n_G)  # off the steady state: f must not depend on it being steady
+    return x
+
+
+# --- f and its Jacobian ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("name", MODELS)
+def test_jacobian_equals_central_finite_differences_of_f(name):
+    m = motion(name)
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        x = random_state(m, rng)
+        J = np.empty((m.n, m.n))
+        for j in range(m.n):
+            h = 1e-6 * max(1.0, abs(x[j]))
+            e = np.zeros(m.n)
+            e[j] = h
+            J[:, j] = (m.f(x + e) - m.f(x - e)) / (2 * h)
+        np.testing.assert_allclose(m.jacobian(x), J, rtol=1e-6, atol=1e-6)
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_f_is_the_state_equation_worked_by_hand(name):
+    """eq. 13 written out from the model's own A_G, B_G, C_G (not through the class)."""
+    m = motion(name)
+    mod = load_model(ROOT / f"identification/{name}.json", ts_s=2.0)
+    x = random_state(m, np.random.default_rng(5))
+    ng = mod.n_states
+    r, g = x[:3], x[3:3 + ng]
+    s, th = x[3 + ng], x[4 + ng]
+    g1 = mod.A_G @ g + mod.B_G @ r
+    want = np.concatenate([r, g1, mod.C_G @ g1, [x[6 + ng] + 2.0 * s * math.cos(th), x[7 + ng] + 2.0 * s * math.sin(th)]])
+    np.testing.assert_allclose(m.f(x), want, rtol=1e-12, atol=1e-9)
+    # the selections of eqs. 15, 16: x, y, z
+    np.testing.assert_array_equal(m.S @ x, [x[6 + ng], x[7 + ng], x[5 + ng]])
+
+
+# --- the noise covariances ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("name", MODELS)
+def test_noise_covariances_have_the_structure_of_eq13(name):
+    c = NoiseConfig(setpoint_speed_mps=0.7, setpoint_heading_rad=0.05, setpoint_z_m=1.3, loop_speed_mps=0.4,
+                    loop_heading_rad=0.03, loop_z_m=0.6, linearization_m=0.9, maneuver_inflation=7.0)
+    m = MotionModel(load_model(ROOT / f"identification/{name}.json", ts_s=2.0), c)
+    W = m.W_nl
+    np.testing.assert_allclose(W, W.T, atol=1e-12)
+    assert np.all(np.linalg.eigvalsh(W) > -1e-9)
+    # setpoint random walk: independent, with its own variances, uncorrelated with the loop
+    np.testing.assert_allclose(W[m.i_r, m.i_r], np.diag([0.7**2, 0.05**2, 1.3**2]), atol=1e-15)
+    assert np.all(W[m.i_r, 3:] == 0)
+    # the outputs are C_G times the loop states, noise included
+    WG = W[m.i_G, m.i_G]
+    np.testing.assert_allclose(W[m.i_y, m.i_y], m.C_G @ WG @ m.C_G.T, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(W[m.i_y, m.i_G], m.C_G @ WG, rtol=1e-9, atol=1e-15)
+    # one sample of loop disturbance moves each output by its sigma (w in output units)
+    np.testing.assert_allclose(np.sqrt(np.diag(W[m.i_y, m.i_y])), [0.4, 0.03, 0.6], rtol=1e-9)
+    # no noise on the planar position in eq. 13; eq. 14 adds the linearization error there only
+    assert np.all(W[m.i_n, :] == 0)
+    D = m.W_l - W
+    np.testing.assert_allclose(D[m.i_n, m.i_n], np.eye(2) * 0.9**2, atol=1e-15)
+    D[m.i_n, m.i_n] = 0
+    assert np.all(D == 0)
+    # the manoeuvre level: the setpoint block times the inflation, nothing else
+    E = m.W_l_maneuver.copy()
+    np.testing.assert_allclose(E[m.i_r, m.i_r], 7.0 * m.W_l[m.i_r, m.i_r], rtol=1e-12)
+    E[m.i_r, m.i_r] = m.W_l[m.i_r, m.i_r]
+    np.testing.assert_array_equal(E, m.W_l)
+
+
+@pytest.mark.parametrize("linear", [False, True])
+def test_sampled_noise_has_the_covariance_it_claims(linear):
+    m = motion("obstacle")
+    rng = np.random.default_rng(8)
+    draws = np.array([m.sample_noise(rng, linear=linear) for _ in range(20000)])
+    W = m.W_l if linear else m.W_nl
+    sd = np.sqrt(np.diag(W))
+    emp = np.cov(draws.T)
+    # 20000 draws: the relative standard error of a variance is sqrt(2/20000) = 1 %
+    for i in range(m.n):
+        if sd[i] == 0:
+            assert np.all(draws[:, i] == 0)
+        else:
+            assert abs(emp[i, i] / W[i, i] - 1) < 0.05
+    k = sd > 0
+    s = sd[k]
+    np.testing.assert_allclose(emp[np.ix_(k, k)] / np.outer(s, s), W[np.ix_(k, k)] / np.outer(s, s), atol=0.05)
+
+
+# --- the EKF prediction against Monte Carlo ------------------------------------------------------------
+
+def test_predicted_covariance_equals_the_monte_carlo_sample_covariance():
+    """P(k+1|k) = A P A^T + W_l against states drawn from N(x, P), propagated by f with noise
+    drawn from W_nl by numpy (not the class's sampler), plus the linearization term of eq. 14."""
+    m = motion("obstacle")
+    rng = np.random.default_rng(12)
+    x = random_state(m, rng)
+    x[m.i_s] = 15.0
+    L = rng.normal(0, 1, (m.n, m.n)) * 0.01
+    P = L @ L.T + np.diag(np.full(m.n, 1e-4))
+    P[m.i_n, m.i_n] += np.eye(2) * 4.0
+    P[m.i_theta, m.i_theta] += 0.02**2
+    P[m.i_s, m.i_s] += 0.5**2
+    ekf = ObjectEKF(m, x, P, detector=False, gate=False)
+    ekf.predict()
+    N = 40000
+    xs = rng.multivariate_normal(x, P, size=N)
+    w = rng.multivariate_normal(np.zeros(m.n), m.W_nl, size=N, method="eigh")
+    nxt = np.array([m.f(v) for v in xs]) + w
+    emp = np.cov(nxt.T)
+    emp[m.i_n, m.i_n] += np.eye(2) * m.noise.linearization_m**2
+    np.testing.assert_allclose(ekf.x_prior, m.f(x), atol=1e-9)
+    assert np.all(np.abs(nxt.mean(axis=0) - m.f(x)) <= 0.05 + 4 * np.sqrt(np.diag(emp) / N))
+    sd = np.sqrt(np.diag(emp))
+    # variances within 5 % (standard error 0.7 % at N = 40000; the linearization of a 0.03 rad spread: < 1 %)
+    np.testing.assert_allclose(np.diag(ekf.P_prior), np.diag(emp), rtol=0.05)
+    np.testing.assert_allclose(ekf.P_prior / np.outer(sd, sd), emp / np.outer(sd, sd), atol=0.03)
+
+
+def test_prediction_with_the_detector_on_uses_the_manoeuvre_noise():
+    m = motion("obstacle")
+    x = random_state(m, np.random.default_rng(1))
+    P = np.eye(m.n)
+    for flag, W in ((False, m.W_l), (True, m.W_l_maneuver)):
+        ekf = ObjectEKF(m, x, P, detector=True)
+        ekf.maneuvering = flag
+        ekf.predict()
+        A = m.jacobian(x)
+        np.testing.assert_allclose(ekf.P_prior, A @ P @ A.T + W, rtol=1e-10, atol=1e-10)
+
+
+# --- gating, reopening, detector ----------------------------------------------------------------------
+
+TS = 2.0
+SIG = 3.0
+
+
+def steady_ekf(m, v=15.0, heading=0.4, detector=True):
+    y = np.array([v, heading, -400.0])
+    x0 = m.state(y, y, np.zeros(2))
+    P0 = np.diag(np.r_[np.full(3, 0.1), np.full(m.n_G, 0.1), 0.1, 0.01, 1.0, 4.0, 4.0])
+    P0 = m.initial_map() @ np.diag([0.5, 0.05, 2.0, 0.5, 0.02, 2.0, 4.0, 4.0]) ** 2 @ m.initial_map().T
+    return ObjectEKF(m, x0, P0, detector=detector), x0
+
+
+def meas(t, p, sigma=SIG, heading=None, hsig=0.05):
+    return Measurement(t, np.asarray(p, dtype=float), np.eye(3) * sigma**2, "s", heading, hsig)
+
+
+def fly_straight(ekf, m, k_n, t0=0.0, noise=None):
+    """Update with exact measurements of the prior's own position (then predict), k_n samples."""
+    for k in range(k_n):
+        p = m.S @ ekf.x_prior
+        ekf.update([meas(t0 + k * TS, p + (0 if noise is None else noise[k]))])
+        ekf.predict()
+    return t0 + k_n * TS
+
+
+def test_two_rejections_on_a_new_straight_line_reopen_the_gate_with_the_setpoint_block_inflated():
+    m = motion("obstacle", measurement_m=SIG, reopen_inflation=6.0)
+    ekf, _ = steady_ekf(m)
+    t = fly_straight(ekf, m, 6)
+    # The object turns hard (a manoeuvre the random walk did not foresee) and flies straight on:
+    # last used, first and second rejected positions on one line.
+    p0 = ekf._last_used[1]
+    off = np.array([-60.0 * math.sin(0.4), 60.0 * math.cos(0.4), 0.0])
+    p1 = m.S @ ekf.x_prior + off
+    r1 = ekf.update([meas(t, p1)])
+    assert r1.rejected == (True,) and not r1.reopened
+    ekf.predict()
+    p2 = p1 + (p1 - p0)
+    P_before = ekf.P_prior.copy()
+    nis, rejected, reopened = ekf.gate([meas(t + TS, p2)])
+    assert reopened and rejected == [False]
+    P_after = ekf._kf.P
+    i_r = m.i_r
+    np.testing.assert_allclose(P_after[i_r, i_r], 6.0 * P_before[i_r, i_r], rtol=1e-12)
+    mask = np.ones_like(P_before, bool)
+    mask[i_r, i_r] = False
+    np.testing.assert_array_equal(P_after[mask], P_before[mask])
+    # the NIS reported are those against the widened prior
+    assert nis[0] == pytest.approx(ekf.nis(meas(t + TS, p2)), rel=1e-12)
+    assert ekf.consecutive_rejections == 0 and ekf.rejected_total == 1
+
+
+def test_isolated_outliers_do_not_reopen_the_gate_until_too_many_in_a_row():
+    m = motion("obstacle", measurement_m=SIG, gate_open_after=3)
+    ekf, _ = steady_ekf(m)
+    t = fly_straight(ekf, m, 6)
+    flags = []
+    for k in range(4):  # outliers on alternating sides: never on a smooth path
+        side = 1 if k % 2 == 0 else -1
+        p = m.S @ ekf.x_prior + [0.0, side * 80.0, 0.0]
+        rep = ekf.update([meas(t + k * TS, p)])
+        flags.append((rep.rejected[0], rep.reopened))
+        ekf.predict()
+    assert flags == [(True, False), (True, False), (True, False), (False, True)]
+    assert ekf.rejected_total == 3
+
+
+def test_the_gate_threshold_is_the_chi_square_quantile_with_3_or_4_degrees_of_freedom():
+    """A measurement built to have a chosen NIS: the gate's decision flips at the quantile of its dof."""
+    p_gate = 0.99
+    m = motion("obstacle", measurement_m=SIG, gate_probability=p_gate)
+    g3, g4 = chi2.ppf(p_gate, 3), chi2.ppf(p_gate, 4)
+    for course in (False, True):
+        for target in ((g3 * 0.97, g3 * 1.03) if not course else (g4 * 0.97, g4 * 1.03, 0.5 * (g3 + g4))):
+            ekf, x0 = steady_ekf(m)
+            H = m.C if not course else np.vstack([m.C, np.eye(m.n)[m.i_theta]])
+            R = np.eye(3) * SIG**2 if not course else np.diag([SIG**2] * 3 + [0.05**2])
+            S = H @ ekf.P_prior @ H.T + R
+            u = np.ones(H.shape[0])
+            nu = u * math.sqrt(target / float(u @ np.linalg.solve(S, u)))
+            z = H @ ekf.x_prior + nu
+            mm = meas(0.0, z[:3], heading=float(z[3]) if course else None)
+            assert ekf.nis(mm) == pytest.approx(target, rel=1e-9)
+            _, rejected, _ = ekf.gate([mm])
+            assert rejected == [target > (g4 if course else g3)], (course, target)
+
+
+def test_the_manoeuvre_detector_follows_its_fading_nis_sum_and_chi_square_threshold():
+    """The detector flag against the fading sum computed here from the reported NIS, and the
+    threshold of the moment-matched c chi2(nu): mean 3/(1-a), variance 6/(1-a^2)."""
+    a, pm = 0.6, 0.95
+    m = motion("obstacle", measurement_m=SIG, maneuver_fading=a, maneuver_probability=pm, gate_probability=1.0)
+    c = 1.0 / (1.0 + a)
+    nu = 3.0 * (1 + a) / (1 - a)
+    assert c * nu == pytest.approx(3 / (1 - a)) and 2 * c * c * nu == pytest.approx(6 / (1 - a * a))
+    threshold = chi2.ppf(pm, nu) * c
+    rng = np.random.default_rng(4)
+    ekf, _ = steady_ekf(m, detector=True)
+    paper, _ = steady_ekf(m, detector=False)
+    total, seen, course = 0.0, set(), False
+    for k in range(40):
+        # quiet, then a growing bias (a manoeuvre), then quiet again; every 3rd report carries a course
+        bias = 0.0 if k < 10 or k >= 25 else 2.5 * (k - 9)
+        course = k % 3 == 0
+        p = m.S @ ekf.x_prior + rng.normal(0, SIG, 3) + [0.0, bias, 0.0]
+        h = float(ekf.x_prior[m.i_theta] + rng.normal(0, 0.05)) if course else None
+        rep = ekf.update([meas(k * TS, p, heading=h)])
+        paper.update([meas(k * TS, m.S @ paper.x_prior)])
+        total = a * total + rep.nis[0] * (3.0 / (4 if course else 3))
+        assert ekf.maneuvering == (total > threshold), k
+        assert not paper.maneuvering
+        seen.add(ekf.maneuvering)
+        ekf.predict()
+        paper.predict()
+    assert seen == {True, False}  # both states were reached
+    assert not ekf.maneuvering  # and it calmed down again
+
+
+# --- fusion and the straight-line test ---------------------------------------------------------------
+
+def test_fuse_is_the_information_weighted_mean_worked_by_hand():
+    a = Measurement(0.0, np.array([10.0, 0.0, 4.0]), np.diag([1.0, 4.0, 9.0]))
+    b = Measurement(0.0, np.array([0.0, 10.0, -4.0]), np.diag([4.0, 1.0, 9.0]))
+    pos, cov = fuse([a, b])
+    # per axis: (x1/v1 + x2/v2) / (1/v1 + 1/v2)
+    np.testing.assert_allclose(pos, [(10 / 1) / (1 + 1 / 4), (10 / 1) / (1 / 4 + 1), 0.0], atol=1e-12)
+    np.testing.assert_allclose(np.diag(cov), [0.8, 0.8, 4.5], atol=1e-12)
+
+
+def test_straight_line_nis_worked_by_hand():
+    I3 = np.eye(3)
+    a = (0.0, np.zeros(3), I3 * 1.0)
+    b = (2.0, np.array([10.0, 0.0, 0.0]), I3 * 2.0)
+    c = (6.0, np.array([30.0, 4.0, 0.0]), I3 * 3.0)
+    # r = 4/2 = 2; predicted 10 + 2*10 = 30; d = (0, 4, 0); S = 3 + 9*2 + 4*1 + (0.5*1*4*6)^2 = 25 + 144
+    assert straight_line_nis(a, b, c, 1.0) == pytest.approx(16.0 / 169.0, rel=1e-12)
+    assert straight_line_nis(a, b, c, 0.0) == pytest.approx(16.0 / 25.0, rel=1e-12)
