@@ -445,7 +445,8 @@ class TCU:
             pos, cov, hd = sh
             Q_peer = (np.broadcast_to(peer.safety.shape(), (c.h_p, 3, 3)) if peer.safety.is_sphere
                       else np.array([peer.safety.shape(yaw_offset_rad=h) for h in hd]))
-            own_prev = np.vstack([self.internal.position_m[None], nominal[:-1]])
+            # Displacements over each step (the first extrapolated back one step, for both).
+            own_prev = np.vstack([2 * nominal[:1] - nominal[1:2], nominal[:-1]]) if c.h_p > 1 else nominal
             peer_prev = np.vstack([2 * pos[:1] - pos[1:2], pos[:-1]]) if c.h_p > 1 else pos
             rel = (pos - peer_prev) - (nominal - own_prev)
             term = self._term(pos, cov, Q_peer, Q_safe, nominal, None, d_pred, sweep=rel)
