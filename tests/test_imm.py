@@ -12,7 +12,7 @@ from flightsim.estimation import truthsim
 from flightsim.estimation.bias import BiasConfig, SensorBiasFilter
 from flightsim.estimation.consistency import matched_monte_carlo_imm
 from flightsim.estimation.ekf import Measurement
-from flightsim.estimation.imm import IMMConfig, ObjectIMM, mode_motions
+from flightsim.estimation.imm import IMMConfig, ObjectIMM, hazard_scale, mode_motions
 from flightsim.estimation.motion import MotionModel
 from flightsim.estimation.noise import NoiseConfig
 from flightsim.estimation.prediction import predict_trajectory
@@ -116,13 +116,37 @@ def test_horizon_variance_uses_the_propagated_mode_probabilities():
     assert cfg.modes[1].horizon_heading_rad > 0
     W = np.einsum("tm,mij->tij", probs[1:], Wm)
     ref = predict_trajectory(m, imm.x_prior, imm.P_prior, h, W_nl=W)
-    np.testing.assert_allclose(pred.cov_m2, ref.cov_m2, rtol=1e-12)
+    # plus the setpoint changes still to come: the same Jacobians from no uncertainty, scaled per tau
+    Wh = np.zeros((m.n, m.n))
+    Wh[m.i_r, m.i_r] = np.diag(cfg.hazard_walk(TS))
+    hz = predict_trajectory(m, imm.x_prior, np.zeros((m.n, m.n)), h, W_nl=Wh).cov_m2
+    scale = hazard_scale(TS / cfg.manoeuvre_interval_s, h)
+    np.testing.assert_allclose(pred.cov_m2, ref.cov_m2 + scale[:, None, None] * hz, rtol=1e-9, atol=1e-9)
+    assert np.all(np.diff(hz[2:, 0, 0] + hz[2:, 1, 1]) > 0) and hz[3, 0, 0] + hz[3, 1, 1] > 0  # from tau = 4 on
     # between freezing the steady mode and freezing the manoeuvre mode over the horizon (from
     # tau = 3: omega^nl has no position part, so a step's noise reaches the position a step later)
     lo = predict_trajectory(imm.modes[0], imm.x_prior, imm.P_prior, h, W_nl=Wm[0]).cov_m2
     hi = predict_trajectory(imm.modes[1], imm.x_prior, imm.P_prior, h, W_nl=Wm[1]).cov_m2
     tr = lambda c: np.trace(c[:, :2, :2], axis1=1, axis2=2)
-    assert np.all(tr(lo)[2:] < tr(pred.cov_m2)[2:]) and np.all(tr(pred.cov_m2)[2:] < tr(hi)[2:])
+    assert np.all(tr(lo)[2:] < tr(ref.cov_m2)[2:]) and np.all(tr(ref.cov_m2)[2:] < tr(hi)[2:])
+
+
+def test_hazard_scale_makes_the_2_sigma_bound_hold_the_no_change_change_mixture():
+    """By ``tau`` a change has come with probability p; the error is ~0 without one and N(0, V / p) with one.
+
+    A Gaussian of the mixture's variance V (moment matching) holds far less than 95.4 % of it within
+    2 sigma; the scaled one holds 95.4 % (checked on 400,000 draws per tau), never less than the moment.
+    """
+    rate, h = 2.0 / 70.0, 20
+    f = hazard_scale(rate, h)
+    assert np.all(f >= 1.0) and f[0] == 1.0 and f.max() > 1.5
+    rng = np.random.default_rng(0)
+    for tau in (6, 10, 20):
+        p = 1.0 - (1.0 - rate) ** (tau - 1)
+        change = rng.random(400_000) < p
+        err = np.where(change, rng.standard_normal(400_000) * math.sqrt(1.0 / p), 0.0)  # V = 1
+        assert np.mean(np.abs(err) <= 2.0) < 0.94  # moment matching
+        assert abs(np.mean(np.abs(err) <= 2.0 * math.sqrt(f[tau - 1])) - 0.9545) < 0.005, tau
 
 
 # --- consistency and calibration, pooled over seeds ---------------------------------
@@ -132,7 +156,9 @@ def test_imm_anees_and_anis_are_inside_their_bands_on_matched_switching_data():
     m = motion()
     cfg = IMMConfig()
     res = matched_monte_carlo_imm(mode_motions(m, cfg), cfg.Pi, np.array(cfg.initial_probabilities),
-                                  np.array([16.7, math.radians(-110.0), -400.0]), runs=30, steps=50)
+                                  np.array([16.7, math.radians(-110.0), -400.0]), runs=30, steps=50,
+                                  entry=[(md.entry_speed_mps, md.entry_heading_rad, md.entry_z_m) for md in cfg.modes],
+                                  entry_steps=cfg.entry_steps)
     s = res.summary()
     assert s["nees_lo"] <= s["anees"] <= s["nees_hi"], s
     assert s["nis_lo"] <= s["anis"] <= s["nis_hi"], s

@@ -85,28 +85,39 @@ def matched_monte_carlo(motion: MotionModel, r0: np.ndarray, runs: int = 60, ste
 
 
 def matched_monte_carlo_imm(modes: list[MotionModel], transition: np.ndarray, c0: np.ndarray, r0: np.ndarray,
-                            runs: int = 60, steps: int = 60, sigma_m: float = 5.0, seed: int = 2000) -> Consistency:
+                            runs: int = 60, steps: int = 60, sigma_m: float = 5.0, seed: int = 2000,
+                            entry: list[tuple[float, float, float]] | None = None,
+                            entry_steps: int = 0) -> Consistency:
     """The IMM's consistency on matched data: a truth that switches modes as the IMM assumes.
 
     Each run draws its mode sequence from the Markov chain (``transition`` (M, M), first
-    mode from ``c0`` (M,)) and its noises from the active mode's ``omega^l``; the
-    estimate is the IMM's combined ``x(k|k)``, ``P(k|k)`` and the NIS is against the
-    mixture's prior. A Gaussian mixture's moments are not chi-square distributed
-    exactly, so the bands are the single filter's, an approximation that the
+    mode from ``c0`` (M,)) and its noises from the active mode's ``omega^l``; a switch into
+    a mode with an entry jump (``entry``, per mode the rms of :class:`~flightsim.estimation.imm.IMMMode`
+    ``entry_*``, acting ``entry_steps`` samples, :func:`~flightsim.estimation.imm.entry_covariances`)
+    adds a draw of it. The estimate is the IMM's combined ``x(k|k)``, ``P(k|k)`` and the NIS is
+    against the mixture's prior. A Gaussian mixture's moments are not chi-square
+    distributed exactly, so the bands are the single filter's, an approximation that the
     moment-matched IMM should still meet.
     """
-    from flightsim.estimation.imm import ObjectIMM
+    from flightsim.estimation.imm import ObjectIMM, entry_covariances
 
     Pi = np.asarray(transition, dtype=float)
+    J = entry_covariances(modes[0], entry, entry_steps) or [None] * len(modes)
+    roots = [None if Jm is None else np.linalg.cholesky(Jm + np.eye(len(Jm)) * 1e-12) for Jm in J]
 
     def process_noise(rng):
         mode = [int(rng.choice(len(modes), p=c0))]
 
         def draw():
-            mode[0] = int(rng.choice(len(modes), p=Pi[mode[0]]))
-            return modes[mode[0]].sample_noise(rng, linear=True)
+            prev = mode[0]
+            mode[0] = int(rng.choice(len(modes), p=Pi[prev]))
+            w = modes[mode[0]].sample_noise(rng, linear=True)
+            if mode[0] != prev and roots[mode[0]] is not None:
+                w = w + roots[mode[0]] @ rng.standard_normal(len(w))
+            return w
 
         return draw
 
-    return _monte_carlo(modes[0], r0, runs, steps, sigma_m, seed, lambda x0, P0: ObjectIMM(modes, Pi, x0, P0, c0),
+    return _monte_carlo(modes[0], r0, runs, steps, sigma_m, seed,
+                        lambda x0, P0: ObjectIMM(modes, Pi, x0, P0, c0, entry=entry, entry_steps=entry_steps),
                         process_noise)

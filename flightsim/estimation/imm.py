@@ -18,7 +18,9 @@ filter (:class:`~flightsim.estimation.ekf.ObjectEKF`: state equation (13), Jacob
    ``P(k|k) = sum_j mu_j (P_j + (x_j - x)(x_j - x)^T)`` (the estimate reported);
 4. **mix**: ``c_j = sum_i Pi[i, j] mu_i`` (the prior mode probabilities of ``k+1``),
    ``mu_(i|j) = Pi[i, j] mu_i / c_j``, and each mode starts its prediction from
-   ``x0_j = sum_i mu_(i|j) x_i``, ``P0_j = sum_i mu_(i|j) (P_i + (x_i - x0_j)(x_i - x0_j)^T)``;
+   ``x0_j = sum_i mu_(i|j) x_i``, ``P0_j = sum_i mu_(i|j) (P_i + J_ij + (x_i - x0_j)(x_i - x0_j)^T)``
+   with ``J_ij`` the covariance of the setpoint jump a switch ``i -> j`` brings (zero for
+   ``i = j``; :class:`IMMMode` ``entry_*``: entering the manoeuvre mode is a new setpoint);
 5. **predict** each mode with eqs. (13)-(14) and its own ``W_l``; the mixture prior
    ``x(k+1|k)``, ``P(k+1|k)`` combines them with ``c``.
 
@@ -28,19 +30,32 @@ here is written on the project's EKF and checked against filterpy's on a linear 
 (``tests/test_imm.py``).
 
 **Prediction (eqs. 16-20) on the mixed state, with mode probabilities propagated over
-the horizon.** The modes share the state equation ``f`` and differ only in their
-noise covariances (``omega_r``, ``omega_G``, ``omega_n``); so the mixture's predicted mean is ``f`` iterated on the
-mixed ``x(k+1|k)`` (to first order; eq. 17), and the spread between the modes' means
-is already inside the mixed ``P(k+1|k)``. Over the horizon the object may switch
-modes: the probability of mode ``j`` at ``k+tau`` is ``c Pi^(tau-1)``, and since the
-process noises are zero-mean and independent of the mode sequence, the covariance of
-their sum over a random mode sequence is the sum of the *probability-weighted*
-covariances ``W(tau) = sum_j P(mode j at k+tau) W_nl,j``. Eq. (20)'s recursion is run
-once with this ``W(tau)``; a mode's ``W_nl`` may hold a prediction-only setpoint walk
-(:class:`IMMMode` ``horizon_*``) on top of the filter's. Running eqs. (16)-(20) per mode and combining would cost
-one prediction per mode (the prediction is 2/3 of the estimator's time, see
+the horizon, plus the setpoint changes still to come.** The modes share the state
+equation ``f`` and differ only in their noise covariances (``omega_r``, ``omega_G``,
+``omega_n``); so the mixture's predicted mean is ``f`` iterated on the mixed
+``x(k+1|k)`` (to first order; eq. 17), and the spread between the modes' means is
+already inside the mixed ``P(k+1|k)``. Over the horizon the object may switch modes:
+the probability of mode ``j`` at ``k+tau`` is ``c Pi^(tau-1)``, and since the process
+noises are zero-mean and independent of the mode sequence, the covariance of their sum
+over a random mode sequence is the sum of the *probability-weighted* covariances
+``W(tau) = sum_j P(mode j at k+tau) W_nl,j`` (a mode's ``W_nl`` may hold a
+prediction-only setpoint walk, :class:`IMMMode` ``horizon_*``). The object may also
+*begin* a manoeuvre during the horizon: setpoint changes at the rate
+``ts / manoeuvre_interval_s`` with rms ``jump_*`` (:class:`IMMConfig`) are a compound
+Poisson process, propagated by the same Jacobians in a recursion of its own and scaled
+per ``tau`` so that the 2-sigma bound holds 95.4 % of the no-change / change mixture
+rather than matching its second moment (:func:`hazard_scale`; a moment-matched Gaussian
+holds about 88 % of it at ``tau = 10``). Running eqs. (16)-(20) per mode and combining
+would cost one prediction per mode (the prediction is 2/3 of the estimator's time, see
 ``benchmarks/estimation.py``) and would freeze each mode over the horizon, which is the
 opposite of what the object does.
+
+**What it cannot do.** A turn leaves no trace on the next position (eq. 11 reads the
+heading of the sample before) and a few metres on the one after, so for the first one
+or two samples after a setpoint change no estimator tells it from straight flight; the
+predictions made then are those of straight flight, and only a spread that would make
+straight flight's predictions far too wide could hold them
+(``benchmarks/estimation_coverage.py`` prints coverage by samples since a turn began).
 """
 
 from __future__ import annotations
@@ -50,6 +65,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.stats import norm
 
 from flightsim.estimation.ekf import Measurement, ObjectEKF, UpdateReport, accepted
 from flightsim.estimation.motion import MotionModel
@@ -72,9 +88,14 @@ class IMMMode:
     ``horizon_*`` (prediction only): an extra setpoint walk per sample in this mode over
     the prediction horizon (eq. 20), on top of ``setpoint_*``. The filter's walk is
     tuned to *follow* a change: a larger one makes the estimated setpoints chase the
-    noise whenever the mode has some probability. The prediction must *hold* the changes
-    still to come (a turn of up to 90 deg), which need the larger spread
-    (:meth:`ObjectIMM.predict_horizon`).
+    noise whenever the mode has some probability. The prediction must *hold* the rest of
+    a change under way, which needs the larger spread (:meth:`ObjectIMM.predict_horizon`).
+
+    ``entry_*``: the setpoint jump (rms) that a switch *into* this mode brings. A new
+    setpoint is a jump, not a walk: the mixing (step 4) adds its covariance to the
+    components that come from the other modes, so the mode holds "a jump has just
+    happened" next to "the change is under way" without a walk so large that it chases
+    the noise once the jump is known (:func:`mix`).
     """
 
     name: str
@@ -88,6 +109,9 @@ class IMMMode:
     horizon_speed_mps: float = 0.0
     horizon_heading_rad: float = 0.0
     horizon_z_m: float = 0.0
+    entry_speed_mps: float = 0.0
+    entry_heading_rad: float = 0.0
+    entry_z_m: float = 0.0
 
 
 #: Constant setpoints: the object holds its intent; the walk only absorbs the slow drift
@@ -98,19 +122,35 @@ class IMMMode:
 #: ``ts s dtheta^2 / 2``, well under 0.2 m, in straight flight.
 STEADY = IMMMode("steady", 0.05, math.radians(0.5), 0.2, loop_speed_mps=0.05, loop_heading_rad=math.radians(0.2),
                  linearization_m=0.2)
-#: Manoeuvre: a new setpoint is being taken. The filter follows a jump of 20-90 deg in
-#: heading with a walk of 20 deg per sample (1 m/s and 3 m per sample for speed and
-#: altitude); while the loops are in a transient the database's G(z) errs more than in
-#: steady flight (1 m/s and 6 deg of loop noise per sample) and so does the Euler step
-#: (2 m). The prediction widens the heading walk to 35 deg per sample
-#: (``horizon_heading_rad`` 28.7 deg on top of the 20): a filter walk that large makes
-#: the setpoint estimate chase the noise (heading-setpoint RMS 6 deg in straight flight
-#: at 5 m noise, against 4 deg), a prediction walk of 20 deg leaves the 20 s after a turn
-#: under-covered (78-88 % against 86-92 %). Tuned on the synthetic truths of
-#: :mod:`flightsim.estimation.truthsim` (``benchmarks/estimation_coverage.py``).
-MANOEUVRE = IMMMode("manoeuvre", 1.0, math.radians(20.0), 3.0, loop_speed_mps=1.0,
+#: Manoeuvre: a new setpoint has just been taken and the loops are in their transient.
+#:
+#: * ``entry_*``: switching into the mode brings a setpoint jump of 30 deg, 1.9 m/s and 2 m
+#:   rms (with :attr:`IMMConfig.entry_steps` = 1: a jump a sample old). 30 deg holds the
+#:   smallest turns of the issue's 20-90 deg within about 1 sigma and the largest within 3,
+#:   and the walk below does the rest; the turns' own rms, 58.6 deg, makes the mode chase
+#:   the noise in straight flight, where it keeps a few per cent of probability
+#:   (heading-setpoint RMS 4.1 deg at 5 m noise against 2.9, and the paper obstacle's
+#:   switch followed in 5 samples in 43 % of runs against 90 %);
+#: * ``setpoint_*``: 0.5 m/s, 10 deg and 3 m per sample while it lasts (a 20 deg walk makes the
+#:   setpoint estimate wander +-10 deg through the transient);
+#: * ``loop_*``, ``linearization_m``: while the loops are in a transient the database's G(z)
+#:   errs more than in steady flight (1 m/s and 6 deg per sample), and so does the Euler step
+#:   of eq. 11 (2 m: ``ts s dtheta^2 / 2`` at 15-20 deg per sample);
+#: * ``horizon_heading_rad``: the prediction widens the heading walk by 30 deg per sample (to
+#:   32 deg) while the mode lasts: the final setpoint of a change under way is still
+#:   uncertain by the size of the turn; it touches neither the filter nor its estimates.
+#:
+#: Chosen on the synthetic truths of :mod:`flightsim.estimation.truthsim` (seeds 0-29, 2, 5
+#: and 10 m) and checked on others (``benchmarks/estimation_coverage.py --holdout``).
+MANOEUVRE = IMMMode("manoeuvre", 0.5, math.radians(10.0), 3.0, loop_speed_mps=1.0,
                     loop_heading_rad=math.radians(6.0), linearization_m=2.0,
-                    horizon_heading_rad=math.radians(28.7))
+                    horizon_heading_rad=math.radians(30.0), entry_speed_mps=1.9,
+                    entry_heading_rad=math.radians(30.0), entry_z_m=2.0)
+
+
+#: The mode names every IMM of the project uses, in order; ``predictions.csv`` and ``flightsim
+#: track`` write one ``p_mode_<name>`` column per name (:data:`flightsim.estimation.trackfile.MODE_COLUMNS`).
+MODE_NAMES = ("steady", "manoeuvre")
 
 
 @dataclass(frozen=True, slots=True)
@@ -123,20 +163,38 @@ class IMMConfig:
         Default: :data:`STEADY` and :data:`MANOEUVRE`.
     transition : tuple of tuples, shape (M, M)
         ``Pi[i][j] = P(mode j at k+1 | mode i at k)`` per TCU sample; rows sum to 1.
-        Default ``((0.94, 0.06), (0.1, 0.9))``: a manoeuvre begins every 1 / 0.06 = 17
-        samples (33 s at ts = 2 s) and lasts 10 samples (20 s) on average. The synthetic
-        truths change setpoints every 35 samples; a chain that expects them more often
-        widens the predictions of straight flight (the stationary manoeuvre probability
-        is 0.375) and so covers the samples right after a turn begins, which the filter
-        cannot yet tell from straight flight, and the turns a horizon may hold.
+        Default ``((0.97, 0.03), (0.2, 0.8))``: a manoeuvre begins with probability
+        ``ts / manoeuvre_interval_s`` = 2 / 70 per sample (the rate below), and its
+        transient lasts 1 / 0.2 = 5 samples (10 s) on average: the database's heading
+        loop (0.4 rad/s, damping 0.9) settles to 5 % in ``3 / (zeta w_n)`` = 8 s, its
+        speed loop (10 s) is within a third of a step by then.
     initial_probabilities : tuple of float, shape (M,)
         Mode probabilities at the first update (the prior of a new track): even, as the
         object may be turning when it is first seen.
+    manoeuvre_interval_s : float
+        Mean time between the object's setpoint changes [s]: 70 s (the synthetic truths
+        change every 50-90 s; the paper's obstacle once in its 200 s). The prediction
+        holds the changes still to come (:meth:`hazard_walk`, :func:`hazard_scale`).
+    jump_speed_mps, jump_heading_rad, jump_z_m : float
+        rms of a setpoint change: 1.9 m/s (half of the changes carry 1-4 m/s), 58.6 deg (a
+        turn uniform on 20-90 deg, either side), 0 m (the objects hold their altitude; a
+        class that climbs needs its own).
+    entry_steps : int
+        Samples a jump has acted on the loops when the switch into a mode with ``entry_*``
+        is made: 1 (the first sample after a jump does not show in the position, eq. 11
+        reads the heading of the sample before; so the switch is recognized a sample late,
+        and the jump entered with its first loop step, ``B_G`` and ``C_G B_G``, already taken
+        shows at the next measurement: faster detection).
     """
 
     modes: tuple[IMMMode, ...] = (STEADY, MANOEUVRE)
-    transition: tuple[tuple[float, ...], ...] = ((0.94, 0.06), (0.1, 0.9))
+    transition: tuple[tuple[float, ...], ...] = ((0.97, 0.03), (0.2, 0.8))
     initial_probabilities: tuple[float, ...] = (0.5, 0.5)
+    manoeuvre_interval_s: float = 70.0
+    jump_speed_mps: float = 1.9
+    jump_heading_rad: float = math.radians(58.6)
+    jump_z_m: float = 0.0
+    entry_steps: int = 1
 
     def __post_init__(self) -> None:
         M = len(self.modes)
@@ -151,6 +209,21 @@ class IMMConfig:
         for m in self.modes:
             if min(m.setpoint_speed_mps, m.setpoint_heading_rad, m.setpoint_z_m) < 0:
                 raise ValueError(f"IMMConfig: mode {m.name!r} has a negative standard deviation")
+        if not self.manoeuvre_interval_s > 0 or min(self.jump_speed_mps, self.jump_heading_rad, self.jump_z_m) < 0:
+            raise ValueError("IMMConfig: manoeuvre_interval_s must be > 0 and the jump sizes >= 0")
+        if self.entry_steps < 0:
+            raise ValueError("IMMConfig: entry_steps must be >= 0")
+
+    def hazard_walk(self, ts_s: float) -> np.ndarray:
+        """Per-sample setpoint variances [m^2/s^2, rad^2, m^2] of the changes still to come, shape (3,).
+
+        Setpoint changes arrive at random, ``ts / manoeuvre_interval_s`` per sample, each a
+        zero-mean jump of rms ``jump_*``: a compound Poisson process whose variance grows by
+        ``ts / interval * jump^2`` per sample, the same second moments as a random walk of that
+        variance (:meth:`ObjectIMM.predict_horizon`).
+        """
+        rate = ts_s / self.manoeuvre_interval_s
+        return rate * np.square([self.jump_speed_mps, self.jump_heading_rad, self.jump_z_m])
 
     @property
     def Pi(self) -> np.ndarray:
@@ -174,6 +247,30 @@ def mode_motions(motion: MotionModel, config: IMMConfig) -> list[MotionModel]:
     return out
 
 
+def entry_covariances(motion: MotionModel, entry: list[tuple[float, float, float]] | None, steps: int = 0
+                      ) -> list[np.ndarray | None] | None:
+    """Per mode, the (n, n) state covariance of its entry jump (:class:`IMMMode` ``entry_*``), or None.
+
+    A setpoint jump ``dr`` (rms ``entry`` per mode) that has acted on the loops for ``steps``
+    samples moves the state by ``T dr``: ``x_r`` by ``dr``, ``x_G`` by
+    ``sum_(i<steps) A_G^i B_G dr`` and ``x_y`` by ``C_G`` of that (the linear part of eq. 13;
+    the position moves a sample later). Returns None when no mode has an entry jump.
+    """
+    if entry is None or not any(np.any(np.asarray(e) > 0) for e in entry):
+        return None
+    m = motion
+    T = np.zeros((m.n, 3))
+    T[m.i_r] = np.eye(3)
+    for _ in range(steps):
+        T[m.i_G] = m.A_G @ T[m.i_G] + m.B_G
+        T[m.i_y] = m.C_G @ T[m.i_G]
+    out = []
+    for e in entry:
+        J = T @ np.diag(np.square(np.asarray(e, dtype=float))) @ T.T
+        out.append(J if np.any(J > 0) else None)
+    return out
+
+
 # --- the IMM's probability algebra (steps 2-4), on plain arrays ---------------------
 
 def combine(w: np.ndarray, xs: list[np.ndarray], Ps: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -183,8 +280,8 @@ def combine(w: np.ndarray, xs: list[np.ndarray], Ps: list[np.ndarray]) -> tuple[
     return x, 0.5 * (P + P.T)
 
 
-def mix(mu: np.ndarray, Pi: np.ndarray, xs: list[np.ndarray], Ps: list[np.ndarray]
-        ) -> tuple[np.ndarray, list[np.ndarray], list[np.ndarray]]:
+def mix(mu: np.ndarray, Pi: np.ndarray, xs: list[np.ndarray], Ps: list[np.ndarray],
+        entry: list[np.ndarray | None] | None = None) -> tuple[np.ndarray, list[np.ndarray], list[np.ndarray]]:
     """Step 4: prior mode probabilities ``c`` (M,) and each mode's mixed initial condition.
 
     Parameters
@@ -192,6 +289,9 @@ def mix(mu: np.ndarray, Pi: np.ndarray, xs: list[np.ndarray], Ps: list[np.ndarra
     mu : (M,) mode probabilities at ``k`` (after the update)
     Pi : (M, M) transition matrix
     xs, Ps : per mode, ``x_j(k|k)`` (n,) and ``P_j(k|k)`` (n, n)
+    entry : per mode, ``None`` or an (n, n) covariance added to every *other* mode's ``P_i``
+        in mode ``j``'s mixture: the jump that a switch ``i -> j`` brings (a new setpoint on
+        entering the manoeuvre mode, :class:`IMMMode` ``entry_*``)
 
     Returns
     -------
@@ -204,7 +304,8 @@ def mix(mu: np.ndarray, Pi: np.ndarray, xs: list[np.ndarray], Ps: list[np.ndarra
     W = np.where(c > 0, W / np.where(c > 0, c, 1.0), 1.0 / len(mu))
     x0s, P0s = [], []
     for j in range(len(mu)):
-        x0, P0 = combine(W[:, j], xs, Ps)
+        J = None if entry is None else entry[j]
+        x0, P0 = combine(W[:, j], xs, Ps if J is None else [P if i == j else P + J for i, P in enumerate(Ps)])
         x0s.append(x0)
         P0s.append(P0)
     return c, x0s, P0s
@@ -215,6 +316,32 @@ def posterior(c: np.ndarray, loglik: np.ndarray) -> np.ndarray:
     a = np.log(np.maximum(c, 1e-300)) + loglik
     a = np.exp(a - np.max(a))
     return a / a.sum()
+
+
+#: Share of the predicted positions the 2-sigma bound of a horizontal axis holds for a Gaussian.
+HAZARD_COVERAGE = float(2.0 * norm.cdf(2.0) - 1.0)
+
+
+def hazard_scale(rate: float, h_p: int, coverage: float = HAZARD_COVERAGE) -> np.ndarray:
+    """Factor on the variance of the setpoint changes still to come, per ``tau = 1 .. h_p``, shape (h_p,).
+
+    By ``k + tau`` a change has come with probability ``p = 1 - (1 - rate)^(tau - 1)``, and
+    the position error is a mixture: near zero without one, of variance ``V / p`` with one
+    (``V`` the compound-Poisson variance of :meth:`IMMConfig.hazard_walk`). A Gaussian of
+    variance ``V`` (moment matching) holds far less than ``coverage`` of such a mixture
+    within 2 sigma (92 % at ``p = 0.3``: the misses are the changes). The variance
+    whose 2-sigma bound holds ``coverage`` of it, taking the error given a change as
+    Gaussian, is ``f V`` with ``f = z^2 / (4 p)`` and ``z`` the two-sided quantile of
+    ``1 - (1 - coverage) / p``; ``f >= 1`` (never below the moment).
+    """
+    tau = np.arange(1, h_p + 1)
+    p = 1.0 - (1.0 - min(max(rate, 0.0), 1.0)) ** (tau - 1)
+    out = np.ones(h_p)
+    need = p > 1.0 - coverage
+    q = 1.0 - (1.0 - coverage) / p[need]
+    z = norm.ppf(0.5 * (1.0 + q))
+    out[need] = np.maximum(1.0, z**2 / (4.0 * p[need]))
+    return out
 
 
 def propagate(c: np.ndarray, Pi: np.ndarray, steps: int) -> np.ndarray:
@@ -256,7 +383,10 @@ class ObjectIMM:
 
     def __init__(self, modes: list[MotionModel], transition: np.ndarray, x0: np.ndarray, P0: np.ndarray,
                  c0: np.ndarray, names: tuple[str, ...] | None = None,
-                 horizon: list[tuple[float, float, float]] | None = None) -> None:
+                 horizon: list[tuple[float, float, float]] | None = None,
+                 hazard: np.ndarray | None = None, hazard_rate: float = 0.0,
+                 entry: list[tuple[float, float, float]] | None = None, entry_steps: int = 0,
+                 coverage: float = HAZARD_COVERAGE) -> None:
         self.modes = list(modes)
         self.motion = self.modes[0]
         self.Pi = np.asarray(transition, dtype=float)
@@ -270,6 +400,17 @@ class ObjectIMM:
         # the prediction's walk per mode: the filter's W_nl plus the horizon-only setpoint walk
         for j, extra in enumerate(horizon if horizon is not None else [(0.0, 0.0, 0.0)] * len(self.modes)):
             self._W_nl[j][self.motion.i_r, self.motion.i_r] += np.diag(np.square(extra))
+        # the setpoint jump of a switch into each mode (IMMMode entry_*)
+        self._entry = entry_covariances(self.motion, entry, entry_steps)
+        # the setpoint changes still to come (IMMConfig.hazard_walk): the same in every mode, in a
+        # recursion of its own so that its share can be scaled to a coverage (predict_horizon)
+        self._hazard = None
+        self._hazard_rate = 0.0 if hazard is None else float(hazard_rate)
+        self._coverage = coverage
+        if hazard is not None and np.any(np.asarray(hazard) > 0):
+            self._hazard = np.zeros((self.motion.n, self.motion.n))
+            self._hazard[self.motion.i_r, self.motion.i_r] = np.diag(np.asarray(hazard, dtype=float))
+        self._scales: dict[int, np.ndarray] = {}
         self._set_prior()
         self.x_filt, self.P_filt = self.x_prior.copy(), self.P_prior.copy()
 
@@ -278,7 +419,10 @@ class ObjectIMM:
         """The IMM of ``config``'s modes on ``motion``'s class, starting on ``config.initial_probabilities``."""
         return cls(mode_motions(motion, config), config.Pi, x0, P0, np.asarray(config.initial_probabilities),
                    tuple(m.name for m in config.modes),
-                   [(m.horizon_speed_mps, m.horizon_heading_rad, m.horizon_z_m) for m in config.modes])
+                   [(m.horizon_speed_mps, m.horizon_heading_rad, m.horizon_z_m) for m in config.modes],
+                   config.hazard_walk(motion.ts_s), motion.ts_s / config.manoeuvre_interval_s,
+                   [(m.entry_speed_mps, m.entry_heading_rad, m.entry_z_m) for m in config.modes],
+                   config.entry_steps)
 
     def _set_prior(self) -> None:
         self._x_prior, self._P_prior = combine(self.mu, [f.x_prior for f in self.filters],
@@ -338,7 +482,8 @@ class ObjectIMM:
 
     def predict(self) -> None:
         """Steps 4-5: mix, predict each mode (eqs. 13, 14), combine the prior with ``c``."""
-        c, x0s, P0s = mix(self.mu, self.Pi, [f.x_prior for f in self.filters], [f.P_prior for f in self.filters])
+        c, x0s, P0s = mix(self.mu, self.Pi, [f.x_prior for f in self.filters], [f.P_prior for f in self.filters],
+                          self._entry)
         for f, x0, P0 in zip(self.filters, x0s, P0s):
             f.set_prior(x0, P0)
             f.predict()
@@ -358,4 +503,10 @@ class ObjectIMM:
         """
         probs = self.horizon_probabilities(h_p)[1:]  # tau = 2 .. h_p
         W = np.einsum("tm,mij->tij", probs, self._W_nl)
-        return predict_trajectory(self.motion, self.x_prior, self.P_prior, h_p, t0_s=t0_s, W_nl=W)
+        if self._hazard is None:
+            return predict_trajectory(self.motion, self.x_prior, self.P_prior, h_p, t0_s=t0_s, W_nl=W)
+        scale = self._scales.get(h_p)
+        if scale is None:
+            scale = self._scales[h_p] = hazard_scale(self._hazard_rate, h_p, self._coverage)
+        return predict_trajectory(self.motion, self.x_prior, self.P_prior, h_p, t0_s=t0_s, W_nl=W,
+                                  W_extra=self._hazard, extra_scale=scale)

@@ -44,12 +44,18 @@ class Prediction:
 
 
 def predict_trajectory(motion: MotionModel, x1: np.ndarray, P1: np.ndarray, h_p: int, t0_s: float = 0.0,
-                       W_nl: np.ndarray | None = None) -> Prediction:
+                       W_nl: np.ndarray | None = None, W_extra: np.ndarray | None = None,
+                       extra_scale: np.ndarray | None = None) -> Prediction:
     """Eqs. (17) and (20) from ``x(k+1|k)`` (shape (n,)) and ``P(k+1|k)`` (shape (n, n)).
 
     ``W_nl`` replaces ``motion.W_nl`` of eq. (20): shape (n, n), or (h_p - 1, n, n) for one
     per step (row ``i`` drives ``x(k+i+2|k)`` from ``x(k+i+1|k)``; the IMM's mode-weighted
     covariance, :meth:`flightsim.estimation.imm.ObjectIMM.predict_horizon`).
+
+    ``W_extra`` (n, n): a second per-step noise propagated by the same Jacobians in a
+    recursion of its own, ``H_(tau+1) = A H_tau A^T + W_extra`` from ``H_1 = 0``, and added to
+    the variance scaled per row: ``sigma^2(k+tau|k) = S (P_tau + extra_scale[tau-1] H_tau) S^T``
+    (``extra_scale`` shape (h_p,), ones by default; the IMM's setpoint changes still to come).
     """
     if h_p < 1:
         raise ValueError("h_p must be >= 1")
@@ -60,12 +66,16 @@ def predict_trajectory(motion: MotionModel, x1: np.ndarray, P1: np.ndarray, h_p:
     xs = np.empty((h_p, motion.n))
     cov = np.empty((h_p, 3, 3))
     x, P = np.asarray(x1, dtype=float).copy(), np.asarray(P1, dtype=float).copy()
+    H = None if W_extra is None else np.zeros_like(P)
+    scale = np.ones(h_p) if extra_scale is None else np.asarray(extra_scale, dtype=float)
     for i in range(h_p):
         xs[i] = x
-        cov[i] = S @ P @ S.T
+        cov[i] = S @ (P if H is None else P + scale[i] * H) @ S.T
         if i + 1 < h_p:
             A = motion.jacobian(x)
             P = A @ P @ A.T + (W_all[i] if W_all.ndim == 3 else W_all)
+            if H is not None:
+                H = A @ H @ A.T + W_extra
             x = motion.f(x)
     return Prediction(t0_s, xs @ S.T, cov, xs)
 

@@ -11,7 +11,9 @@ the position at ``t_s + tau ts`` from the measurements up to and including ``t_s
 (``tau = 0`` is ``x(k|k)``, ``tau = 1`` the paper's ``x(k+1|k)``), its standard
 deviations, and the estimated setpoints and outputs. ``nis`` is the normalized
 innovation squared of the sample's measurement (the largest, if several);
-``rejected`` counts the measurements gated out at that sample. The first sample of a
+``rejected`` counts the measurements gated out at that sample; ``p_mode_<name>``
+(:data:`MODE_COLUMNS`) are the IMM's mode probabilities at the sample, empty for a
+single-model estimator. The first sample of a
 track only starts it (no row); a track not updated for ``max_gap_s`` is dropped and a
 new one started from the next measurements.
 
@@ -33,6 +35,7 @@ import numpy as np
 
 from flightsim.errors import InputError
 from flightsim.estimation.ekf import Measurement
+from flightsim.estimation.imm import MODE_NAMES
 from flightsim.estimation.motion import MotionModel
 from flightsim.estimation.noise import NoiseConfig
 from flightsim.estimation.track import Estimate, Track
@@ -52,8 +55,12 @@ MAX_SAMPLES = 200_000
 #: minutes at ts = 2 s); beyond it the predicted covariance is wider than any sensor range, and each
 #: sample writes ``H + 1`` rows (100,000 wrote 664 MB before it was stopped).
 MAX_HORIZON = 60
+#: One column per IMM mode name (:data:`flightsim.estimation.imm.MODE_NAMES`): ``P(mode at k | Z^k)`` of
+#: the sample's estimate, the same on each of its rows ``tau = 0..h_p``; empty for a single-model
+#: estimator ("detector", "ekf") or a mode the track's IMM does not have.
+MODE_COLUMNS = tuple(f"p_mode_{name}" for name in MODE_NAMES)
 PRED_COLUMNS = ("t_s", "tau", "x_m", "y_m", "z_m", "sigma_x_m", "sigma_y_m", "sigma_z_m", "r_speed_mps",
-                "r_heading_deg", "r_z_m", "speed_mps", "heading_deg", "nis", "rejected")
+                "r_heading_deg", "r_z_m", "speed_mps", "heading_deg", "nis", "rejected") + MODE_COLUMNS
 
 
 def check_horizon(horizon: int, source: str = "flightsim track", field: str = "--horizon") -> int:
@@ -211,6 +218,8 @@ def estimate_rows(track: Track, est: Estimate) -> list[list[str]]:
     nis = [v for v in est.report.nis if math.isfinite(v)]
     nis_s = f"{max(nis):.6g}" if nis else ""
     rej = str(sum(est.report.rejected))
+    probs = dict(zip(est.mode_names, est.mode_probabilities)) if len(est.mode_names) > 1 else {}
+    modes = [f"{probs[n]:.6f}" if n in probs else "" for n in MODE_NAMES]
     states = [(est.x_filt, m.S @ est.P_filt @ m.S.T)]
     states += list(zip(est.prediction.states, est.prediction.cov_m2))
     rows = []
@@ -219,7 +228,7 @@ def estimate_rows(track: Track, est: Estimate) -> list[list[str]]:
         pos = m.S @ x
         vals = [f"{est.t_s:.6f}", str(tau), *(f"{p:.6f}" for p in pos), *(f"{s:.6f}" for s in sd),
                 f"{x[m.i_r][0]:.6f}", f"{_wrap_deg(x[m.i_r][1]):.6f}", f"{x[m.i_r][2]:.6f}",
-                f"{x[m.i_s]:.6f}", f"{_wrap_deg(x[m.i_theta]):.6f}", nis_s, rej]
+                f"{x[m.i_s]:.6f}", f"{_wrap_deg(x[m.i_theta]):.6f}", nis_s, rej, *modes]
         rows.append(vals)
     return rows
 

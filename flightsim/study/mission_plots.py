@@ -9,8 +9,9 @@
 * ``view3d.png``: the same paths in 3-D (altitude up) with the objects' ellipsoids at the
   run's last sample, at true scale or with the vertical exaggeration stated on the axis;
 * ``time.png``: distance to the target, clearance to each obstacle, setpoints against
-  outputs (heading unwrapped, the setpoint on the output's branch), and the EKF's predicted
-  sigma at the end of the horizon.
+  outputs (heading unwrapped, the setpoint on the output's branch), the EKF's predicted
+  sigma at the end of the horizon, and, when ``predictions.csv`` carries them (an IMM's
+  ``p_mode_<name>`` columns), the mode probabilities of each track.
 
 Every colour comes from :mod:`flightsim.study.style` (one per object kind, UAVs in order).
 Each ``plot_*`` function returns the arrays it plotted, so that tests can compare them with
@@ -384,7 +385,10 @@ def draw_time(run_dir, dpi: float = 90):
     colors = scenario_colors(sc)
     pred_path = Path(run_dir) / "predictions.csv"
     pred = pd.read_csv(pred_path) if pred_path.is_file() else None
-    fig, ax = plt.subplots(6, 1, figsize=(10, 16), sharex=True, dpi=dpi)
+    # IMM mode probabilities (p_mode_<name> columns, empty for a single-model estimator): a panel of their own
+    mode_cols = [] if pred is None else [c for c in pred.columns if c.startswith("p_mode_") and pred[c].notna().any()]
+    n_ax = 7 if mode_cols else 6
+    fig, ax = plt.subplots(n_ax, 1, figsize=(10, 16 + 2.5 * (n_ax - 6)), sharex=True, dpi=dpi)
     dist, clear = distances(traj, sc)
     tgt = sc.targets[0]
     for uid, (t, d) in dist.items():
@@ -397,7 +401,7 @@ def draw_time(run_dir, dpi: float = 90):
         ax[1].plot(t, c, color=colors[uid], ls=obstacle_ls[oid], label=f"{uid} to {oid}")
     ax[1].axhline(0.0, color="k", lw=0.8, ls="--", label="contact")
     ax[1].set_ylabel("clearance to obstacle [m]")
-    out = {"distance": dist, "clearance": clear, "sigma": {}, "heading": {}}
+    out = {"distance": dist, "clearance": clear, "sigma": {}, "heading": {}, "modes": {}}
     panels = (("speed_xy_mps", "r_speed_mps", "horizontal speed [m/s]"),
               ("heading_deg", "r_heading_deg", "heading, unwrapped [deg]"),
               ("z_m", "r_z_m", "altitude [m]"))
@@ -435,7 +439,18 @@ def draw_time(run_dir, dpi: float = 90):
         ax[5].set_ylabel(f"predicted horizontal sigma\n{hp} steps ahead [m]")
         ax[5].set_title("UAVs that share the same measurements have the same tracks: their lines overlap",
                         fontsize=8, loc="left")
-    ax[5].set_xlabel("time [s]")
+    if mode_cols:
+        now = pred[pred.tau == 0]
+        mode_ls = dict(zip(mode_cols, ["-", "--", "-.", ":"] * len(mode_cols)))
+        for (uid, oid), g in now.groupby(["uav_id", "object_id"]):
+            for c in mode_cols:
+                if g[c].notna().any():
+                    ax[6].plot(g.t_s, g[c], color=colors.get(uid, "0.3"), ls=mode_ls[c], lw=1.0,
+                               label=f"{uid}: {oid}, {c[len('p_mode_'):]}")
+                    out["modes"][(uid, oid, c[len("p_mode_"):])] = (g.t_s.to_numpy(), g[c].to_numpy())
+        ax[6].set_ylim(-0.03, 1.03)
+        ax[6].set_ylabel("IMM mode probability")
+    ax[-1].set_xlabel("time [s]")
     for a in ax:
         a.grid(alpha=0.3)
         if a.get_legend_handles_labels()[0]:
