@@ -1,0 +1,238 @@
+"""Output files against the vehicle state and hand-worked values, not against each other.
+
+* the local NED <-> geodetic linearization of the vehicle, worked by hand at latitude 0;
+* ``Vehicle.state`` against JSBSim's raw properties (feet, radians);
+* the step-test CSV row, column by column, from a state built by hand;
+* a short run's ``trajectories.csv`` against its own kinematics (finite differences of the
+  positions give the speed and the course; the roll of a coordinated turn), the scenario's
+  initial state, and ``measurements.csv`` against the true positions;
+* the replay exports' geodetic points against a local-tangent-plane computation worked here
+  from the WGS-84 radii (not pymap3d), and the KML's ``lon,lat,alt`` / ACMI ``lon|lat|alt`` order.
+"""
+
+import csv
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from flightsim.flight import vehicle as vh
+from flightsim.flight.autopilot import Setpoints
+from flightsim.flight.steptest import COLUMNS, row
+from flightsim.flight.vehicle import VehicleState
+from flightsim.mission.runner import TRAJ_COLUMNS, Mission
+from flightsim.mission.scenario import load_scenario
+from flightsim.study.export import geodetic, parse_acmi, write_acmi, write_kml
+
+ROOT = Path(__file__).resolve().parents[1]
+A = 6378137.0
+E2 = 6.69437999014e-3
+FT = 0.3048
+
+
+def radii(lat_deg):
+    """WGS-84 meridian and normal radii of curvature [m]."""
+    s2 = math.sin(math.radians(lat_deg)) ** 2
+    return A * (1 - E2) / (1 - E2 * s2) ** 1.5, A / math.sqrt(1 - E2 * s2)
+
+
+def ltp_geodetic(x, y, z, origin):
+    """Latitude, longitude [deg], altitude [m] of a small NED offset by the local tangent plane."""
+    M, N = radii(origin[0])
+    return (origin[0] + math.degrees(x / M), origin[1] + math.degrees(y / (N * math.cos(math.radians(origin[0])))),
+            origin[2] - z)
+
+
+# --- the vehicle's frame ------------------------------------------------------------------------------
+
+def test_ned_geodetic_conversion_worked_by_hand_at_latitude_0():
+    # at latitude 0: M = a (1 - e^2) = 6335439.327 m, N = a
+    assert vh.R_MERIDIAN_M == pytest.approx(6335439.327, abs=1e-3)
+    assert vh.R_NORMAL_M == pytest.approx(6378137.0, abs=1e-6)
+    lat, lon = vh.ned_to_geodetic(1000.0, -2000.0)
+    assert lat == pytest.approx(1000.0 / 6335439.327, rel=1e-9)
+    assert lon == pytest.approx(-2000.0 / 6378137.0, rel=1e-12)
+    x, y = vh.geodetic_to_ned(1e-3, -2e-3)
+    assert x == pytest.approx(1e-3 * 6335439.327, rel=1e-9)
+    assert y == pytest.approx(-2e-3 * 6378137.0, rel=1e-12)
+
+
+def test_vehicle_state_is_jsbsims_state_in_si_and_ned(vehicles):
+    v = vehicles("uav")
+    v.set_setpoints(Setpoints(22.0, 1.2, -420.0))
+    v.advance(round(6.0 * v.rate_hz))  # turning and climbing: every velocity component is non-zero
+    s = v.state()
+    raw = {p: v[p] for p in ("position/lat-geod-rad", "position/long-gc-rad", "position/h-sl-ft",
+                             "velocities/v-north-fps", "velocities/v-east-fps", "velocities/v-down-fps",
+                             "velocities/vt-fps", "attitude/phi-rad", "attitude/theta-rad", "attitude/psi-rad",
+                             "fcs/throttle-cmd-norm", "simulation/sim-time-sec")}
+    vn, ve, vd = (raw[f"velocities/v-{k}-fps"] * FT for k in ("north", "east", "down"))
+    assert min(abs(vn), abs(ve)) > 1.0 and abs(vd) > 0.05
+    assert s.t_s == raw["simulation/sim-time-sec"]
+    assert s.x_m == pytest.approx(raw["position/lat-geod-rad"] * 6335439.327, rel=1e-9, abs=1e-6)
+    assert s.y_m == pytest.approx(raw["position/long-gc-rad"] * 6378137.0, rel=1e-9, abs=1e-6)
+    assert s.z_m == pytest.approx(-raw["position/h-sl-ft"] * FT, rel=1e-12)
+    assert (s.vn_mps, s.ve_mps, s.vd_mps) == pytest.approx((vn, ve, vd), rel=1e-12)
+    assert s.speed_xy_mps == pytest.approx(math.hypot(vn, ve), rel=1e-12)
+    assert s.heading_rad == pytest.approx(math.atan2(ve, vn), rel=1e-12)
+    assert s.airspeed_mps == pytest.approx(raw["velocities/vt-fps"] * FT, rel=1e-12)
+    assert (s.roll_rad, s.pitch_rad, s.yaw_rad) == (raw["attitude/phi-rad"], raw["attitude/theta-rad"],
+                                                    raw["attitude/psi-rad"])
+    assert s.throttle_norm == raw["fcs/throttle-cmd-norm"]
+    np.testing.assert_array_equal(s.position_m, [s.x_m, s.y_m, s.z_m])
+
+
+# --- the step-test CSV -----------------------------------------------------------------------------------
+
+def test_steptest_row_is_the_state_in_column_order():
+    s = VehicleState(t_s=12.5, x_m=101.0, y_m=-202.0, z_m=-303.0, vn_mps=3.0, ve_mps=4.0, vd_mps=-0.5,
+                     speed_xy_mps=5.0, heading_rad=math.radians(53.0), airspeed_mps=6.5, roll_rad=math.radians(-7.0),
+                     pitch_rad=math.radians(2.0), yaw_rad=math.radians(50.0), throttle_norm=0.625)
+    sp = Setpoints(21.0, math.radians(190.0), -350.0)  # the heading setpoint is written wrapped: -170
+    got = dict(zip(COLUMNS, (float(v) for v in row(s, sp))))
+    want = {"t_s": 12.5, "x_m": 101.0, "y_m": -202.0, "z_m": -303.0, "speed_xy_mps": 5.0, "heading_deg": 53.0,
+            "r_speed_mps": 21.0, "r_heading_deg": -170.0, "r_z_m": -350.0, "airspeed_mps": 6.5, "roll_deg": -7.0,
+            "pitch_deg": 2.0, "throttle_norm": 0.625}
+    assert list(got) == list(want) and len(row(s, sp)) == len(COLUMNS)
+    for k in want:
+        assert got[k] == pytest.approx(want[k], abs=2e-6), k
+
+
+# --- a short run ------------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    """Paper case 1 for its first 100 s (the obstacle is sensed, the UAVs turn): about 2 s."""
+    d = tmp_path_factory.mktemp("run")
+    text = (ROOT / "scenarios/paper-case-1.toml").read_text()
+    text = re.sub(r"(?m)^duration_s = .*$", "duration_s = 100.0", text)
+    text = re.sub(r'(?m)^(model|aircraft) = "(identification/[^"]+)"', lambda m: f'{m[1]} = "{ROOT / m[2]}"', text)
+    sc_path = d / "case.toml"
+    sc_path.write_text(text)
+    sc = load_scenario(sc_path)
+    Mission(sc).run(d / "out", progress=False)
+    return d / "out", sc
+
+
+def test_trajectories_columns_agree_with_the_flights_own_kinematics(run):
+    out, sc = run
+    traj = pd.read_csv(out / "trajectories.csv")
+    assert tuple(traj.columns) == TRAJ_COLUMNS
+    checked = 0
+    for oid, g in traj.groupby("id"):
+        g = g.sort_values("t_s")
+        t, x, y = g.t_s.to_numpy(), g.x_m.to_numpy(), g.y_m.to_numpy()
+        dt = np.diff(t)
+        assert np.all(dt > 0)
+        vx, vy = np.diff(x) / dt, np.diff(y) / dt  # mean velocity over each interval
+        sp = 0.5 * (g.speed_xy_mps.to_numpy()[1:] + g.speed_xy_mps.to_numpy()[:-1])
+        hd = np.radians(g.heading_deg.to_numpy())
+        mean_dir = np.arctan2(np.sin(hd[1:]) + np.sin(hd[:-1]), np.cos(hd[1:]) + np.cos(hd[:-1]))
+        # speed and course over ground, as the positions say (within the change over one log interval)
+        assert np.median(np.abs(np.hypot(vx, vy) - sp)) < 0.2, oid
+        err = np.angle(np.exp(1j * (np.arctan2(vy, vx) - mean_dir)))
+        assert np.median(np.abs(err)) < math.radians(1.0), oid
+        kind = g.kind.iloc[0]
+        if kind == "uav":
+            # airspeed close to the ground speed (calm air), and the roll of a coordinated turn
+            assert np.median(np.abs(g.airspeed_mps - g.speed_xy_mps)) < 1.0
+            rate = np.angle(np.exp(1j * np.diff(hd))) / dt
+            roll = np.radians(0.5 * (g.roll_deg.to_numpy()[1:] + g.roll_deg.to_numpy()[:-1]))
+            turning = np.abs(rate) > math.radians(3.0)
+            assert turning.sum() >= 3, "the run should turn"
+            want = np.arctan(sp * rate / 9.80665)
+            assert np.all(np.sign(roll[turning]) == np.sign(want[turning]))
+            assert np.median(np.abs(roll[turning] - want[turning])) < math.radians(4.0)
+            # the setpoints logged are inside the planner's bounds
+            lo, hi = next(u for u in sc.uavs if u.id == oid).speed_range_mps
+            assert g.r_speed_mps.between(lo - 1e-3, hi + 1e-3).all()
+            assert (g.r_heading_deg.abs() <= 180.0).all()
+        else:
+            assert g[["r_speed_mps", "r_heading_deg", "r_z_m", "airspeed_mps", "roll_deg"]].isna().all().all()
+        checked += 1
+    assert checked == len(sc.uavs) + len(sc.targets) + len(sc.obstacles)
+    # the first row of each UAV is where and how the scenario starts it
+    first = traj[traj.t_s == traj.t_s.min()].set_index("id")
+    for u in sc.uavs:
+        r = first.loc[u.id]
+        np.testing.assert_allclose([r.x_m, r.y_m, r.z_m], u.position_m, atol=1.0)
+        assert r.speed_xy_mps == pytest.approx(u.speed_mps, abs=0.5)
+        assert r.heading_deg == pytest.approx(math.degrees(u.heading_rad), abs=1.0)
+
+
+def test_measurements_are_the_true_positions_plus_the_scenarios_noise(run):
+    out, sc = run
+    traj = pd.read_csv(out / "trajectories.csv")
+    meas = pd.read_csv(out / "measurements.csv", keep_default_na=False)
+    assert len(meas) >= 20
+    truth = traj.set_index(["t_s", "id"])[["x_m", "y_m", "z_m"]]
+    res = []
+    for r in meas.itertuples():
+        key = (round(r.t_s, 3), r.object_id)
+        if key in truth.index:
+            res.append(np.array([r.x_m, r.y_m, r.z_m]) - truth.loc[key].to_numpy(dtype=float))
+            assert (r.sigma_x_m, r.sigma_y_m, r.sigma_z_m) == pytest.approx(tuple(sc.sigma_m), rel=1e-6)
+            assert r.source and set(r.received_by.split()) <= {u.id for u in sc.uavs}
+    res = np.array(res)
+    assert len(res) >= 20
+    # sigma 2 m per axis: the sample standard deviation within 30 % of it, the mean within 4 standard errors
+    sd = res.std(axis=0)
+    assert np.all((sd > 1.4) & (sd < 2.6)), sd
+    assert np.all(np.abs(res.mean(axis=0)) < 4 * 2.0 / math.sqrt(len(res)) + 0.2)
+
+
+def test_exports_put_lon_lat_alt_where_the_local_tangent_plane_says(run, tmp_path):
+    out, sc = run
+    traj = pd.read_csv(out / "trajectories.csv")
+    origin = (46.7817, -71.2747, 15.0)
+    write_kml(out, tmp_path / "r.kml", origin)
+    kml = (tmp_path / "r.kml").read_text()
+    blocks = re.findall(r"<name>(\S+) \((\w+)\)</name>.*?<coordinates>(.*?)</coordinates>", kml, re.S)
+    assert {b[0] for b in blocks} == set(traj.id)
+    for oid, kind, coords in blocks:
+        g = traj[traj.id == oid]
+        pts = [tuple(float(v) for v in c.split(",")) for c in coords.split()]
+        assert len(pts) == len(g)
+        assert kind == g.kind.iloc[0]
+        for (lon, lat, alt), r in zip(pts[::10], g.iloc[::10].itertuples()):
+            la, lo, al = ltp_geodetic(r.x_m, r.y_m, r.z_m, origin)
+            # within a few kilometres the tangent plane is good to ~1e-5 deg and a metre of altitude
+            assert (lon, lat) == pytest.approx((lo, la), abs=3e-5)
+            assert alt == pytest.approx(al, abs=2.0)
+    n = write_acmi(out, tmp_path / "r.acmi", origin)
+    acmi = parse_acmi(tmp_path / "r.acmi")
+    assert n == len(acmi["frames"]) == traj.t_s.nunique()
+    ids = {name: hid for hid, name in acmi["names"].items()}
+    assert set(ids) == set(traj.id)
+    last_t, last = acmi["frames"][-1]
+    g = traj[traj.t_s == traj.t_s.max()].set_index("id")
+    assert last_t == pytest.approx(traj.t_s.max(), abs=1e-3)
+    for oid, hid in ids.items():
+        lon, lat, alt = last[hid]
+        la, lo, al = ltp_geodetic(*g.loc[oid, ["x_m", "y_m", "z_m"]].to_numpy(dtype=float), origin)
+        assert (lon, lat) == pytest.approx((lo, la), abs=3e-5)
+        assert alt == pytest.approx(al, abs=2.0)
+    # ACMI's T=lon|lat|alt|roll|pitch|yaw: the roll and the heading of a UAV
+    text = (tmp_path / "r.acmi").read_text().splitlines()
+    u = sc.uavs[0].id
+    line = [s for s in text if s.startswith(ids[u] + ",T=")][-1]
+    fields = [float(v) for v in line.split(",")[1][2:].split("|")]
+    assert fields[3] == pytest.approx(g.loc[u, "roll_deg"], abs=0.01)
+    assert fields[5] == pytest.approx(g.loc[u, "heading_deg"], abs=0.01)
+
+
+def test_geodetic_points_worked_by_hand():
+    # 1 km north at the equator, 100 m up: 1000 / (M(0) + 100) rad of latitude (to second order);
+    # 1 km east at 60 N, 50 m up: 1000 / ((N + 50) cos 60) rad of longitude
+    lat, lon, alt = geodetic(1000.0, 0.0, -100.0, (0.0, 0.0, 0.0))
+    assert lat == pytest.approx(math.degrees(1000.0 / (6335439.327 + 100.0)), abs=1e-9)
+    assert lon == pytest.approx(0.0, abs=1e-12)
+    assert alt == pytest.approx(100.0, abs=0.2)  # 100 m up, less the curvature drop 1000^2 / 2R = 0.08 m
+    M, N = radii(60.0)
+    lat, lon, alt = geodetic(0.0, 1000.0, 0.0, (60.0, 10.0, 50.0))
+    assert lon == pytest.approx(10.0 + math.degrees(1000.0 / ((N + 50.0) * 0.5)), abs=1e-9)
+    assert lat == pytest.approx(60.0, abs=1e-5)
+    assert alt == pytest.approx(50.0, abs=0.2)
