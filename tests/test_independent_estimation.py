@@ -298,3 +298,55 @@ def test_straight_line_nis_worked_by_hand():
     # r = 4/2 = 2; predicted 10 + 2*10 = 30; d = (0, 4, 0); S = 3 + 9*2 + 4*1 + (0.5*1*4*6)^2 = 25 + 144
     assert straight_line_nis(a, b, c, 1.0) == pytest.approx(16.0 / 169.0, rel=1e-12)
     assert straight_line_nis(a, b, c, 0.0) == pytest.approx(16.0 / 25.0, rel=1e-12)
+
+
+# --- track life -----------------------------------------------------------------------------------------
+
+def test_a_new_filter_reports_its_prior_until_it_is_updated():
+    m = motion("obstacle")
+    x0 = random_state(m, np.random.default_rng(2))
+    P0 = np.eye(m.n) * 3.0
+    ekf = ObjectEKF(m, x0, P0, detector=False)
+    np.testing.assert_array_equal(ekf.x_filt, x0)
+    np.testing.assert_array_equal(ekf.P_filt, P0)
+
+
+def _straight_samples(m, n, v=15.0, heading=0.7, rng=None):
+    p0 = np.array([100.0, -300.0, -400.0])
+    d = np.array([math.cos(heading), math.sin(heading), 0.0]) * v * m.ts_s
+    return [p0 + d * k + (0 if rng is None else rng.normal(0, 2.0, 3)) for k in range(n)]
+
+
+@pytest.mark.parametrize("estimator", ["detector", "ekf"])
+def test_a_track_started_from_three_samples_has_a_positive_definite_covariance(estimator):
+    from flightsim.estimation.track import Track
+    m = motion("obstacle", measurement_m=2.0)
+    tr = Track(m, estimator=estimator, start="three")
+    zs = _straight_samples(m, 3, rng=np.random.default_rng(0))
+    est = [tr.step(k * m.ts_s, [meas(k * m.ts_s, zs[k], 2.0)]) for k in range(3)]
+    assert est[2] is not None
+    P = est[2].P_filt  # (the prediction from it may be singular: G(z) with an input delay has a singular A_G)
+    np.testing.assert_allclose(P, P.T, atol=1e-12)
+    assert np.linalg.eigvalsh(P).min() > 0.0
+    # speed and heading of the start are those of the first and last samples
+    assert est[2].x_filt[m.i_s] == pytest.approx(np.linalg.norm(zs[2][:2] - zs[0][:2]) / (2 * m.ts_s), rel=1e-9)
+    assert est[2].x_filt[m.i_theta] == pytest.approx(math.atan2(*(zs[2][:2] - zs[0][:2])[::-1]), abs=1e-12)
+
+
+@pytest.mark.parametrize("estimator", ["detector", "ekf"])
+def test_a_track_stepped_over_missed_samples_equals_one_stepped_through_them_empty(estimator):
+    from flightsim.estimation.track import Track
+    m = motion("obstacle", measurement_m=2.0)
+    zs = _straight_samples(m, 12, rng=np.random.default_rng(1))
+    a, b = Track(m, estimator=estimator, start="three"), Track(m, estimator=estimator, start="three")
+    ts = m.ts_s
+    for k in range(5):
+        ea = a.step(k * ts, [meas(k * ts, zs[k], 2.0)], h_p=4)
+        eb = b.step(k * ts, [meas(k * ts, zs[k], 2.0)], h_p=4)
+    for k in (5, 6, 7):
+        eb = b.step(k * ts, [], h_p=4)
+    ea = a.step(8 * ts, [meas(8 * ts, zs[8], 2.0)], h_p=4)
+    eb = b.step(8 * ts, [meas(8 * ts, zs[8], 2.0)], h_p=4)
+    np.testing.assert_allclose(ea.x_filt, eb.x_filt, rtol=1e-10, atol=1e-9)
+    np.testing.assert_allclose(ea.P_filt, eb.P_filt, rtol=1e-10, atol=1e-9)
+    np.testing.assert_allclose(ea.prediction.position_m, eb.prediction.position_m, rtol=1e-10, atol=1e-9)
