@@ -101,17 +101,19 @@ TARGETS: dict[str, tuple[str, ...] | None] = {
 }
 
 _EST = ["tests/test_independent_estimation.py", "tests/test_estimation.py"]
-_PLAN = ["tests/test_independent_planning.py", "tests/test_planning.py", "tests/test_planner_sqp.py"]
-_MISSION = ["tests/test_independent_outputs.py", "tests/test_mission.py", "tests/test_validation.py"]
-_IDENT = ["tests/test_identification.py", "tests/test_independent_identification.py"]
+_PLAN = ["tests/test_independent_geometry.py", "tests/test_planning.py", "tests/test_planner_sqp.py"]
+_MISSION = ["tests/test_independent_outputs.py", "tests/test_mission.py", "tests/test_broadphase.py"]
+_IDENT = ["tests/test_identification.py"]
 
 #: File -> the tests that exercise it (paths relative to the repository), fastest and most specific first.
+#: Kept to what a mutant of the file can change: a survivor costs the whole list's time (the slow
+#: fuzz tests, ``test_fuzz.py``, and the IMM's, ``test_imm.py``, only where they are the direct tests).
 TESTS: dict[str, list[str]] = {
     "flightsim/estimation/motion.py": _EST,
-    "flightsim/estimation/ekf.py": _EST + ["tests/test_imm.py"],
+    "flightsim/estimation/ekf.py": _EST,
     "flightsim/estimation/track.py": _EST + ["tests/test_imm.py"],
-    "flightsim/estimation/prediction.py": _EST + ["tests/test_imm.py"],
-    "flightsim/estimation/noise.py": _EST + ["tests/test_fuzz.py"],
+    "flightsim/estimation/prediction.py": _EST,
+    "flightsim/estimation/noise.py": _EST + ["tests/test_validation.py"],
     "flightsim/estimation/imm.py": ["tests/test_imm.py"],
     "flightsim/estimation/bias.py": ["tests/test_imm.py"],
     "flightsim/estimation/consistency.py": _EST + ["tests/test_imm.py"],
@@ -123,15 +125,15 @@ TESTS: dict[str, list[str]] = {
     "flightsim/planning/uav_model.py": _PLAN,
     "flightsim/geometry/ellipsoid.py": ["tests/test_independent_geometry.py", "tests/test_geometry.py",
                                         "tests/test_planning.py", "tests/test_mission.py"],
-    "flightsim/mission/runner.py": _MISSION + ["tests/test_broadphase.py", "tests/test_outputs.py"],
-    "flightsim/mission/objects.py": _MISSION + ["tests/test_broadphase.py"],
+    "flightsim/mission/runner.py": _MISSION + ["tests/test_outputs.py"],
+    "flightsim/mission/objects.py": _MISSION,
     "flightsim/mission/sensing.py": _MISSION,
-    "flightsim/mission/scenario.py": ["tests/test_validation.py", "tests/test_mission.py", "tests/test_fuzz.py"],
+    "flightsim/mission/scenario.py": ["tests/test_validation.py", "tests/test_mission.py"],
     "flightsim/mission/truth.py": _MISSION + ["tests/test_estimation.py"],
     "flightsim/identification/oe.py": _IDENT,
-    "flightsim/identification/model.py": _IDENT + ["tests/test_validation.py", "tests/test_fuzz.py"],
+    "flightsim/identification/model.py": _IDENT + ["tests/test_validation.py"],
     "flightsim/identification/identify.py": _IDENT + ["tests/test_validation.py"],
-    "flightsim/identification/data.py": _IDENT + ["tests/test_fuzz.py"],
+    "flightsim/identification/data.py": _IDENT + ["tests/test_validation.py"],
     "flightsim/identification/plan.py": _IDENT + ["tests/test_validation.py", "tests/test_shipped_models.py"],
     "flightsim/flight/vehicle.py": ["tests/test_independent_outputs.py", "tests/test_aircraft.py"],
     "flightsim/flight/steptest.py": ["tests/test_independent_outputs.py", "tests/test_identification.py"],
