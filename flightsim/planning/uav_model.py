@@ -359,10 +359,14 @@ class MixtureObserver:
     memory : float
         Forgetting factor per sample of ``J``.
     power : float
+        The weights' exponent: higher picks the best hypothesis more sharply (better where one
+        model is right, in calm air or a steady wind), lower blends more (better in
+        turbulence, where none is); 3 was the best compromise over paper case 2 in calm air,
+        a 5 m/s wind and moderate turbulence (``benchmarks/planner.py --disturbances``).
     """
 
     def __init__(self, observers: dict, ts_s: float, h_p: int, trapezoid: bool = True, memory: float = 0.95,
-                 power: float = 2.0) -> None:
+                 power: float = 3.0) -> None:
         self.observers = dict(observers)
         self.ts_s, self.h_p, self.trapezoid = ts_s, h_p, trapezoid
         self.memory, self.power = memory, power
