@@ -26,8 +26,8 @@
     offset model. The prediction is an offset plus the along-track term, which turns
     with the planned track: it enters the motion equations of the plan
     (:class:`~flightsim.planning.problem.PlanningProblem` ``wind_mps``), not as a fixed
-    additive trajectory.
-
+    additive trajectory. ``b`` is held at zero by default (``speed_bias_prior_mps``):
+    in straight flight it cannot be told from the along-track wind;
   - ``"gust"``: the ramp with a drift rate that decays over a correlation time (a
     first-order Gauss-Markov velocity, the Dryden turbulence seen from the horizon):
     ``xi(k+tau) = xi_hat + ts w_hat sum_(j<tau) a^j``, ``a = exp(-ts / T)``;
@@ -35,8 +35,15 @@
     (:class:`MixtureObserver`).
 
 Every estimate is a :class:`DisturbanceEstimate`: an additive part (offset and rate,
-``xi_add(k+tau) = offset + tau ts rate``) and the along-track coefficients
-``wind_mps = [b, w_n, w_e]`` (zero for ``offset`` and ``ramp``).
+``xi_add(k+tau) = offset + ts rate sum_(j<tau) decay^j``, or an explicit path for the
+mixture) and the along-track coefficients ``wind_mps = [b, w_n, w_e]`` (zero but for
+``wind`` and ``mixture``).
+
+Measured on paper case 2 (replay error at tau = 10, closed loop, seeds 7 and 8; see
+:class:`MixtureObserver` and ``benchmarks/planner.py --disturbances``): the trapezoidal
+update is about three times more accurate than eq. 11 for the same setpoints; in calm
+air ``offset`` predicts best, in a 5 m/s wind ``wind``, in moderate turbulence ``gust``;
+``mixture`` is within a few metres of the best in each, the default.
 """
 
 from __future__ import annotations
