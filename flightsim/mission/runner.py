@@ -221,6 +221,7 @@ class Mission:
         self._target_tracks = {o.id: Track(self.classes[o.id], o.id) for o in self.targets}
         self._target_views: dict[str, TargetView] = {}
         self.network = Network(sc.comm, sc.seed, sc.ts_s)
+        self._rank = {u.id: k for k, u in enumerate(sc.uavs)}
         self._drift = sc.weather is not None and getattr(sc.weather, "drift_objects", False)
         self.plan_log = PlanLog(None, sc.ts_s)
         self.t_s = 0.0
@@ -339,7 +340,8 @@ class Mission:
             for d in arrived[uid]:
                 for oid, m in d.packet.measurements.items():
                     known.setdefault(oid, []).append(m if m.t_s >= t else self._forward(a, oid, m, t))
-                if avoid and d.hops == 1 and d.packet.plan is not None:
+                if avoid and d.hops == 1 and d.packet.plan is not None and (
+                        sc.mission.uav_priority == "mutual" or self._rank[d.packet.source] < self._rank[uid]):
                     a.peer_plans[d.packet.source] = d.packet.plan
             reports = [ObjectReport(oid, oid, tuple(ms), shapes[oid]) for oid, ms in sorted(known.items())]
             kw = {}

@@ -63,6 +63,8 @@ MAX_BIAS_M = 1_000.0
 MAX_LATENCY_SAMPLES = 20
 #: Mission-manager policies (scenarios/README.md, "[mission]").
 POLICIES = ("visit-all", "assign")
+#: Who avoids whom among linked UAVs (scenarios/README.md, "[mission]").
+UAV_PRIORITIES = ("order", "mutual")
 
 
 @dataclass(frozen=True, slots=True)
@@ -115,6 +117,7 @@ class MissionSpec:
     loiter_radius_m: float | None = None  # standoff circle after a UAV's work (None: from its bank limit)
     loiter_point_m: np.ndarray | None = None  # fixed loiter centre (None: the UAV's last target)
     avoid_uavs: bool = True  # linked UAVs exchange plans and avoid each other (eq. 27)
+    uav_priority: str = "mutual"  # "mutual": every linked UAV avoids every other; "order": only those listed before it
 
 
 @dataclass(frozen=True, slots=True)
@@ -442,7 +445,8 @@ def _mission(t: Table, targets: tuple) -> MissionSpec:
     radius = (t.number("loiter_radius_m", required=True, min=1.0, max=RADII_RANGE_M["comm"][1])
               if t.has("loiter_radius_m") else None)
     point = _position(t, "loiter_point_m") if t.has("loiter_point_m") else None
-    out = MissionSpec(policy, order, radius, point, t.boolean("avoid_uavs", True))
+    out = MissionSpec(policy, order, radius, point, t.boolean("avoid_uavs", True),
+                      _choice(t, "uav_priority", UAV_PRIORITIES, "mutual"))
     t.done()
     return out
 
