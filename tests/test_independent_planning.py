@@ -1,0 +1,91 @@
+"""The TCU's obstacle terms against the exact contact radius worked by hand.
+
+A UAV flying east with a 60 x 10 x 10 m safety ellipsoid (long along its heading) and a
+300 m obstacle on its path: along the line between them the enlarged ellipsoid of eq. 29
+must reach exactly 300 + 60 m from the obstacle's centre; with the obstacle abeam instead,
+300 + 10 m. With spheres (10 m safety) the enlargement is the sphere of radius 310 m in every
+direction and the weight is ``k1 r sqrt|E| = k1 310^4``. The potential's exponent, at the
+exact contact point and no uncertainty, is ``-1/2`` (``chi^T M^-1 chi = 1``, ``k2 = 1``).
+"""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flightsim.estimation.ekf import Measurement
+from flightsim.estimation.motion import MotionModel
+from flightsim.estimation.noise import NoiseConfig
+from flightsim.geometry.ellipsoid import Ellipsoid
+from flightsim.identification.model import load_model
+from flightsim.planning.tcu import TCU, ObjectReport, TCUConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+TS = 2.0
+UAV = load_model(ROOT / "identification/uav.json")
+CLASSES = {c: MotionModel(load_model(ROOT / f"identification/{c}.json", ts_s=TS), NoiseConfig(measurement_m=1.0))
+           for c in ("target", "obstacle")}
+
+
+def obstacle_terms(safety, obstacle_at, velocity, radius=300.0, k1=10.0, n=4):
+    """Build the TCU's problem n samples running, east at 22 m/s from the origin, with exact measurements
+    of a moving sphere. Only the problem is built (no plan is made or flown), so the warm-start plan
+    is the setpoints held: the UAV's nominal positions are [0, 44 tau, -400] m, heading east."""
+    cfg = TCUConfig(safety=safety, sensor=Ellipsoid.sphere(5000.0), k1=k1)
+    tcu = TCU(UAV, CLASSES, [0.0, 0.0, -400.0], 22.0, math.pi / 2, cfg)
+    for k in range(n):
+        t = k * TS
+        pos = np.asarray(obstacle_at, float) + np.asarray(velocity, float) * t
+        rep = ObjectReport("o", "obstacle", (Measurement(t, pos, np.eye(3) * 1.0),), Ellipsoid.sphere(radius))
+        problem, preds, _, _ = tcu.problem(t, [0.0, 0.0, -400.0], None, [rep])
+    assert "o" in preds and len(problem.obstacles) == 1
+    nominal = np.array([[0.0, 22.0 * TS * tau, -400.0] for tau in range(1, cfg.h_p + 1)])
+    return problem.obstacles[0], preds["o"], problem, nominal
+
+
+def enlargement(term, pred):
+    return term.M_m2 - pred.cov_m2
+
+
+SAFETY = Ellipsoid(np.array([60.0, 10.0, 10.0]))
+
+
+def support(Q, u):
+    u = u / np.linalg.norm(u)
+    return math.sqrt(u @ Q @ u)
+
+
+@pytest.mark.parametrize("where, velocity, axis", [
+    ([0.0, 1500.0, -400.0], [0.0, 5.0, 0.0], 60.0),    # dead ahead: the long semi-axis along the line
+    ([900.0, 0.0, -400.0], [0.0, 22.0, 0.0], 10.0),    # abeam to the north: about the short one
+])
+def test_the_enlargement_is_exact_contact_toward_the_uav_with_the_safety_ellipsoid_turned(where, velocity, axis):
+    term, pred, problem, nominal = obstacle_terms(SAFETY, where, velocity)
+    E = enlargement(term, pred)
+    Qs = SAFETY.shape(math.pi / 2)  # turned to the heading: long east-west
+    Qo = np.eye(3) * 300.0**2
+    rng = np.random.default_rng(0)
+    for Ek, c, p in zip(E, pred.position_m, nominal):
+        d = p - c
+        # along the line from the obstacle to the UAV: exactly the sum of the supports (contact)
+        assert support(Ek, d) == pytest.approx(support(Qo, d) + support(Qs, d), rel=1e-6)
+        # and it holds the Minkowski sum in every direction
+        for v in rng.normal(size=(200, 3)):
+            assert support(Ek, v) >= support(Qo, v) + support(Qs, v) - 1e-6
+    # the first step by hand: dead ahead the contact radius is 300 + 60, abeam nearly 300 + 10
+    d = nominal[0] - pred.position_m[0]
+    assert support(E[0], d) == pytest.approx(300.0 + axis, abs=5.0)
+    np.testing.assert_allclose(term.position_m, pred.position_m)
+
+
+def test_spheres_enlarge_to_the_sum_of_the_radii_and_weigh_k1_r4():
+    term, pred, p, _ = obstacle_terms(Ellipsoid.sphere(10.0), [300.0, 1500.0, -400.0], [0.0, -5.0, 0.0], k1=7.0)
+    E = enlargement(term, pred)
+    for Ek in E:
+        np.testing.assert_allclose(Ek, np.eye(3) * 310.0**2, rtol=1e-9, atol=1e-6)
+    assert term.k1 == pytest.approx(7.0 * 310.0**4, rel=1e-9)
+    # the potential of eq. 27 without uncertainty at contact: exp(-1/2) of its peak
+    assert p.k2 == 1.0
+    chi = np.array([0.0, -310.0, 0.0])
+    assert float(chi @ np.linalg.solve(Ek, chi)) == pytest.approx(1.0, rel=1e-9)
