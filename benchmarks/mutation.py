@@ -101,7 +101,7 @@ TARGETS: dict[str, tuple[str, ...] | None] = {
 }
 
 _EST = ["tests/test_independent_estimation.py", "tests/test_estimation.py"]
-_PLAN = ["tests/test_independent_geometry.py", "tests/test_planning.py", "tests/test_planner_sqp.py"]
+_PLAN = ["tests/test_independent_planning.py", "tests/test_independent_geometry.py", "tests/test_planning.py", "tests/test_planner_sqp.py"]
 _MISSION = ["tests/test_independent_outputs.py", "tests/test_mission.py", "tests/test_broadphase.py"]
 _IDENT = ["tests/test_identification.py"]
 
