@@ -106,13 +106,16 @@ def test_outliers_are_all_rejected_and_do_not_spoil_the_track():
     assert bad.sum() >= 3
     m, est, tr = run_track(zs, with_track=True)
     _, est_clean = run_track(clean_zs)
-    # Rejected by the gate, or (before the track exists) left out of its start.
-    rejected = np.array([bool(est[k].report.rejected[0]) if k in est else k * TS in tr.discarded
+    # Rejected by the gate, or (before the track is confirmed) left out of its start by the
+    # three-sample test (a first-detection start on an outlier lasts at most two samples).
+    rejected = np.array([k * TS in tr.discarded or (k in est and bool(est[k].report.rejected[0]))
                          for k in range(100)])
     assert np.all(rejected[bad[:100]]), "an outlier got through"
     assert rejected.sum() <= bad[:100].sum() + 2  # and hardly a good one is lost
-    err = np.array([np.linalg.norm(m.S @ est[k].x_filt - truth[k]) for k in est])
-    err_clean = np.array([np.linalg.norm(m.S @ est_clean[k].x_filt - truth[k]) for k in est_clean])
+    # once confirmed (a first detection on an outlier is the outlier itself, until the start test drops it)
+    err = np.array([np.linalg.norm(m.S @ est[k].x_filt - truth[k]) for k in est if est[k].confirmed])
+    err_clean = np.array([np.linalg.norm(m.S @ est_clean[k].x_filt - truth[k]) for k in est_clean
+                          if est_clean[k].confirmed])
     assert np.sqrt(np.mean(err**2)) <= 1.5 * np.sqrt(np.mean(err_clean**2))
 
 
@@ -150,7 +153,7 @@ def test_an_outlier_at_the_start_is_left_out_of_the_track():
     truth, zs, _ = fly_obstacle(seed=2, n=10)
     zs[1] = zs[1] + [40.0, 0.0, 0.0]
     m = obstacle_motion(measurement_m=SIGMA_M)
-    tr = Track(m)
+    tr = Track(m, start="three")  # the first-detection start: tests/test_imm.py
     est = [tr.step(k * TS, [meas(k * TS, zs[k], SIGMA_M)]) for k in range(6)]
     assert tr.discarded == [0.0, TS]  # the triples holding sample 1 slide past it
     assert est[3] is None and est[4] is not None  # started from samples 2, 3, 4
@@ -160,7 +163,7 @@ def test_an_outlier_at_the_start_is_left_out_of_the_track():
 def test_track_starts_from_three_samples_coasts_and_is_dropped():
     truth, zs, _ = fly_obstacle(seed=2, n=40)
     m = obstacle_motion(measurement_m=SIGMA_M, max_gap_s=10.0)
-    tr = Track(m)
+    tr = Track(m, start="three")
     assert tr.step(0.0, [meas(0.0, zs[0], SIGMA_M)]) is None
     assert tr.step(TS, [meas(TS, zs[1], SIGMA_M)]) is None and not tr.initialized
     e1 = tr.step(2 * TS, [meas(2 * TS, zs[2], SIGMA_M)])
@@ -198,8 +201,11 @@ def test_cli_track_writes_estimates_and_predictions(tmp_path, capsys):
                  "--out", str(out)]) == 0
     rows = list(csv.DictReader(out.open()))
     assert list(rows[0]) == ["t_s", "tau", "x_m", "y_m", "z_m", "sigma_x_m", "sigma_y_m", "sigma_z_m",
-                             "r_speed_mps", "r_heading_deg", "r_z_m", "speed_mps", "heading_deg", "nis", "rejected"]
-    assert len(rows) == 28 * 6  # samples 2..29 (0 and 1 start the track; 12 is a prediction only), tau 0..5
+                             "r_speed_mps", "r_heading_deg", "r_z_m", "speed_mps", "heading_deg", "nis", "rejected",
+                             "p_mode_steady", "p_mode_manoeuvre"]
+    assert len(rows) == 30 * 6  # every sample from the first detection (12 is a prediction only), tau 0..5
+    p = np.array([[float(r["p_mode_steady"]), float(r["p_mode_manoeuvre"])] for r in rows])
+    np.testing.assert_allclose(p.sum(axis=1), 1.0, atol=1e-5)  # the default IMM's mode probabilities
     by = {(float(r["t_s"]), int(r["tau"])): r for r in rows}
     # (t_s, tau) predicts the position at t_s + tau ts from data up to t_s
     for t in (20.0, 30.0, 40.0):
@@ -262,7 +268,8 @@ def test_a_reported_course_is_fused_with_a_wrapping_residual(tmp_path):
     out = tmp_path / "o.csv"
     assert main(["track", str(p), "--model", str(ROOT / "identification/obstacle.json"), "--horizon", "3",
                  "--out", str(out), "--sigma-m", str(SIGMA_M)]) == 0
-    rows = [r for r in csv.DictReader(out.open()) if r["tau"] == "0"]
+    # from the second sample: the first detection's estimate has no heading (StartPrior: uniform)
+    rows = [r for r in csv.DictReader(out.open()) if r["tau"] == "0"][1:]
     hd = np.array([float(r["heading_deg"]) for r in rows])
     assert np.all(np.abs((hd - 180.0 + 180.0) % 360.0 - 180.0) < 3.0)  # within 3 deg of due south throughout
     assert all(r["rejected"] == "0" for r in rows) and max(float(r["nis"]) for r in rows if r["nis"]) < 25.0

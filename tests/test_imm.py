@@ -216,19 +216,26 @@ def test_steady_mode_dominates_straight_flight_and_the_manoeuvre_mode_turns():
 
 
 def test_imm_rejects_every_outlier_of_a_faulty_sensor():
-    """The paper's obstacle with 5 % of measurements 20 sigma off, 10 seeds: the IMM gates on its most
-    uncertain mode (the manoeuvre mode), and still no outlier gets through and hardly a good
-    measurement is lost (30 seeds: none through, 0.07 good ones lost per run)."""
+    """The paper's obstacle with 5 % of measurements 20 sigma off, pooled over 30 seeds (about 150
+    outliers, some in bursts): the IMM gates on its most uncertain mode, and on the mixture right
+    after a rejection; no outlier gets through (the gate, or the three-sample start test for one
+    at the first detection) and hardly a good measurement is lost (3 in 3,000 on these seeds;
+    gating on the most uncertain mode throughout let 2 outliers of bursts through)."""
     from flightsim.estimation import paper_case as pc
 
     m = motion(pc.SIGMA_M)
-    for seed in range(10):
+    through = lost = n_bad = 0
+    for seed in range(30):
         run = pc.fly_obstacle(seed, 110, outliers=0.05)
-        est, tr = pc.track_obstacle(run, m, n=100, estimator="imm")
-        rej = np.array([bool(est[k].report.rejected[0]) if k in est else k * TS in tr.discarded for k in range(100)])
+        est, tr = pc.track_obstacle(run, m, n=100)  # the default track: the IMM from the first detection
+        rej = np.array([k * TS in tr.discarded or (k in est and bool(est[k].report.rejected[0]))
+                        for k in range(100)])
         bad = run.outlier[:100]
-        assert np.all(rej[bad]), seed
-        assert np.sum(rej & ~bad) <= 2, seed
+        through += int(np.sum(bad & ~rej))
+        lost += int(np.sum(rej & ~bad))
+        n_bad += int(bad.sum())
+    assert n_bad >= 100 and through == 0, (n_bad, through)
+    assert lost <= 10, lost  # at most 1 good measurement in 300
 
 
 # --- sensor biases ---------------------------------------------------------------------
@@ -322,17 +329,20 @@ def test_first_detection_starts_a_track_and_an_outlier_is_left_out_by_the_three_
     assert est[0].mode_probabilities == (1.0,) and len(Track(m, estimator="imm").imm_config.modes) == 2
 
 
-def test_the_default_track_is_unchanged_and_imm_estimates_carry_mode_probabilities():
+def test_the_default_track_is_the_imm_from_the_first_detection_and_the_paper_options_remain():
     run = truthsim.synthetic_run(1, truthsim.TRUTH_MODELS[0], 5.0, n=8)
     m = motion()
     default = Track(m)
-    imm = Track(m, estimator="imm")
+    paper = Track(m, estimator="ekf", start="three")
     for k in range(8):
         ms = [meas(k * TS, run.meas_m[0, k], 5.0)]
-        e_d, e_i = default.step(k * TS, ms, 5), imm.step(k * TS, ms, 5)
-        assert (e_d is None) == (k < 2) and (e_i is None) == (k < 2)  # three samples to start, as before
-    assert e_d.mode_probabilities == (1.0,) and e_d.confirmed and e_d.bias is None
-    assert e_i.mode_names == ("steady", "manoeuvre") and math.isclose(sum(e_i.mode_probabilities), 1.0)
-    assert e_i.prediction.position_m.shape == (5, 3) and e_i.prediction.cov_m2.shape == (5, 3, 3)
+        e_d, e_p = default.step(k * TS, ms, 5), paper.step(k * TS, ms, 5)
+        assert e_d is not None  # an estimate and a prediction from the sample of detection
+        assert (e_p is None) == (k < 2)  # the paper's track: three samples to start
+        assert e_d.confirmed == (k >= 2) and e_d.bias is None
+    assert default.estimator == "imm" and default.start == "first"
+    assert e_p.mode_probabilities == (1.0,) and e_p.mode_names == ("single",)
+    assert e_d.mode_names == ("steady", "manoeuvre") and math.isclose(sum(e_d.mode_probabilities), 1.0)
+    assert e_d.prediction.position_m.shape == (5, 3) and e_d.prediction.cov_m2.shape == (5, 3, 3)
     with pytest.raises(ValueError, match="estimator"):
         Track(m, estimator="kalman")

@@ -9,8 +9,8 @@ filter (:class:`~flightsim.estimation.ekf.ObjectEKF`: state equation (13), Jacob
 ``Pi[i, j] = P(mode j at k+1 | mode i at k)``). Each TCU sample:
 
 1. **gate** every measurement against the prior of the mode whose predicted position
-   is the most uncertain (a measurement is an outlier only if no mode explains it),
-   with the EKF's chi-square gate and reopening rules;
+   is the most uncertain (a measurement is an outlier only if no mode explains it), or of
+   the mixture right after a rejection, with the EKF's chi-square gate and reopening rules;
 2. **update** each mode's EKF with the accepted measurements; the mode
    probabilities follow Bayes: ``mu_j(k) = c_j L_j / sum_i c_i L_i`` with ``L_j`` the
    Gaussian likelihood of the stacked innovation of mode ``j``;
@@ -431,6 +431,13 @@ class ObjectIMM:
         # is the most uncertain (the manoeuvre mode, once it has been predicted). Gating on the
         # mixture instead rejects the first samples of a sharp turn while the steady mode
         # dominates, and the reopening that follows comes too late.
+        # After a rejection, though, the mixture: the most uncertain mode's prior balloons over
+        # a coasted sample, and a faulty sensor's outliers come in bursts (with 5 % of them, 2 of
+        # 40 paper-obstacle runs let the second of a burst through); a turn's rejections still
+        # reopen the gate when they agree (ObjectEKF.gate).
+        if self._gater.consecutive_rejections > 0:
+            self._gater.set_prior(self._x_prior, self._P_prior)
+            return
         S = self.motion.S
         j = int(np.argmax([np.trace(S @ f.P_prior @ S.T) for f in self.filters]))
         self._gater.set_prior(self.filters[j].x_prior, self.filters[j].P_prior)

@@ -16,12 +16,18 @@
 
 Times are on the TCU grid: each :meth:`Track.step` is one period after the last.
 
-Options beyond the paper (all off by default, so a default :class:`Track` is the one above):
+Options beyond the paper; the defaults are the IMM and the first-detection start, which
+beat the paper's EKF and the manoeuvre detector on every figure of issue 15
+(``benchmarks/estimation_coverage.py``: 2-sigma coverage of the predictions in the 20 s after
+a turn begins 80-92 % against 58-76 %, the same in straight flight; heading-setpoint RMS
+in straight flight and the paper obstacle's switch followed within 5 samples as good or
+better), and give the planner an obstacle at the sample it is first seen:
 
-* ``estimator``: ``"detector"`` (default: the EKF with the manoeuvre detector of
-  :mod:`flightsim.estimation.ekf`), ``"ekf"`` (the paper's EKF, one setpoint random walk
-  throughout) or ``"imm"`` (:mod:`flightsim.estimation.imm`, settings in ``imm``);
-* ``start="first"``: **a track from the first detection.** The first measurement gives
+* ``estimator``: ``"imm"`` (default: :mod:`flightsim.estimation.imm`, settings in ``imm``),
+  ``"detector"`` (the EKF with the manoeuvre detector of :mod:`flightsim.estimation.ekf`) or
+  ``"ekf"`` (the paper's EKF, one setpoint random walk throughout);
+* ``start="first"`` (default; ``"three"`` waits for the three agreeing samples above):
+  **a track from the first detection.** The first measurement gives
   at once an estimate whose prediction is the measured position with the spread of
   every velocity of the class's envelope (:class:`StartPrior`: speed uniform on
   ``speed_range_mps``, heading uniform, climb rate ``climb_rate_mps``); the second
@@ -51,10 +57,10 @@ from flightsim.estimation.imm import IMMConfig, ObjectIMM
 from flightsim.estimation.motion import MotionModel
 from flightsim.estimation.prediction import Prediction
 
-#: The estimators a track may run (module docstring).
-ESTIMATORS = ("detector", "ekf", "imm")
-#: How a track starts: from three agreeing samples (the default) or from the first.
-STARTS = ("three", "first")
+#: The estimators a track may run (module docstring); the first is the default.
+ESTIMATORS = ("imm", "detector", "ekf")
+#: How a track starts: from the first detection (the default) or from three agreeing samples.
+STARTS = ("first", "three")
 
 #: Initial setpoint uncertainty (1 sigma) of a new track: speed [m/s], heading [rad], z [m].
 #: Three samples agreed with steady straight flight, so the setpoints are most likely
@@ -133,20 +139,21 @@ class Track:
     motion : MotionModel
         Dynamics of the object's class (from the model database).
     object_id : str
-    estimator : {"detector", "ekf", "imm"}
-        The filter (module docstring); ``"detector"`` is the shipped default.
+    estimator : {"imm", "detector", "ekf"}
+        The filter (module docstring); ``"imm"`` by default.
     imm : IMMConfig, optional
         The IMM's modes and switching matrix (``estimator="imm"``); default :class:`IMMConfig`.
-    start : {"three", "first"}
-        Start from three agreeing samples (default) or from the first detection.
+    start : {"first", "three"}
+        Start from the first detection (default; the three-sample test still guards the
+        track against an outlier start) or only from three agreeing samples.
     start_prior : StartPrior, optional
         The velocity envelope of a first-detection start.
     bias : BiasConfig or SensorBiasFilter, optional
         Estimate and remove sensor biases (a filter passed in may be shared between tracks).
     """
 
-    def __init__(self, motion: MotionModel, object_id: str = "", estimator: str = "detector",
-                 imm: IMMConfig | None = None, start: str = "three", start_prior: StartPrior | None = None,
+    def __init__(self, motion: MotionModel, object_id: str = "", estimator: str = "imm",
+                 imm: IMMConfig | None = None, start: str = "first", start_prior: StartPrior | None = None,
                  bias: BiasConfig | SensorBiasFilter | None = None) -> None:
         if estimator not in ESTIMATORS:
             raise ValueError(f"estimator must be one of {ESTIMATORS}, not {estimator!r}")
