@@ -258,19 +258,21 @@ def make_tree(workdir: Path, rev: str) -> Path:
     return tree
 
 
-def run_tests(tree: Path, tests: list[str], timeout_s: float) -> tuple[str, float]:
-    """``("pass" | "fail" | "timeout", seconds)`` of one pytest process on ``tests`` in ``tree``."""
+def run_tests(tree: Path, tests: list[str], timeout_s: float, deselect: tuple[str, ...] = (),
+              stop_first: bool = True) -> tuple[str, float, str]:
+    """``("pass" | "fail" | "timeout", seconds, output)`` of one pytest process on ``tests`` in ``tree``."""
     env = dict(os.environ, PYTHONPATH=str(tree), PYTHONDONTWRITEBYTECODE="1",
                OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
     present = [t for t in tests if (tree / t).exists()]
-    cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "-o", "addopts=", *present]
+    cmd = [sys.executable, "-m", "pytest", *(["-x"] if stop_first else []), "-q", "-p", "no:cacheprovider",
+           "-o", "addopts=", "-rf", *present, *(f"--deselect={d}" for d in deselect)]
     t0 = time.monotonic()
     try:
         r = subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True, timeout=timeout_s)
     except subprocess.TimeoutExpired:
-        return "timeout", time.monotonic() - t0
+        return "timeout", time.monotonic() - t0, ""
     dt = time.monotonic() - t0
-    return ("pass" if r.returncode == 0 else "fail"), dt
+    return ("pass" if r.returncode == 0 else "fail"), dt, r.stdout
 
 
 def main(argv=None) -> int:
@@ -325,6 +327,7 @@ def main(argv=None) -> int:
         earlier = {r["mutant"]: r for r in json.loads(Path(args.resume).read_text())
                    if r["status"].startswith("killed")}
     baselines: dict[tuple[str, ...], float] = {}
+    deselected: dict[tuple[str, ...], tuple[str, ...]] = {}
     results = []
     killed = survived = skipped = 0
     t_start = time.monotonic()
@@ -342,17 +345,28 @@ def main(argv=None) -> int:
         tests = TESTS[m.path]
         tkey = tuple(tests)
         if tkey not in baselines:
-            status, dt = run_tests(tree, tests, timeout_s=3600)
+            status, dt, out = run_tests(tree, tests, timeout_s=3600, stop_first=False)
+            failing = tuple(line.split()[1] for line in out.splitlines() if line.startswith("FAILED "))
             if status != "pass":
-                print(f"the unmutated tree fails {' '.join(tests)}: fix that first", file=sys.stderr)
-                return 2
+                # Tests the unmutated tree already fails (someone's work in progress) cannot tell a
+                # mutant: left out of this set, and said so.
+                if not failing:
+                    print(f"the unmutated tree fails {' '.join(tests)} ({status}): fix that first", file=sys.stderr)
+                    return 2
+                print(f"the unmutated tree fails {len(failing)} test(s), left out: {' '.join(failing)}", flush=True)
+                status, dt, _ = run_tests(tree, tests, timeout_s=3600, deselect=failing)
+                if status != "pass":
+                    print(f"the unmutated tree still fails {' '.join(tests)}: fix that first", file=sys.stderr)
+                    return 2
             baselines[tkey] = dt
+            deselected[tkey] = failing
             print(f"baseline {dt:.1f} s: {' '.join(tests)}", flush=True)
         target = tree / m.path
         original = target.read_text()
         try:
             target.write_text(m.source)
-            status, dt = run_tests(tree, tests, timeout_s=max(60.0, args.timeout_factor * baselines[tkey]))
+            status, dt, _ = run_tests(tree, tests, timeout_s=max(60.0, args.timeout_factor * baselines[tkey]),
+                                      deselect=deselected[tkey])
         finally:
             target.write_text(original)
         verdict = "survived" if status == "pass" else "killed"
