@@ -177,12 +177,14 @@ def test_interception_is_caught_between_samples(tmp_path):
     k = t * 120.0
     assert abs(k - round(k)) <= 0.0005 * 120.0 + 1e-9  # on the FDM grid (the summary rounds to 1 ms),
     assert abs(t / 2.0 - round(t / 2.0)) > 1e-3 and abs(t / 0.1 - round(t / 0.1)) > 1e-3  # not on the TCU or log grid
-    assert [e["event"] for e in events(out)] == ["intercept"]
+    # the mission manager gives the UAV its target at t = 0
+    assert [(e["event"], e["t_s"]) for e in events(out)] == [("assign", "0.000"), ("intercept", f"{t:.3f}")]
 
 
 def test_a_collision_is_caught_between_samples(tmp_path):
-    # No avoidance (k1 = 0) and a 3 m rock on the way: the safety sphere (10 m) hits it.
-    p = scenario(tmp_path, target_x=900.0, obstacle=OBSTACLE.format(x=300.0), planner="[planner]\nk1 = 0.0\n")
+    # No avoidance (k1 = 0) and a 3 m rock on the way: the safety sphere (10 m) hits it (at x = 304 m
+    # between log samples; at 300 m it fell on one once the planner's position update became trapezoidal).
+    p = scenario(tmp_path, target_x=900.0, obstacle=OBSTACLE.format(x=304.0), planner="[planner]\nk1 = 0.0\n")
     summary = Mission(load_scenario(p)).run(tmp_path / "run", progress=False)
     ev = events(tmp_path / "run")
     hits = [e for e in ev if e["event"] == "collision"]
@@ -190,7 +192,7 @@ def test_a_collision_is_caught_between_samples(tmp_path):
     t = float(hits[0]["t_s"])
     assert abs(t / 0.1 - round(t / 0.1)) > 1e-3  # between log samples, so at the FDM rate
     assert summary["uavs"]["uav1"]["min_clearance_m"]["rock"] < 0.0
-    assert [e["event"] for e in ev][:1] == ["detect"]
+    assert [e["event"] for e in ev if e["event"] != "assign"][:1] == ["detect"]
 
 
 def test_same_seed_gives_byte_identical_files(tmp_path):
