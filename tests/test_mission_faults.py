@@ -114,3 +114,27 @@ def test_lossy_links_keep_paper_case_2_and_report_what_they_lost(tmp_path):
     meas = pd.read_csv(tmp_path / "run" / "measurements.csv", keep_default_na=False)
     obs = meas[meas.object_id == "obstacle"]
     assert set(obs.source) <= {"uav1", "uav2"} and (obs.received_by.str.split().str.len() <= 2).all()
+
+
+def test_turbulent_missions_are_reproducible_and_every_vehicle_meets_its_own_air(tmp_path):
+    sc = _scenario(tmp_path, "paper-case-2-turbulence.toml",
+                   lambda s: s.replace("duration_s = 400.0", "duration_s = 16.0"))
+    m = Mission(sc)
+    seeds = [a.vehicle.turbulence_seed for a in m.uavs]
+    kws = [m._vehicle_kw(k)["turbulence_seed"] for k in range(len(sc.uavs) + len(sc.targets) + len(sc.obstacles))]
+    assert len(set(kws)) == len(kws)  # one stream per JSBSim vehicle, derived from the scenario seed
+    assert seeds == kws[:2]
+    for d in ("a", "b"):
+        Mission(sc).run(tmp_path / d, progress=False)
+    for f in ("trajectories.csv", "plans.csv", "measurements.csv"):
+        assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes()
+    # the air moves both UAVs: their rolls differ from the calm run's
+    calm = _scenario(tmp_path, "paper-case-2.toml", lambda s: s.replace("duration_s = 400.0", "duration_s = 16.0"),
+                     file="calm.toml")
+    Mission(calm).run(tmp_path / "calm", progress=False)
+    ta = pd.read_csv(tmp_path / "a" / "trajectories.csv")
+    tc = pd.read_csv(tmp_path / "calm" / "trajectories.csv")
+    for uid in ("uav1", "uav2"):
+        ra = ta[ta.id == uid].roll_deg.to_numpy()
+        rc = tc[tc.id == uid].roll_deg.to_numpy()
+        assert np.abs(ra - rc).max() > 0.5
