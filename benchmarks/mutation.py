@@ -282,6 +282,9 @@ def main(argv=None) -> int:
     ap.add_argument("--only", nargs="*", default=None, help="restrict to these files (repository paths)")
     ap.add_argument("--rev", default="HEAD", help="the revision the mutants are applied to (git archive)")
     ap.add_argument("--workdir", default="/tmp/flightsim-mutation", help="where the private tree is built")
+    ap.add_argument("--overlay-tests", action="store_true",
+                    help="copy tests/test_independent_*.py and tests/test_pinned_*.py of the working tree into the "
+                         "private tree (new tests against the code of --rev; with --resume, the same sample)")
     ap.add_argument("--timeout-factor", type=float, default=3.0)
     ap.add_argument("--list", action="store_true", help="count the mutants, run nothing")
     ap.add_argument("--json", default=None, help="write the per-mutant results here")
@@ -296,6 +299,14 @@ def main(argv=None) -> int:
     workdir = Path(args.workdir)
     tree = make_tree(workdir, args.rev)
     SRC = tree
+    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", args.rev], check=True,
+                            capture_output=True, text=True).stdout.strip()
+    print(f"code at {args.rev} ({commit})")
+    if args.overlay_tests:
+        for pattern in ("test_independent_*.py", "test_pinned_*.py"):
+            for f in sorted((ROOT / "tests").glob(pattern)):
+                shutil.copy2(f, tree / "tests" / f.name)
+                print(f"tests overlaid from the working tree: tests/{f.name}")
     files = args.only or list(TARGETS)
     unknown = [f for f in files if f not in TARGETS]
     if unknown:
