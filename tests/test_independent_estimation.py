@@ -328,6 +328,11 @@ def test_a_track_started_from_three_samples_has_a_positive_definite_covariance(e
     P = est[2].P_filt  # (the prediction from it may be singular: G(z) with an input delay has a singular A_G)
     np.testing.assert_allclose(P, P.T, atol=1e-12)
     assert np.linalg.eigvalsh(P).min() > 0.0
+    # the velocity's covariance: both end points' noise over dt^2, plus the manoeuvre allowance (a dt / 2)^2
+    dt = 2 * m.ts_s
+    var_v = 2 * 2.0**2 / dt**2 + (m.noise.accel_allowance_mps2 * dt / 2) ** 2
+    assert P[m.i_s, m.i_s] == pytest.approx(var_v + 1e-9, rel=1e-9)
+    assert P[m.i_theta, m.i_theta] == pytest.approx(var_v / est[2].x_filt[m.i_s] ** 2 + 1e-9, rel=1e-6)
     # speed and heading of the start are those of the first and last samples
     assert est[2].x_filt[m.i_s] == pytest.approx(np.linalg.norm(zs[2][:2] - zs[0][:2]) / (2 * m.ts_s), rel=1e-9)
     assert est[2].x_filt[m.i_theta] == pytest.approx(math.atan2(*(zs[2][:2] - zs[0][:2])[::-1]), abs=1e-12)
@@ -350,3 +355,75 @@ def test_a_track_stepped_over_missed_samples_equals_one_stepped_through_them_emp
     np.testing.assert_allclose(ea.x_filt, eb.x_filt, rtol=1e-10, atol=1e-9)
     np.testing.assert_allclose(ea.P_filt, eb.P_filt, rtol=1e-10, atol=1e-9)
     np.testing.assert_allclose(ea.prediction.position_m, eb.prediction.position_m, rtol=1e-10, atol=1e-9)
+
+
+# --- bias corrections' covariance, gated ------------------------------------------------------------------
+
+def _ekf_and_two_sensors():
+    m = motion("obstacle", measurement_m=SIG)
+    ekf, _ = steady_ekf(m, detector=False)
+    p = m.S @ ekf.x_prior
+    a = meas(0.0, p + [1.0, -2.0, 0.5])
+    b = meas(0.0, p + [-1.5, 1.0, 2.0])
+    L = np.random.default_rng(5).normal(0, 1.5, (6, 6))
+    R_extra = L @ L.T
+    return m, ekf, a, b, R_extra
+
+
+def test_each_measurement_is_gated_with_its_own_block_of_the_bias_covariance():
+    m, ekf, a, b, R_extra = _ekf_and_two_sensors()
+    nis, rejected, _ = ekf.gate([a, b], R_extra)
+    for i, mm in enumerate((a, b)):
+        nu = mm.position_m - m.S @ ekf.x_prior
+        S = m.S @ ekf.P_prior @ m.S.T + mm.cov_m2 + R_extra[3 * i:3 * i + 3, 3 * i:3 * i + 3]
+        assert nis[i] == pytest.approx(float(nu @ np.linalg.solve(S, nu)), rel=1e-10)
+    assert rejected == [False, False]
+
+
+def test_a_rejected_measurement_takes_its_rows_of_the_bias_covariance_with_it():
+    m, ekf, a, b, R_extra = _ekf_and_two_sensors()
+    far = meas(0.0, b.position_m + [0.0, 200.0, 0.0])
+    rep = ekf.update([far, a], R_extra)
+    assert rep.rejected == (True, False)
+    alone, _ = steady_ekf(m, detector=False)
+    alone.update([a], R_extra[3:6, 3:6])
+    np.testing.assert_allclose(ekf.x_filt, alone.x_filt, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(ekf.P_filt, alone.P_filt, rtol=1e-12, atol=1e-12)
+
+
+# --- the horizon against Monte Carlo ---------------------------------------------------------------------
+
+def test_predicted_horizon_variance_equals_the_monte_carlo_spread():
+    from flightsim.estimation.prediction import predict_trajectory
+    m = motion("obstacle")
+    rng = np.random.default_rng(21)
+    x = random_state(m, rng)
+    x[m.i_s] = 15.0
+    P = np.diag(np.full(m.n, 1e-4))
+    P[m.i_n, m.i_n] += np.eye(2) * 4.0
+    h = 6
+    W_extra = np.zeros((m.n, m.n))
+    W_extra[m.i_r, m.i_r] = np.diag([0.2, 0.01, 0.5]) ** 2
+    pred = predict_trajectory(m, x, P, h, W_extra=W_extra)
+    assert pred.t0_s == 0.0
+    np.testing.assert_allclose(pred.position_m[0], m.S @ x)
+    N = 20000
+    xs = rng.multivariate_normal(x, P, size=N)
+    W = m.W_nl + W_extra
+    for tau in range(h):
+        cov = np.cov((xs @ m.S.T).T)
+        # standard error of a variance at N = 20000: 1 %; the linearization: < 1 % at these spreads
+        np.testing.assert_allclose(np.diag(pred.cov_m2[tau]), np.diag(cov), rtol=0.05)
+        xs = np.array([m.f(v) for v in xs]) + rng.multivariate_normal(np.zeros(m.n), W, size=N, method="eigh")
+    # extra_scale scales the second recursion only, row by row
+    base = predict_trajectory(m, x, P, h).cov_m2
+    s = np.linspace(0.0, 3.0, h)
+    scaled = predict_trajectory(m, x, P, h, W_extra=W_extra, extra_scale=s).cov_m2
+    np.testing.assert_allclose(scaled - base, s[:, None, None] * (pred.cov_m2 - base), rtol=1e-9, atol=1e-9)
+    # the positions follow f from x, and a per-step W_nl equal to the default changes nothing
+    xx = x.copy()
+    for tau in range(h):
+        np.testing.assert_allclose(pred.position_m[tau], m.S @ xx, atol=1e-9)
+        xx = m.f(xx)
+    same = predict_trajectory(m, x, P, h, W_nl=np.broadcast_to(m.W_nl, (h - 1, m.n, m.n)))
+    np.testing.assert_allclose(same.cov_m2, base, rtol=1e-12)
