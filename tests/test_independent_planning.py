@@ -89,3 +89,25 @@ def test_spheres_enlarge_to_the_sum_of_the_radii_and_weigh_k1_r4():
     assert p.k2 == 1.0
     chi = np.array([0.0, -310.0, 0.0])
     assert float(chi @ np.linalg.solve(Ek, chi)) == pytest.approx(1.0, rel=1e-9)
+
+
+def test_heading_bound_of_a_bank_limit_worked_by_hand():
+    # g tan(30 deg) / 32 m/s = 0.17693 rad/s, over 2 s: 0.35386 rad < the 30 deg of eq. 32
+    tcu = TCU(UAV, CLASSES, [0.0, 0.0, -400.0], 22.0, 0.0, TCUConfig(bank_limit_rad=math.radians(30.0)))
+    dr = tcu.dr_max()
+    assert dr[1] == pytest.approx(9.80665 * math.tan(math.radians(30.0)) / 32.0 * 2.0, rel=1e-12)
+    assert (dr[0], dr[2]) == (2.0, 10.0)
+    wide = TCU(UAV, CLASSES, [0.0, 0.0, -400.0], 22.0, 0.0, TCUConfig(bank_limit_rad=math.radians(80.0)))
+    assert wide.dr_max()[1] == pytest.approx(math.radians(30.0))  # the bank allows more: eq. 32's own bound
+    assert TCU(UAV, CLASSES, [0.0, 0.0, -400.0], 22.0, 0.0).dr_max()[1] == pytest.approx(math.radians(30.0))
+
+
+def test_a_new_tcus_broadcast_variance_is_its_prior():
+    # no measured mismatch yet: (position_noise + tau ts 1 m/s)^2 per axis, floored at mismatch_floor^2
+    cfg = TCUConfig(position_noise_m=2.0, mismatch_floor_m=5.0)
+    tcu = TCU(UAV, CLASSES, [0.0, 0.0, -400.0], 22.0, 0.0, cfg)
+    cov = tcu.mismatch_cov()
+    assert cov.shape == (cfg.h_p, 3, 3)
+    for tau in range(1, cfg.h_p + 1):
+        want = max((2.0 + 2.0 * tau) ** 2, 25.0)
+        np.testing.assert_allclose(cov[tau - 1], np.eye(3) * want, rtol=1e-12)
