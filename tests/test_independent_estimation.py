@@ -427,3 +427,65 @@ def test_predicted_horizon_variance_equals_the_monte_carlo_spread():
         xx = m.f(xx)
     same = predict_trajectory(m, x, P, h, W_nl=np.broadcast_to(m.W_nl, (h - 1, m.n, m.n)))
     np.testing.assert_allclose(same.cov_m2, base, rtol=1e-12)
+
+
+# --- the [noise] file: every key, its unit and its range -------------------------------------------------
+
+#: key in the file, field, factor file -> field, smallest and largest accepted value (None: unbounded there)
+NOISE_KEYS = [
+    ("setpoint_speed_mps", "setpoint_speed_mps", 1.0, 0.0, 50.0),
+    ("setpoint_heading_deg", "setpoint_heading_rad", math.pi / 180, 0.0, 180.0),
+    ("setpoint_z_m", "setpoint_z_m", 1.0, 0.0, 500.0),
+    ("loop_speed_mps", "loop_speed_mps", 1.0, 0.0, 50.0),
+    ("loop_heading_deg", "loop_heading_rad", math.pi / 180, 0.0, 180.0),
+    ("loop_z_m", "loop_z_m", 1.0, 0.0, 500.0),
+    ("linearization_m", "linearization_m", 1.0, 0.0, 1000.0),
+    ("measurement_m", "measurement_m", 1.0, 1e-3, 1000.0),
+    ("gate_probability", "gate_probability", 1.0, 0.5, 1.0),
+    ("reopen_inflation", "reopen_inflation", 1.0, 1.0, 1e6),
+    ("max_gap_s", "max_gap_s", 1.0, 1e-6, 3600.0),
+    ("maneuver_probability", "maneuver_probability", 1.0, 0.5, 1.0),
+    ("maneuver_fading", "maneuver_fading", 1.0, 0.0, 0.95),
+    ("maneuver_inflation", "maneuver_inflation", 1.0, 1.0, 1e6),
+    ("accel_allowance_mps2", "accel_allowance_mps2", 1.0, 0.0, 100.0),
+]
+
+
+@pytest.mark.parametrize("key, field, factor, lo, hi", NOISE_KEYS)
+def test_each_noise_key_is_read_into_its_field_and_bounded(tmp_path, key, field, factor, lo, hi):
+    from flightsim.errors import InputError
+    from flightsim.estimation.noise import load_noise
+
+    def load(value, table=True):
+        f = tmp_path / "n.toml"
+        f.write_text(("[noise]\n" if table else "") + f"{key} = {value!r}\n")
+        return load_noise(f)
+
+    mid = lo + 0.37 * (hi - lo)
+    for v in (lo, mid, hi):
+        assert getattr(load(v), field) == pytest.approx(v * factor, rel=1e-12, abs=1e-15)
+    assert getattr(load(mid, table=False), field) == pytest.approx(mid * factor, rel=1e-12)
+    # the other fields keep their defaults
+    others = {f: getattr(NoiseConfig(), f) for _, f, *_ in NOISE_KEYS if f != field}
+    got = load(mid)
+    assert {f: getattr(got, f) for f in others} == pytest.approx(others, rel=1e-12)  # (deg -> rad -> deg)
+    for bad in (lo - max(1e-3, 0.01 * abs(lo)) if key != "max_gap_s" else 0.0, hi * 1.01 + 1e-3):
+        with pytest.raises(InputError) as e:
+            load(bad)
+        assert key in str(e.value)
+
+
+def test_gate_open_after_is_a_bounded_integer(tmp_path):
+    from flightsim.errors import InputError
+    from flightsim.estimation.noise import load_noise
+    f = tmp_path / "n.toml"
+    for v, ok in ((1, True), (100, True), (7, True), (0, False), (101, False), (2.5, False)):
+        f.write_text(f"gate_open_after = {v}\n")
+        if ok:
+            assert load_noise(f).gate_open_after == v
+        else:
+            with pytest.raises(InputError, match="gate_open_after"):
+                load_noise(f)
+    f.write_text("gate_open_after = 3\nnot_a_key = 1\n")
+    with pytest.raises(InputError, match="not_a_key"):
+        load_noise(f)
