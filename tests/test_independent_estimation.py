@@ -489,3 +489,22 @@ def test_gate_open_after_is_a_bounded_integer(tmp_path):
     f.write_text("gate_open_after = 3\nnot_a_key = 1\n")
     with pytest.raises(InputError, match="not_a_key"):
         load_noise(f)
+
+
+def test_imm_config_refuses_what_is_not_a_markov_chain():
+    from flightsim.estimation.imm import IMMConfig
+    ok = IMMConfig()
+    assert np.allclose(np.sum(ok.transition, axis=1), 1.0) and math.isclose(sum(ok.initial_probabilities), 1.0)
+    IMMConfig(transition=((0.9, 0.1), (0.5, 0.5)), initial_probabilities=(1.0, 0.0))
+    bad = [dict(transition=((0.9, 0.2), (0.5, 0.5))),            # a row summing to 1.1
+           dict(transition=((1.1, -0.1), (0.5, 0.5))),           # a negative probability summing to 1
+           dict(initial_probabilities=(0.6, 0.6)),
+           dict(initial_probabilities=(1.2, -0.2)),
+           dict(initial_probabilities=(1.0,)),
+           dict(transition=((1.0,),)),
+           dict(manoeuvre_interval_s=0.0),
+           dict(jump_heading_rad=-0.1),
+           dict(entry_steps=-1)]
+    for kw in bad:
+        with pytest.raises(ValueError, match="IMMConfig"):
+            IMMConfig(**kw)
