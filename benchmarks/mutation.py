@@ -114,7 +114,7 @@ TESTS: dict[str, list[str]] = {
     "flightsim/estimation/track.py": _EST + ["tests/test_imm.py"],
     "flightsim/estimation/prediction.py": _EST,
     "flightsim/estimation/noise.py": _EST + ["tests/test_validation.py"],
-    "flightsim/estimation/imm.py": ["tests/test_imm.py"],
+    "flightsim/estimation/imm.py": ["tests/test_independent_estimation.py", "tests/test_imm.py"],
     "flightsim/estimation/bias.py": ["tests/test_imm.py"],
     "flightsim/estimation/consistency.py": _EST + ["tests/test_imm.py"],
     "flightsim/estimation/trackfile.py": _EST + ["tests/test_validation.py", "tests/test_outputs.py"],
