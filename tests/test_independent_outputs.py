@@ -236,3 +236,82 @@ def test_geodetic_points_worked_by_hand():
     assert lon == pytest.approx(10.0 + math.degrees(1000.0 / ((N + 50.0) * 0.5)), abs=1e-9)
     assert lat == pytest.approx(60.0, abs=1e-5)
     assert alt == pytest.approx(50.0, abs=0.2)
+
+
+# --- track CSVs: what is read, and the counts written ---------------------------------------------------
+
+def _track_csv(path, rows, header):
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(header)
+        w.writerows(rows)
+    return path
+
+
+def test_a_track_csv_is_read_with_its_own_sigmas_and_courses_on_the_tcu_grid(tmp_path):
+    from flightsim.estimation.trackfile import read_measurements
+    rows = [[10.0, 1.0, 2.0, -3.0, 1.5, 2.5, 3.5, 90.0, 4.0],
+            [10.0, 1.1, 2.1, -3.1, 2.0, 2.0, 2.0, 91.0, 5.0],
+            [14.0, 5.0, 6.0, -7.0, 0.5, 0.6, 0.7, -179.0, 1.0]]
+    p = _track_csv(tmp_path / "m.csv", rows, ["t_s", "x_m", "y_m", "z_m", "sigma_x_m", "sigma_y_m", "sigma_z_m",
+                                               "heading_deg", "sigma_heading_deg"])
+    s = read_measurements(p, 2.0, 9.0)
+    assert [len(x) for x in s] == [2, 0, 1]  # 10 s, (12 s missing), 14 s
+    a, b = s[0]
+    c = s[2][0]
+    assert (a.t_s, b.t_s, c.t_s) == (10.0, 10.0, 14.0)
+    np.testing.assert_array_equal(c.position_m, [5.0, 6.0, -7.0])
+    np.testing.assert_allclose(a.cov_m2, np.diag([1.5**2, 2.5**2, 3.5**2]))
+    np.testing.assert_allclose(c.cov_m2, np.diag([0.25, 0.36, 0.49]))
+    assert a.heading_rad == pytest.approx(math.pi / 2) and a.heading_sigma_rad == pytest.approx(math.radians(4.0))
+    assert c.heading_rad == pytest.approx(math.radians(-179.0))
+    assert a.source != b.source
+    # without sigma or course columns: the default sigma, no course
+    p2 = _track_csv(tmp_path / "m2.csv", [r[:4] for r in rows], ["t_s", "x_m", "y_m", "z_m"])
+    d = read_measurements(p2, 2.0, 9.0)[0][0]
+    np.testing.assert_allclose(d.cov_m2, np.eye(3) * 81.0)
+    assert d.heading_rad is None
+
+
+@pytest.mark.parametrize("rows, field, words", [
+    ([[0, 0, 0, 0], [4, 1, 1, 1], [2, 2, 2, 2]], "t_s", "backwards at data row 3 (4 s then 2 s)"),
+    ([[0, 0, 0, 0], [3, 1, 1, 1]], "t_s", "3 s (data row 2) is not on the 2 s TCU grid"),
+])
+def test_a_bad_track_csv_names_the_file_the_field_and_the_row(tmp_path, rows, field, words):
+    from flightsim.errors import InputError
+    from flightsim.estimation.trackfile import read_measurements
+    p = _track_csv(tmp_path / "bad.csv", rows, ["t_s", "x_m", "y_m", "z_m"])
+    with pytest.raises(InputError) as e:
+        read_measurements(p, 2.0, 5.0)
+    msg = str(e.value)
+    assert str(p) in msg and field in msg and words in msg
+
+
+def test_track_file_counts_what_it_read_and_wrote(tmp_path):
+    from flightsim.estimation.noise import NoiseConfig
+    from flightsim.estimation.trackfile import track_file
+    from flightsim.identification.model import load_model
+    model = load_model(ROOT / "identification/obstacle.json", ts_s=2.0)
+    rng = np.random.default_rng(0)
+    rows = []
+    for k in range(12):
+        for oid, y0 in (("a", 0.0), ("b", 3000.0)):
+            if oid == "b" and k in (4, 5):
+                continue  # b missed two samples
+            rows.append([oid, 2.0 * k, 30.0 * k + rng.normal(0, 2), y0 + rng.normal(0, 2), -400.0])
+    p = _track_csv(tmp_path / "m.csv", rows, ["object_id", "t_s", "x_m", "y_m", "z_m"])
+    out = tmp_path / "o.csv"
+    c = track_file(p, out, model, NoiseConfig(measurement_m=2.0), horizon=3)
+    assert c["measurements"] == len(rows) == 22
+    assert c["objects"]["a"]["measurements"] == 12 and c["objects"]["b"]["measurements"] == 10
+    assert c["samples"] == 12 and c["tracks"] == 2
+    written = pd.read_csv(out)
+    assert c["rows"] == len(written) and set(written.object_id) == {"a", "b"}
+    one = track_file(p, tmp_path / "one.csv", model, NoiseConfig(measurement_m=2.0), horizon=3, object_id="b")
+    assert one["measurements"] == 10 and set(pd.read_csv(tmp_path / "one.csv").object_id) == {"b"}
+    # a one-object file: the one-object columns, counted the same way
+    p1 = _track_csv(tmp_path / "m1.csv", [r[1:] for r in rows if r[0] == "a"], ["t_s", "x_m", "y_m", "z_m"])
+    c1 = track_file(p1, tmp_path / "o1.csv", model, NoiseConfig(measurement_m=2.0), horizon=3)
+    assert c1["measurements"] == 12 and c1["samples"] == 12
+    w1 = pd.read_csv(tmp_path / "o1.csv")
+    assert "object_id" not in w1.columns and c1["rows"] == len(w1) == (w1.tau == 0).sum() * 4  # tau 0..3
