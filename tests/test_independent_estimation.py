@@ -508,3 +508,23 @@ def test_imm_config_refuses_what_is_not_a_markov_chain():
     for kw in bad:
         with pytest.raises(ValueError, match="IMMConfig"):
             IMMConfig(**kw)
+
+
+def test_imm_horizon_without_setpoint_jumps_is_the_mode_weighted_recursion():
+    from flightsim.estimation.imm import IMMConfig, ObjectIMM
+    from flightsim.estimation.prediction import predict_trajectory
+    m = motion("obstacle")
+    x0 = random_state(m, np.random.default_rng(3))
+    P0 = np.eye(m.n) * 0.5
+    cfg = IMMConfig(jump_speed_mps=0.0, jump_heading_rad=0.0, jump_z_m=0.0)
+    imm = ObjectIMM.from_config(m, cfg, x0, P0)
+    pred = imm.predict_horizon(6, t0_s=4.0)
+    assert pred.position_m.shape == (6, 3) and pred.t0_s == 4.0
+    np.testing.assert_allclose(pred.position_m[0], m.S @ imm.x_prior, atol=1e-9)
+    np.testing.assert_allclose(pred.cov_m2[0], m.S @ imm.P_prior @ m.S.T, rtol=1e-9)
+    # between the recursions of its least and most noisy modes
+    lo = predict_trajectory(m, imm.x_prior, imm.P_prior, 6, W_nl=np.zeros((m.n, m.n))).cov_m2
+    hi = predict_trajectory(m, imm.x_prior, imm.P_prior, 6, W_nl=1e3 * np.eye(m.n)).cov_m2
+    tr = np.trace(pred.cov_m2, axis1=1, axis2=2)
+    assert np.all(np.diff(tr) > 0)
+    assert np.all(tr[1:] > np.trace(lo, axis1=1, axis2=2)[1:]) and np.all(tr < np.trace(hi, axis1=1, axis2=2) + 1e-9)
