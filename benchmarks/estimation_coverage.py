@@ -26,7 +26,12 @@ The altitude is constant in these runs and reported apart (``z``). Then:
 * ANEES / ANIS on matched data (the paper's EKF, and the IMM on a truth switching as
   its chain does) against their 95 % chi-square bands.
 
-    nice python benchmarks/estimation_coverage.py [--seeds 100] [--estimators imm,detector,ekf]
+With ``--holdout`` the coverage and setpoint figures are taken on truths and seeds kept out
+of the tuning (:data:`~flightsim.estimation.truthsim.HOLDOUT_MODELS`, seeds from 1000) at
+3 and 7 m. The IMM's coverage is also printed by samples since the last turn began (the
+first one or two are straight flight to any estimator: the limit of the turn figure).
+
+    nice python benchmarks/estimation_coverage.py [--seeds 100] [--estimators imm,detector,ekf] [--holdout]
 """
 
 from __future__ import annotations
@@ -56,14 +61,27 @@ TAUS = (1, 5, 10)
 TARGET = (92.0, 98.0)  # 95 +/- 3 %
 
 
-def coverage_rows(estimator: str, sigma: float, seeds: int, model) -> tuple[list, list]:
-    """Scored predictions (truthsim.score rows) and straight-flight heading-setpoint errors [deg]."""
+def coverage_rows(estimator: str, sigma: float, seeds: int, model, truths=ts.TRUTH_MODELS, seed0: int = 0,
+                  by_age: dict | None = None) -> tuple[list, list]:
+    """Scored predictions (truthsim.score rows) and straight-flight heading-setpoint errors [deg].
+
+    ``by_age``, if given, collects per ``(samples since the last turn began (1-10), tau)`` whether
+    each horizontal axis was inside 2 sigma.
+    """
     motion = MotionModel(model, NoiseConfig(measurement_m=sigma))
     rows, sp_err = [], []
-    for seed in range(seeds):
-        run = ts.synthetic_run(seed, ts.TRUTH_MODELS[seed % len(ts.TRUTH_MODELS)], sigma)
+    for seed in range(seed0, seed0 + seeds):
+        run = ts.synthetic_run(seed, truths[seed % len(truths)], sigma)
         est = ts.track_run(run, motion, h_p=max(TAUS), estimator=estimator, start="first")
         rows += ts.score(run, est, TAUS)
+        if by_age is not None:
+            for k, e in est.items():
+                age = min((k - km for km in run.starts if 0 < k - km <= 10), default=None)
+                for tau in TAUS if age is not None and k >= 10 else ():
+                    if k + tau < len(run.truth_m):
+                        err = run.truth_m[k + tau, :2] - e.prediction.position_m[tau - 1, :2]
+                        sd = np.sqrt(np.diag(e.prediction.cov_m2[tau - 1])[:2])
+                        by_age.setdefault((age, tau), []).extend(np.abs(err) <= 2.0 * sd)
         for k, e in est.items():
             if k >= 10 and not any(0 < k - km <= 15 for km in run.starts):
                 d = e.x_filt[motion.i_r][1] - run.setpoints[k, 1]
@@ -124,17 +142,21 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=100, help="seeded runs per noise level")
     ap.add_argument("--estimators", default="imm,detector,ekf")
+    ap.add_argument("--holdout", action="store_true", help="coverage and setpoint only, on the held-out truths")
     args = ap.parse_args()
     model = load_model(ROOT / "identification/obstacle.json", ts_s=2.0)
     estimators = args.estimators.split(",")
+    truths, seed0, sigmas = ((ts.HOLDOUT_MODELS, 1000, (3.0, 7.0)) if args.holdout else (ts.TRUTH_MODELS, 0, SIGMAS))
     t0 = time.perf_counter()
     with threadpool_limits(1):
-        results = {}
+        results, ages = {}, {}
         for est in estimators:
-            for sigma in SIGMAS:
-                results[est, sigma] = coverage_rows(est, sigma, args.seeds, model)
+            for sigma in sigmas:
+                age = ages.setdefault(sigma, {}) if est == "imm" else None
+                results[est, sigma] = coverage_rows(est, sigma, args.seeds, model, truths, seed0, age)
         print(f"2-sigma coverage [%] of the tau-step horizontal position errors, {args.seeds} runs per noise level "
-              f"(150 samples, {len(ts.TRUTH_MODELS)} truth models), target {TARGET[0]:g}-{TARGET[1]:g}")
+              f"(150 samples, truths {', '.join(t.name for t in truths)}; seeds {seed0}-{seed0 + args.seeds - 1}), "
+              f"target {TARGET[0]:g}-{TARGET[1]:g}")
         head = "  ".join(f"tau={t:<2d}" for t in TAUS)
         print(f"{'estimator':9s} {'sigma':>5s} | straight {head} | turn     {head} | no turn in hz  "
               f"{head} | turn in hz     {head} | z all | hdg setpoint RMS, median |err|")
@@ -146,6 +168,14 @@ def main() -> None:
             rms_sp = math.sqrt(float(np.mean(np.square(sp))))
             print(f"{est:9s} {sigma:5.1f} |          {cells[0]} |          {cells[1]} |                "
                   f"{cells[2]} |                {cells[3]} | {z:5.1f} | {rms_sp:5.2f}, {np.median(np.abs(sp)):4.2f} deg")
+
+        for sigma, age in ages.items():
+            print(f"imm {sigma:4.1f} m, within 20 s after a turn began, by samples since it began (1 .. 10): "
+                  + "; ".join(f"tau={t}: " + " ".join(f"{100 * np.mean(age[a, t]):.0f}" for a in range(1, 11)
+                                                       if (a, t) in age) for t in TAUS))
+        if args.holdout:
+            summarize(estimators, results, sigmas, t0)
+            return
 
         print("\nThe paper's obstacle (switch -110 -> -70 deg at k = 40), seeds 0 ..", args.seeds - 1)
         for est in estimators:
@@ -169,14 +199,20 @@ def main() -> None:
               f"ANIS {s['anis']:.2f} in [{s['nis_lo']:.2f}, {s['nis_hi']:.2f}]")
         cfg = IMMConfig()
         s = matched_monte_carlo_imm(mode_motions(MotionModel(model, NoiseConfig()), cfg), cfg.Pi,
-                                    np.array(cfg.initial_probabilities), r0).summary()
+                                    np.array(cfg.initial_probabilities), r0,
+                                    entry=[(md.entry_speed_mps, md.entry_heading_rad, md.entry_z_m)
+                                           for md in cfg.modes], entry_steps=cfg.entry_steps).summary()
         print(f"Matched switching data, IMM: ANEES {s['anees']:.2f} in [{s['nees_lo']:.2f}, {s['nees_hi']:.2f}], "
               f"ANIS {s['anis']:.2f} in [{s['nis_lo']:.2f}, {s['nis_hi']:.2f}]")
 
+    summarize(estimators, results, sigmas, t0)
+
+
+def summarize(estimators, results, sigmas, t0) -> None:
     for est in estimators:
-        cov = {cat: [pct(results[est, s][0], cat, t) for s in SIGMAS for t in TAUS] for cat in ("straight", "turn")}
+        cov = {cat: [pct(results[est, s][0], cat, t) for s in sigmas for t in TAUS] for cat in ("straight", "turn")}
         ok = {cat: all(TARGET[0] <= v <= TARGET[1] for v in vals) for cat, vals in cov.items()}
-        print(f"{est}: coverage over 2/5/10 m and tau 1/5/10: straight {min(cov['straight']):.1f}-"
+        print(f"{est}: coverage over {'/'.join(f'{s:g}' for s in sigmas)} m and tau 1/5/10: straight {min(cov['straight']):.1f}-"
               f"{max(cov['straight']):.1f} % ({'inside' if ok['straight'] else 'OUTSIDE'} {TARGET[0]:g}-{TARGET[1]:g}), "
               f"turn {min(cov['turn']):.1f}-{max(cov['turn']):.1f} % ({'inside' if ok['turn'] else 'OUTSIDE'}); "
               f"{time.perf_counter() - t0:.0f} s")

@@ -277,22 +277,23 @@ def test_a_reported_course_is_fused_with_a_wrapping_residual(tmp_path):
 
 def test_tracks_of_fast_turning_objects_do_not_diverge_after_the_gate_reopens():
     """Pooled over 20 seeds and two noise levels on a truth turning faster than the database model
-    (second-order heading at 0.5 rad/s): with the default reopening inflation every track stays
-    with its object. With the former x25 inflation 14-21 of 40 runs diverged (speed estimate
+    (second-order heading at 0.5 rad/s): with the default reopening inflation every detector track
+    stays with its object. With the former x25 inflation 14-21 of 40 runs diverged (speed estimate
     negative, errors of kilometres); one divergence in 40 is allowed for the rare seed whose
-    turns come two samples apart."""
+    turns come two samples apart. The default track (the IMM, additive widening) is held to the same."""
     from flightsim.estimation import truthsim
 
     truth = next(t for t in truthsim.TRUTH_MODELS if t.name == "heading-lag2-fast")
     model = load_model(ROOT / "identification/obstacle.json", ts_s=TS)
-    diverged = 0
-    for sigma in (2.0, 5.0):
-        motion = MotionModel(model, NoiseConfig(measurement_m=sigma))
-        for seed in range(200, 220):
-            run = truthsim.synthetic_run(seed, truth, sigma, n=120)
-            est = truthsim.track_run(run, motion)
-            err = max(float(np.linalg.norm(est[k].prediction.position_m[0] - run.truth_m[k + 1]))
-                      for k in est if k + 1 < len(run.truth_m))
-            speed = min(float(est[k].x_filt[motion.i_s]) for k in est)
-            diverged += err > 200.0 or speed < 0.0
-    assert diverged <= 1
+    for options in ({"estimator": "detector", "start": "three"}, {}):
+        diverged = 0
+        for sigma in (2.0, 5.0):
+            motion = MotionModel(model, NoiseConfig(measurement_m=sigma))
+            for seed in range(200, 220):
+                run = truthsim.synthetic_run(seed, truth, sigma, n=120)
+                est = truthsim.track_run(run, motion, **options)
+                err = max(float(np.linalg.norm(est[k].prediction.position_m[0] - run.truth_m[k + 1]))
+                          for k in est if k + 1 < len(run.truth_m) and k >= 3)
+                speed = min(float(est[k].x_filt[motion.i_s]) for k in est if k >= 3)
+                diverged += err > 200.0 or speed < 0.0
+        assert diverged <= 1, (options, diverged)

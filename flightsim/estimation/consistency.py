@@ -46,8 +46,8 @@ def _monte_carlo(m: MotionModel, r0: np.ndarray, runs: int, steps: int, sigma_m:
                  process_noise) -> Consistency:
     """The matched-data loop shared by the single filter and the IMM.
 
-    ``make_filter(x_hat, P0)`` builds a fresh filter (``nis``, ``update``, ``predict``,
-    ``x_filt``, ``P_filt``); ``process_noise(rng)``, called once per run after its initial state
+    ``make_filter(x_hat, P0)`` builds a fresh filter (``x_prior``, ``P_prior``, ``update``,
+    ``predict``, ``x_filt``, ``P_filt``); ``process_noise(rng)``, called once per run after its initial state
     is drawn, returns the function that draws that run's process noise of each step.
     """
     R = np.eye(3) * sigma_m**2
@@ -65,7 +65,9 @@ def _monte_carlo(m: MotionModel, r0: np.ndarray, runs: int, steps: int, sigma_m:
         filt = make_filter(x_hat, P0 + np.eye(m.n) * 1e-12)
         for k in range(steps):
             z = Measurement(k * m.ts_s, m.S @ x + rng.multivariate_normal(np.zeros(3), R), R)
-            nis[run, k] = filt.nis(z)
+            # against the filter's prior x(k|k-1), P(k|k-1) (the mixture's for the IMM, not its gate's)
+            nu = z.position_m - m.S @ filt.x_prior
+            nis[run, k] = float(nu @ np.linalg.solve(m.S @ filt.P_prior @ m.S.T + R, nu))
             filt.update([z])
             e = (x - filt.x_filt)[keep]
             nees[run, k] = e @ np.linalg.solve(filt.P_filt[np.ix_(keep, keep)], e)

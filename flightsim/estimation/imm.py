@@ -131,18 +131,19 @@ STEADY = IMMMode("steady", 0.05, math.radians(0.5), 0.2, loop_speed_mps=0.05, lo
 #:   the noise in straight flight, where it keeps a few per cent of probability
 #:   (heading-setpoint RMS 4.1 deg at 5 m noise against 2.9, and the paper obstacle's
 #:   switch followed in 5 samples in 43 % of runs against 90 %);
-#: * ``setpoint_*``: 0.5 m/s, 10 deg and 3 m per sample while it lasts (a 20 deg walk makes the
-#:   setpoint estimate wander +-10 deg through the transient);
+#: * ``setpoint_*``: 0.5 m/s, 7 deg and 3 m per sample while it lasts (a 20 deg walk makes the
+#:   setpoint estimate wander +-10 deg through the transient; 14 deg: heading-setpoint RMS
+#:   3.2 deg in straight flight at 5 m, against 2.6);
 #: * ``loop_*``, ``linearization_m``: while the loops are in a transient the database's G(z)
 #:   errs more than in steady flight (1 m/s and 6 deg per sample), and so does the Euler step
 #:   of eq. 11 (2 m: ``ts s dtheta^2 / 2`` at 15-20 deg per sample);
 #: * ``horizon_heading_rad``: the prediction widens the heading walk by 30 deg per sample (to
-#:   32 deg) while the mode lasts: the final setpoint of a change under way is still
+#:   31 deg) while the mode lasts: the final setpoint of a change under way is still
 #:   uncertain by the size of the turn; it touches neither the filter nor its estimates.
 #:
 #: Chosen on the synthetic truths of :mod:`flightsim.estimation.truthsim` (seeds 0-29, 2, 5
 #: and 10 m) and checked on others (``benchmarks/estimation_coverage.py --holdout``).
-MANOEUVRE = IMMMode("manoeuvre", 0.5, math.radians(10.0), 3.0, loop_speed_mps=1.0,
+MANOEUVRE = IMMMode("manoeuvre", 0.5, math.radians(7.0), 3.0, loop_speed_mps=1.0,
                     loop_heading_rad=math.radians(6.0), linearization_m=2.0,
                     horizon_heading_rad=math.radians(30.0), entry_speed_mps=1.9,
                     entry_heading_rad=math.radians(30.0), entry_z_m=2.0)
@@ -163,11 +164,14 @@ class IMMConfig:
         Default: :data:`STEADY` and :data:`MANOEUVRE`.
     transition : tuple of tuples, shape (M, M)
         ``Pi[i][j] = P(mode j at k+1 | mode i at k)`` per TCU sample; rows sum to 1.
-        Default ``((0.97, 0.03), (0.2, 0.8))``: a manoeuvre begins with probability
+        Default ``((0.97, 0.03), (0.12, 0.88))``: a manoeuvre begins with probability
         ``ts / manoeuvre_interval_s`` = 2 / 70 per sample (the rate below), and its
-        transient lasts 1 / 0.2 = 5 samples (10 s) on average: the database's heading
+        transient lasts 1 / 0.12 = 8 samples (17 s) on average: the database's heading
         loop (0.4 rad/s, damping 0.9) settles to 5 % in ``3 / (zeta w_n)`` = 8 s, its
-        speed loop (10 s) is within a third of a step by then.
+        speed loop (10 s time constant) needs about twice that. A shorter one (0.2: 10 s)
+        hands the setpoint back to the steady mode before it has settled (heading-setpoint
+        RMS 2.7 deg in straight flight at 5 m noise against 2.6, 1.7 against 1.5 on the paper
+        obstacle at 2 m).
     initial_probabilities : tuple of float, shape (M,)
         Mode probabilities at the first update (the prior of a new track): even, as the
         object may be turning when it is first seen.
@@ -188,7 +192,7 @@ class IMMConfig:
     """
 
     modes: tuple[IMMMode, ...] = (STEADY, MANOEUVRE)
-    transition: tuple[tuple[float, ...], ...] = ((0.97, 0.03), (0.2, 0.8))
+    transition: tuple[tuple[float, ...], ...] = ((0.97, 0.03), (0.12, 0.88))
     initial_probabilities: tuple[float, ...] = (0.5, 0.5)
     manoeuvre_interval_s: float = 70.0
     jump_speed_mps: float = 1.9

@@ -10,8 +10,9 @@ slower second-order one, other speed lags; all are simulated in continuous time 
 A run (:func:`synthetic_run`) flies straight for 25-45 samples, then takes a new
 heading setpoint (a turn of 20-90 deg, either side) every 25-45 samples (50-90 s at
 ts = 2 s), with a speed setpoint change of 1-4 m/s (kept within 8-30 m/s) at half of
-them; every change is a *manoeuvre start*, on average one every 35 samples (the IMM's
-default switching matrix assumes one every 20). Measurements are the
+them; every change is a *manoeuvre start*, on average one every 35 samples (70 s: the
+IMM's default ``manoeuvre_interval_s``). :data:`HOLDOUT_MODELS` are truths kept out of the
+tuning. Measurements are the
 true position plus white Gaussian noise of ``sigma_m`` per axis, optionally plus a
 constant bias per sensor.
 """
@@ -52,6 +53,19 @@ TRUTH_MODELS = (
     TruthModel("heading-lag2-fast", control.tf([1.0], [8.0, 1.0]), _second(0.5, 0.7), control.tf([1.0], [25.0, 1.0])),
     TruthModel("heading-lag2-slow", control.tf([1.0], [14.0, 1.0]), _second(0.28, 1.0),
                control.tf([1.0], [15.0, 1.0])),
+)
+
+
+#: Truths kept out of the tuning of the IMM's defaults (``benchmarks/estimation_coverage.py --holdout``):
+#: a faster and a slower first-order heading, an under-damped and a fast second-order one.
+HOLDOUT_MODELS = (
+    TruthModel("holdout-lag1-3s", control.tf([1.0], [5.0, 1.0]), control.tf([1.0], [3.0, 1.0]),
+               control.tf([1.0], [20.0, 1.0])),
+    TruthModel("holdout-lag1-8s", control.tf([1.0], [20.0, 1.0]), control.tf([1.0], [8.0, 1.0]),
+               control.tf([1.0], [20.0, 1.0])),
+    TruthModel("holdout-lag2-underdamped", control.tf([1.0], [10.0, 1.0]), _second(0.35, 0.6),
+               control.tf([1.0], [20.0, 1.0])),
+    TruthModel("holdout-lag2-fast", control.tf([1.0], [4.0, 1.0]), _second(0.7, 0.8), control.tf([1.0], [20.0, 1.0])),
 )
 
 
