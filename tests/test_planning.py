@@ -53,14 +53,21 @@ def assert_plan_feasible(rec):
         assert p.violation(R) <= FEAS_TOL
 
 
-def test_exact_gradients_of_cost_and_constraints():
-    tcu = TCU(UAV, CLASSES, [0, 0, -400], 22.0, 0.3, TCUConfig(h_c=4, h_p=12))
+@pytest.mark.parametrize("update, disturbance", [("trapezoid", "mixture"), ("trapezoid", "wind"), ("euler", "ramp")])
+def test_exact_gradients_of_cost_and_constraints(update, disturbance):
+    tcu = TCU(UAV, CLASSES, [0, 0, -400], 22.0, 0.3, TCUConfig(h_c=4, h_p=12, position_update=update,
+                                                                disturbance=disturbance))
+    drift = np.array([0.0, 4.0 * TS, 0.0])  # the UAV drifts east of its model: a wind (or a ramp) is learned
     for k in range(3):
-        tcu.step(k * TS, tcu.internal.position_m.copy(), report("t", "target", k * TS, [1500, 800 + 11 * k, -420], 50),
+        tcu.step(k * TS, tcu.internal.position_m + k * drift, report("t", "target", k * TS, [1500, 800 + 11 * k, -420],
+                                                                     50),
                  [report("o", "obstacle", k * TS, [600, 300 - 33 * k, -400], 200)])
-    p, _, _, _ = tcu.problem(3 * TS, tcu.internal.position_m.copy(), report("t", "target", 6.0, [1500, 833, -420], 50),
+    p, _, _, _ = tcu.problem(3 * TS, tcu.internal.position_m + 3 * drift,
+                             report("t", "target", 6.0, [1500, 833, -420], 50),
                              [report("o", "obstacle", 6.0, [600, 200, -400], 200)])
     assert p.obstacles and p.target_m is not None
+    assert p.trapezoid == (update == "trapezoid")
+    assert (p.wind_mps is not None) == (disturbance in ("wind", "mixture"))
     R = np.tile(p.r_prev, p.h_c) + np.random.default_rng(1).normal(0, [0.5, 0.1, 2.0] * p.h_c)
     _, g = p.cost_grad(R)
     np.testing.assert_allclose(g, approx_fprime(R, p.cost, 1e-6), rtol=1e-4, atol=1e-5 * np.abs(g).max())
