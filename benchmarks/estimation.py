@@ -11,8 +11,10 @@ and, as the in-run baseline for filterpy's share, the same update written direct
 in numpy (Joseph form), so ``filterpy/numpy`` says what filterpy's generality costs.
 
 Then the IMM (:mod:`flightsim.estimation.imm`, default two modes): gate on the
-mixture, one update per mode, mixing, one predict per mode, and the ``h_p = 20``
-prediction on the mixed state with the propagated mode probabilities; the last line
+mixture, one update per mode, mixing (with the entry jump), one predict per mode, and the
+``h_p = 20`` prediction on the mixed state with the propagated mode probabilities and the
+second recursion of the setpoint changes still to come (:func:`~flightsim.estimation.imm.hazard_scale`);
+the last line
 is the IMM's time per object over the single EKF's (update + predict + prediction).
 BLAS is limited to one thread, as in a mission run.
 

@@ -191,18 +191,21 @@ def test_imm_predictions_are_calibrated_in_straight_flight_and_better_than_the_d
     """20 seeded synthetic truths that are not the database model (5 m noise), tau = 1 and 10.
 
     Over 100 seeds (``benchmarks/estimation_coverage.py``) the IMM's 2-sigma coverage at
-    5 m is 99.2 % (tau = 1) and 94.8 % (tau = 10) in straight flight (including
-    predictions whose horizon a turn enters), 91.1 % and 91.7 % in the 20 s after a turn
-    starts, against the detector's 70.1 % and 70.0 %. 20 seeds hold about 2,000
-    correlated samples per figure, so the straight band is widened to 88-99 % (pooled
-    over both taus: 97 % over 100 seeds) and the turn test asks only for a 5-point gap
-    over the detector (21 points over 100 seeds).
+    5 m is 99.0 % (tau = 1) and 92.8 % (tau = 10) in straight flight (including
+    predictions whose horizon a turn enters), 88.7 % and 89.0 % in the 20 s after a turn
+    starts, against the detector's 70.5 % and 69.4 %. On these 20 seeds, pooled over both
+    taus: 96.5 % straight and 88.8 % in turns (detector 93.6 %, 71.1 %). 20 seeds hold about
+    2,000 correlated samples per figure, so the straight band is 92-99 % and the turns ask
+    for 85 % and a 10-point gap over the detector: a manoeuvre mode entered late or never
+    (the detector: 71 %) fails. (Without the setpoint changes still to come,
+    ``manoeuvre_interval_s = inf``, these 20 seeds give 95.1 % and 87.3 %: the hazard term
+    matters at tau = 10, where the benchmark shows it.)
     """
     seeds = range(20)
     s_imm, t_imm = _pooled_coverage("imm", seeds)
     _, t_det = _pooled_coverage("detector", seeds)
-    assert 0.88 <= s_imm <= 0.99, s_imm
-    assert t_imm >= t_det + 0.05, (t_imm, t_det)
+    assert 0.92 <= s_imm <= 0.99, s_imm
+    assert t_imm >= 0.85 and t_imm >= t_det + 0.10, (t_imm, t_det)
 
 
 def _paper_setpoint(estimator, sigma, seeds):
