@@ -528,3 +528,38 @@ def test_imm_horizon_without_setpoint_jumps_is_the_mode_weighted_recursion():
     tr = np.trace(pred.cov_m2, axis1=1, axis2=2)
     assert np.all(np.diff(tr) > 0)
     assert np.all(tr[1:] > np.trace(lo, axis1=1, axis2=2)[1:]) and np.all(tr < np.trace(hi, axis1=1, axis2=2) + 1e-9)
+
+
+def test_after_an_unforeseen_jump_the_gate_reopens_and_the_track_recovers_pooled_over_30_seeds():
+    """A 60 m sideways jump onto a parallel line, measured with 3 m noise. The gate mostly rejects the
+    jump; it must then take a measurement again after at most gate_open_after rejections in a row
+    (a reopening on two agreeing rejections or on the count, or a prior grown wide), and the track
+    must be back within 4 sigma of the new line 11 samples after the jump. Required in >= 28 of 30
+    seeds: the agreement test runs on noisy positions and the filter's lag depends on the draws;
+    with the reopening or its inflation broken the track stays on the old line (60 m off) in most."""
+    ok = rejected_seeds = 0
+    for seed in range(30):
+        rng = np.random.default_rng(100 + seed)
+        m = motion("obstacle", measurement_m=SIG)
+        ekf, x0 = steady_ekf(m, detector=False)
+        v, hd = 15.0, 0.4
+        u = np.array([math.cos(hd), math.sin(hd), 0.0])
+        side = np.array([-math.sin(hd), math.cos(hd), 0.0])
+        p0 = m.S @ x0
+        first_rejection = None
+        run = longest = 0
+        err = math.inf
+        for k in range(30):
+            truth = p0 + u * v * TS * k + (side * 60.0 if k >= 12 else 0.0)
+            rep = ekf.update([meas(k * TS, truth + rng.normal(0, SIG, 3))])
+            if k >= 12 and rep.rejected[0] and first_rejection is None:
+                first_rejection = k
+            run = run + 1 if rep.rejected[0] else 0
+            longest = max(longest, run if k >= 12 else 0)
+            if k == 23:
+                err = float(np.linalg.norm(m.S @ ekf.x_filt - truth))
+            ekf.predict()
+        rejected_seeds += first_rejection is not None
+        ok += longest <= m.noise.gate_open_after and err < 4 * SIG * math.sqrt(3)
+    assert rejected_seeds >= 20  # the jump is mostly a surprise to the gate: the reopening is exercised
+    assert ok >= 28, ok
