@@ -111,3 +111,34 @@ def test_a_new_tcus_broadcast_variance_is_its_prior():
     for tau in range(1, cfg.h_p + 1):
         want = max((2.0 + 2.0 * tau) ** 2, 25.0)
         np.testing.assert_allclose(cov[tau - 1], np.eye(3) * want, rtol=1e-12)
+
+
+def test_the_wind_observer_takes_the_tcus_noise_settings():
+    cfg = TCUConfig(disturbance="wind", position_noise_m=3.0, wind_noise_mps=0.07, offset_noise_m=1.5)
+    obs = TCU(UAV, CLASSES, [0.0, 0.0, -400.0], 22.0, 0.0, cfg).observer
+    np.testing.assert_allclose(obs.R, np.eye(2) * 9.0)
+    np.testing.assert_allclose(np.diag(obs.Q)[[0, 1, 3, 4]], [1.5**2, 1.5**2, 0.07**2, 0.07**2])
+
+
+def test_a_given_target_path_is_tracked_as_given_and_a_bad_one_refused():
+    tcu = TCU(UAV, CLASSES, [0.0, 0.0, -400.0], 22.0, 0.0)
+    h = tcu.config.h_p
+    path = np.column_stack([np.linspace(500, 900, h), np.full(h, 100.0), np.full(h, -400.0)])
+    problem, preds, target_m, _ = tcu.problem(0.0, [0.0, 0.0, -400.0], None, [], target_path_m=path)
+    np.testing.assert_array_equal(target_m, path)
+    np.testing.assert_array_equal(problem.target_m, path)
+    for bad in (path[:-1], np.where(np.arange(h)[:, None] == 3, np.nan, path)):
+        with pytest.raises(ValueError, match="target_path_m"):
+            tcu.problem(0.0, [0.0, 0.0, -400.0], None, [], target_path_m=bad)
+
+
+def test_enlarged_without_a_direction_is_the_trace_minimal_bound_per_step():
+    from flightsim.geometry.ellipsoid import minkowski_outer
+    from flightsim.planning.tcu import enlarged
+    rng = np.random.default_rng(6)
+    Qs = np.array([Ellipsoid(rng.uniform(5, 50, 3), rng.uniform(-3, 3, 3)).shape() for _ in range(4)])
+    Qo = Ellipsoid(np.array([300.0, 100.0, 50.0]), np.array([0.0, 0.0, 0.5])).shape()
+    E = enlarged(Qo, Qs)
+    assert E.shape == (4, 3, 3)
+    for Ek, Q in zip(E, Qs):
+        np.testing.assert_allclose(Ek, minkowski_outer(Qo, Q), rtol=1e-12)
