@@ -101,8 +101,10 @@ TARGETS: dict[str, tuple[str, ...] | None] = {
 }
 
 _EST = ["tests/test_independent_estimation.py", "tests/test_estimation.py"]
-_PLAN = ["tests/test_independent_planning.py", "tests/test_independent_geometry.py", "tests/test_planning.py", "tests/test_planner_sqp.py"]
-_MISSION = ["tests/test_independent_outputs.py", "tests/test_mission.py", "tests/test_broadphase.py"]
+_PLAN = ["tests/test_independent_planning.py", "tests/test_independent_geometry.py", "tests/test_planning.py",
+         "tests/test_planner_sqp.py", "tests/test_peers.py", "tests/test_internal_model.py"]
+_MISSION = ["tests/test_independent_outputs.py", "tests/test_mission.py", "tests/test_mission_manager.py",
+            "tests/test_mission_faults.py", "tests/test_broadphase.py"]
 _IDENT = ["tests/test_identification.py"]
 
 #: File -> the tests that exercise it (paths relative to the repository), fastest and most specific first.
