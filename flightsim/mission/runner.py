@@ -68,6 +68,10 @@ MEASUREMENT_COLUMNS = ("t_s", "object_id", "x_m", "y_m", "z_m", "sigma_x_m", "si
                        "received_by")
 
 
+def _by_source(m: Measurement) -> tuple[str, float]:
+    return m.source, m.t_s
+
+
 def _wrap_deg(a_rad: float) -> float:
     d = math.degrees(math.atan2(math.sin(a_rad), math.cos(a_rad)))
     return 180.0 if d == -180.0 else d
@@ -343,7 +347,10 @@ class Mission:
                 if avoid and d.hops == 1 and d.packet.plan is not None and (
                         sc.mission.uav_priority == "mutual" or self._rank[d.packet.source] < self._rank[uid]):
                     a.peer_plans[d.packet.source] = d.packet.plan
-            reports = [ObjectReport(oid, oid, tuple(ms), shapes[oid]) for oid, ms in sorted(known.items())]
+            # Sorted by source (then time), the same order for every UAV of a group: identical inputs
+            # give identical tracks, which the track pool computes once (issue 13).
+            reports = [ObjectReport(oid, oid, tuple(sorted(ms, key=_by_source)), shapes[oid])
+                       for oid, ms in sorted(known.items())]
             kw = {}
             if avoid and a.peer_plans:
                 h_p = a.tcu.config.h_p

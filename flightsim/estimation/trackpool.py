@@ -1,0 +1,94 @@
+"""Tracks shared by the TCUs whose histories are identical (issue 13: cooperation without N^2).
+
+With cooperation every UAV of a linked group receives the same measurements of an obstacle,
+so their tracks of it (same model, same options, same measurements since the same start)
+compute the same numbers: with 64 UAVs in a group, 64 identical gates and fused updates per
+obstacle and sample. The simulated system stays decentralized: each UAV's result must be
+what its own filter would compute. A :class:`TrackPool` gives exactly that, computed once:
+
+* every TCU's track of an object is a **key**: the chain of what it was given, sample by
+  sample (the previous key, the sample time, the horizon and the identities of the
+  measurement objects, in the order given);
+* the first TCU to present a (previous key, sample, measurements) triple steps the track;
+  every other TCU presenting the same triple gets the same :class:`Track` and estimate;
+* a TCU whose measurements differ from those of the other holders of its previous key steps
+  a copy (copy on write), so that the others keep theirs.
+
+Two TCUs share a track only if their inputs were identical objects in identical order (the
+mission passes every group member the same measurement objects, sorted by source), so the
+shared result is, bit for bit, the one each would have computed alone.
+"""
+
+from __future__ import annotations
+
+import copy
+import itertools
+from collections.abc import Callable
+
+from flightsim.estimation.ekf import Measurement
+from flightsim.estimation.track import Estimate, Track
+
+
+class TrackPool:
+    """The tracks of one mission, shared between TCUs while their histories agree."""
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self, seed: int | None = None) -> None:  # deterministic: seed kept for the component API
+        self._tracks: dict[int, Track] = {}
+        self._refs: dict[int, int] = {}
+        self._memo: dict[tuple, tuple[int, Estimate | None]] = {}
+        self._t: float | None = None
+        self._ids = itertools.count(1)
+        #: Track steps computed and steps served from another TCU's computation.
+        self.computed = 0
+        self.shared = 0
+
+    def track(self, key: int) -> Track:
+        return self._tracks[key]
+
+    def release(self, key: int | None) -> None:
+        """A TCU no longer holds ``key`` (its track was dropped or forgotten)."""
+        if key is None:
+            return
+        n = self._refs.get(key, 0) - 1
+        if n <= 0:
+            self._refs.pop(key, None)
+            self._tracks.pop(key, None)
+        else:
+            self._refs[key] = n
+
+    def step(self, key: int | None, t_s: float, measurements: list[Measurement], h_p: int,
+             make: Callable[[], Track], make_key: tuple = ()) -> tuple[int, Estimate | None]:
+        """Advance the track held as ``key`` (None: a new one from ``make()``) to ``t_s``.
+
+        Returns the new key and the estimate (what :meth:`Track.step` returns). ``make_key``
+        identifies what ``make`` builds (model and options), so that only equal new tracks
+        are shared.
+        """
+        if t_s != self._t:
+            self._memo.clear()
+            self._t = t_s
+        sig = (key, make_key if key is None else (), t_s, h_p, tuple(id(m) for m in measurements))
+        hit = self._memo.get(sig)
+        if hit is not None:
+            new, est = hit
+            self._refs[new] += 1
+            self.release(key)
+            self.shared += 1
+            return new, est
+        if key is None:
+            tr = make()
+        else:
+            tr = self._tracks[key]
+            if self._refs[key] > 1:  # others hold it still: step a copy (the model is shared, not copied)
+                tr = copy.deepcopy(tr, {id(tr.motion): tr.motion})
+            self.release(key)
+        est = tr.step(t_s, list(measurements), h_p)
+        self.computed += 1
+        new = next(self._ids)
+        self._tracks[new] = tr
+        self._refs[new] = 1
+        self._memo[sig] = (new, est)
+        return new, est
