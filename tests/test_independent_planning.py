@@ -142,3 +142,22 @@ def test_enlarged_without_a_direction_is_the_trace_minimal_bound_per_step():
     assert E.shape == (4, 3, 3)
     for Ek, Q in zip(E, Qs):
         np.testing.assert_allclose(Ek, minkowski_outer(Qo, Q), rtol=1e-12)
+
+
+def test_slsqp_with_screened_starts_finds_the_sqp_plans_cost_near_an_obstacle():
+    """The multistart path of method="slsqp" (screening runs, then the best finished)."""
+    from flightsim.planning.mpc import OPTIMAL, Planner, PlannerConfig, shifted
+    tcu = TCU(UAV, CLASSES, [0.0, 0.0, -400.0], 22.0, math.pi / 2, TCUConfig(sensor=Ellipsoid.sphere(5000.0)))
+    for k in range(3):
+        rep = ObjectReport("o", "obstacle", (Measurement(k * TS, np.array([30.0, 700.0 - 10.0 * k, -400.0]),
+                                                         np.eye(3)),), Ellipsoid.sphere(200.0))
+        tgt = ObjectReport("t", "target", (Measurement(k * TS, np.array([0.0, 3000.0, -400.0]), np.eye(3)),),
+                           Ellipsoid.sphere(50.0))
+        problem, *_ = tcu.problem(k * TS, [0.0, 0.0, -400.0], tgt, [rep])
+    slsqp = Planner(PlannerConfig(method="slsqp"))
+    assert len(slsqp.starts(problem, shifted(None, problem))) > 2
+    a = slsqp.solve(problem, None)
+    b = Planner(PlannerConfig(method="sqp")).solve(problem, None)
+    assert a.status == OPTIMAL and b.status == OPTIMAL
+    ca, cb = problem.cost(a.R.reshape(-1)), problem.cost(b.R.reshape(-1))
+    assert ca <= cb * 1.02 + 1e-6 and cb <= ca * 1.02 + 1e-6
