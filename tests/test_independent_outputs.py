@@ -315,3 +315,32 @@ def test_track_file_counts_what_it_read_and_wrote(tmp_path):
     assert c1["measurements"] == 12 and c1["samples"] == 12
     w1 = pd.read_csv(tmp_path / "o1.csv")
     assert "object_id" not in w1.columns and c1["rows"] == len(w1) == (w1.tau == 0).sum() * 4  # tau 0..3
+
+
+# --- a scenario's settings reach each UAV's TCU --------------------------------------------------------
+
+def test_scenario_planner_and_estimation_settings_reach_every_tcu(tmp_path):
+    text = (ROOT / "scenarios/paper-case-1.toml").read_text()
+    text = re.sub(r'(?m)^(model|aircraft) = "(identification/[^"]+)"', lambda m: f'{m[1]} = "{ROOT / m[2]}"', text)
+    text = text.replace("[planner]\n", "[planner]\nh_c = 4\nh_p = 12\nk1 = 7.5\nk2 = 1.5\n"
+                        "lambda_speed_per_mps2 = 1.0\nlambda_heading_per_rad2 = 40.0\nlambda_z_per_m2 = 0.3\n"
+                        "dr_speed_mps = 1.5\ndr_heading_deg = 20.0\ndr_z_m = 8.0\n"
+                        'disturbance = "wind"\nposition_update = "euler"\n', 1)
+    text = text.replace("[measurement]\nsigma_m = [2.0, 2.0, 2.0]", "[measurement]\nsigma_m = [2.0, 3.0, 4.0]")
+    text += '\n[estimation]\nestimator = "ekf"\nstart = "three"\n'
+    p = tmp_path / "s.toml"
+    p.write_text(text)
+    sc = load_scenario(p)
+    mission = Mission(sc)
+    assert len(mission.uavs) == len(sc.uavs) >= 2
+    for a, u in zip(mission.uavs, sc.uavs):
+        c = a.tcu.config
+        assert (c.h_c, c.h_p, c.k1, c.k2) == (4, 12, 7.5, 1.5)
+        assert tuple(c.lam) == (1.0, 40.0, 0.3)
+        assert tuple(c.dr_max) == pytest.approx((1.5, math.radians(20.0), 8.0))
+        assert (c.disturbance, c.position_update) == ("wind", "euler")
+        assert tuple(c.speed_range_mps) == (19.0, 24.0)  # the scenario's [planner] speeds
+        assert tuple(c.z_range_m) == tuple(u.z_range_m)
+        assert c.position_noise_m == pytest.approx(3.0)  # the mean of sigma_m
+        assert c.safety == u.safety and c.sensor == u.sensor
+        assert c.track_options == {"estimator": "ekf", "start": "three"}
