@@ -161,3 +161,42 @@ def test_slsqp_with_screened_starts_finds_the_sqp_plans_cost_near_an_obstacle():
     assert a.status == OPTIMAL and b.status == OPTIMAL
     ca, cb = problem.cost(a.R.reshape(-1)), problem.cost(b.R.reshape(-1))
     assert ca <= cb * 1.02 + 1e-6 and cb <= ca * 1.02 + 1e-6
+
+
+def test_sqp_without_speed_bounds_is_the_problem_without_eq35():
+    import dataclasses
+
+    from flightsim.planning import sqp
+    from flightsim.planning.mpc import shifted
+    tcu = TCU(UAV, CLASSES, [0.0, 0.0, -400.0], 22.0, 0.0)
+    tgt = ObjectReport("t", "target", (Measurement(0.0, np.array([5000.0, 0.0, -400.0]), np.eye(3)),),
+                       Ellipsoid.sphere(50.0))
+    problem, *_ = tcu.problem(0.0, [0.0, 0.0, -400.0], tgt, [])
+    def copy(**kw):  # a new problem (not dataclasses.replace: that would share the constants' cache)
+        f = {x.name: getattr(problem, x.name) for x in dataclasses.fields(problem) if x.init and x.name != "_cache"}
+        return type(problem)(**{**f, **kw})
+
+    tight = copy(speed_lo_mps=17.0, speed_hi_mps=23.0)  # eq. 35 binds: it wants 32 m/s
+    free = copy(speed_lo_mps=0.0, speed_hi_mps=math.inf)
+    R0 = shifted(None, problem)
+    with_35 = sqp.solve(tight, R0, max_iter=60)
+    without = sqp.solve(tight, R0, max_iter=60, speed=False)
+    reference = sqp.solve(free, R0, max_iter=60)
+    assert np.max(np.abs(with_35.R - without.R)) > 0.5  # the bound matters here
+    np.testing.assert_allclose(without.R, reference.R, rtol=0, atol=1e-9)
+
+
+def test_observers_start_from_the_first_residual():
+    from flightsim.planning.uav_model import DisturbanceObserver, MixtureObserver, WindObserver
+    r = np.array([3.0, -4.0, 1.5])
+    mix = TCU(UAV, CLASSES, [0.0, 0.0, -400.0], 22.0, 0.0, TCUConfig(disturbance="mixture")).observer
+    assert isinstance(mix, MixtureObserver)
+    assert sum(mix.weights.values()) == pytest.approx(1.0)
+    est = mix.step(r, None)
+    np.testing.assert_allclose(est.offset_m, r, atol=1e-12)  # every model starts at the residual: so does the mixture
+    d = DisturbanceObserver(TS, 0.3, 2.0)
+    e = d.step(r)
+    np.testing.assert_allclose(e.offset_m, r)
+    np.testing.assert_allclose(e.rate_mps, 0.0)
+    w = WindObserver(TS, meas_noise_m=2.0, wind_prior_mps=5.0, speed_bias_prior_mps=3.0)
+    np.testing.assert_allclose(np.diag(w.P0), [4.0, 4.0, 9.0 + 1e-12, 25.0, 25.0])
