@@ -127,10 +127,12 @@ STEADY = IMMMode("steady", 0.05, math.radians(0.5), 0.2, loop_speed_mps=0.05, lo
 #: * ``entry_*``: switching into the mode brings a setpoint jump of 30 deg, 1.9 m/s and 2 m
 #:   rms (with :attr:`IMMConfig.entry_steps` = 1: a jump a sample old). 30 deg holds the
 #:   smallest turns of the issue's 20-90 deg within about 1 sigma and the largest within 3,
-#:   and the walk below does the rest; the turns' own rms, 58.6 deg, makes the mode chase
-#:   the noise in straight flight, where it keeps a few per cent of probability
-#:   (heading-setpoint RMS 4.1 deg at 5 m noise against 2.9, and the paper obstacle's
-#:   switch followed in 5 samples in 43 % of runs against 90 %);
+#:   and the walk below does the rest. The paper obstacle's switch (40 deg, 2 m noise) is
+#:   followed within 5 samples and 5 deg in 84 % of 100 runs with 30 deg, 76 % with 40 and
+#:   26 % with 20 (too small a jump is followed late, too large a one overshoots); a larger
+#:   entry also makes the mode chase the noise in straight flight, where it keeps a few per
+#:   cent of probability (heading-setpoint RMS at 5 m noise 2.2, 2.5, 3.0 deg for 20, 30, 40
+#:   deg on 30 runs; 4.1 with the turns' own rms, 58.6 deg);
 #: * ``setpoint_*``: 0.5 m/s, 7 deg and 3 m per sample while it lasts (a 20 deg walk makes the
 #:   setpoint estimate wander +-10 deg through the transient; 14 deg: heading-setpoint RMS
 #:   3.2 deg in straight flight at 5 m, against 2.6);
