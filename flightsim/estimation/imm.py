@@ -135,7 +135,7 @@ STEADY = IMMMode("steady", 0.05, math.radians(0.5), 0.2, loop_speed_mps=0.05, lo
 #:   deg on 30 runs; 4.1 with the turns' own rms, 58.6 deg);
 #: * ``setpoint_*``: 0.5 m/s, 7 deg and 3 m per sample while it lasts (a 20 deg walk makes the
 #:   setpoint estimate wander +-10 deg through the transient; 14 deg: heading-setpoint RMS
-#:   3.2 deg in straight flight at 5 m, against 2.6);
+#:   3.2 deg in straight flight at 5 m, against 2.7 with 7 deg, both with a 10 s transient);
 #: * ``loop_*``, ``linearization_m``: while the loops are in a transient the database's G(z)
 #:   errs more than in steady flight (1 m/s and 6 deg per sample), and so does the Euler step
 #:   of eq. 11 (2 m: ``ts s dtheta^2 / 2`` at 15-20 deg per sample);
