@@ -16,13 +16,13 @@
 
 Times are on the TCU grid: each :meth:`Track.step` is one period after the last.
 
-Options beyond the paper; the defaults are the IMM and the first-detection start, which
-beat the paper's EKF and the manoeuvre detector on every figure of issue 15
-(``benchmarks/estimation_coverage.py``: 2-sigma coverage of the predictions in the 20 s after
-a turn begins 80-92 % against 58-76 %, the same in straight flight; heading-setpoint RMS
-in straight flight and the paper obstacle's switch followed within 5 samples as good or
-better), and give the planner an obstacle at the sample it is first seen:
-
+Options beyond the paper; the defaults are the IMM and the first-detection start. Over 100
+seeded runs per noise level (``benchmarks/estimation_coverage.py``) the IMM's 2-sigma
+coverage in the 20 s after a turn begins is 78-92 % against the detector's 58-76 %, the same
+in straight flight, and its heading setpoint is quieter in straight flight (2.5 against 2.9
+deg RMS at 5 m noise); the detector follows the paper obstacle's switch within 5 samples
+more often at 2 m noise (92 % against 84 %), the IMM at 5 m (62 % against 25 %). The
+first-detection start gives the planner an obstacle at the sample it is first seen:
 * ``estimator``: ``"imm"`` (default: :mod:`flightsim.estimation.imm`, settings in ``imm``),
   ``"detector"`` (the EKF with the manoeuvre detector of :mod:`flightsim.estimation.ekf`) or
   ``"ekf"`` (the paper's EKF, one setpoint random walk throughout);
