@@ -329,9 +329,11 @@ class Mission:
         for o in self.targets:
             m = Measurement(t, self._measure(o.state()[0]), R, "mission manager")
             tgt_reports[o.id] = ObjectReport(o.id, o.id, (m,), o.spec.shape)
-            if self.log is not None:
-                self.log.measurements(o.id, m, ids)
         self._manage(t, ust, tgt_reports)
+        if self.log is not None:  # a target's measurement reaches the TCUs chasing it
+            for o in self.targets:
+                self.log.measurements(o.id, tgt_reports[o.id].measurements[0],
+                                      [u for u in ids if self.manager.assigned[u] == o.id and not self.manager.done(u)])
         if self.log is not None:
             for a in self.uavs:  # each measurement once, with the UAVs it reaches (its own and its group)
                 reach = self.network.reached.get(a.spec.id, ())
