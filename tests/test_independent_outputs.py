@@ -344,3 +344,30 @@ def test_scenario_planner_and_estimation_settings_reach_every_tcu(tmp_path):
         assert c.position_noise_m == pytest.approx(3.0)  # the mean of sigma_m
         assert c.safety == u.safety and c.sensor == u.sensor
         assert c.track_options == {"estimator": "ekf", "start": "three"}
+
+
+def test_summary_agrees_with_the_logs_of_its_run(run):
+    import json
+    out, sc = run
+    s = json.loads((out / "summary.json").read_text())
+    traj = pd.read_csv(out / "trajectories.csv")
+    events = pd.read_csv(out / "events.csv", keep_default_na=False)
+    assert s["scenario"] == sc.name and s["seed"] == sc.seed and s["ts_s"] == sc.ts_s
+    assert s["sim_time_s"] == pytest.approx(traj.t_s.max(), abs=sc.ts_s)
+    assert s["collisions"] == int((events.event == "collision").sum())
+    assert set(s["uavs"]) == {u.id for u in sc.uavs}
+    p = s["planner"]
+    # one solve per UAV per TCU sample, and the order statistics in order
+    assert p["solves"] == pytest.approx(len(sc.uavs) * (s["sim_time_s"] / sc.ts_s), abs=len(sc.uavs) * 2)
+    assert 0 < p["solve_ms_median"] <= p["solve_ms_p95"] <= p["solve_ms_max"]
+    assert p["fallbacks"] >= 0
+    seps = s["min_uav_separation_m"]
+    assert set(seps) == {"/".join(sorted((a.id, b.id))) for i, a in enumerate(sc.uavs) for b in sc.uavs[i + 1:]}
+    # the closest the UAVs came, centre to centre less their radii, as the trajectories show (log samples only)
+    for key, v in seps.items():
+        a, b = key.split("/")
+        ga, gb = traj[traj.id == a].set_index("t_s"), traj[traj.id == b].set_index("t_s")
+        d = np.linalg.norm(ga[["x_m", "y_m", "z_m"]].to_numpy() - gb.loc[ga.index, ["x_m", "y_m", "z_m"]].to_numpy(),
+                           axis=1).min()
+        assert v <= d + 1e-3  # the run also looks between log samples
+        assert v >= d - 2 * 30.0 - 50.0  # and not far below it (radii, a log interval's travel)
