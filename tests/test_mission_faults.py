@@ -85,6 +85,16 @@ def test_two_targets_visit_all_then_loiter(tmp_path):
     tg = traj[traj.id == last].set_index("t_s").loc[u.t_s]
     r = np.hypot(u.x_m.to_numpy() - tg.x_m.to_numpy(), u.y_m.to_numpy() - tg.y_m.to_numpy())
     assert r.min() > 60.0 and r.max() < 600.0  # on a standoff circle, not chasing through the target
+    # the figures: a distance line per UAV and target, and the plan mismatch
+    from flightsim.study.mission_plots import plot_run, plot_time
+
+    figs = plot_run(tmp_path / "run")
+    assert [f.name for f in figs] == ["plan.png", "view3d.png", "time.png", "mismatch.png"]
+    dist = plot_time(tmp_path / "run", tmp_path / "t.png")["distance"]
+    assert set(dist) == {(u, t) for u in ("uav1", "uav2") for t in ("target1", "target2")}
+    t1, d1 = dist[(done_first, last)]
+    i = int(np.argmin(np.abs(t1 - s["uavs"][done_first]["intercept_time_s"])))
+    assert d1[i] < 70.0  # 50 m target + 10 m safety, within a log step
 
 
 def test_assign_policy_intercepts_each_target_once(tmp_path):

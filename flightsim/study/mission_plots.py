@@ -348,7 +348,7 @@ def plot_3d(run_dir, png, dpi: float = DPI) -> dict:
 
 
 def distances(traj: pd.DataFrame, sc: Scenario) -> tuple[dict, dict]:
-    """Per UAV: centre distance to the target, and surface clearance to each obstacle, at every log sample."""
+    """Per (UAV, target): centre distance, and per (UAV, obstacle): surface clearance, at every log sample."""
     objs = {o.id: o for o in sc.targets + sc.obstacles}
     dist, clear = {}, {}
     for u in sc.uavs:
@@ -360,7 +360,7 @@ def distances(traj: pd.DataFrame, sc: Scenario) -> tuple[dict, dict]:
             po = go[["x_m", "y_m", "z_m"]].to_numpy()
             n = min(len(pu), len(po))
             if o.kind == "target":
-                dist[u.id] = (gu.t_s.to_numpy()[:n], np.linalg.norm(pu[:n] - po[:n], axis=1))
+                dist[(u.id, oid)] = (gu.t_s.to_numpy()[:n], np.linalg.norm(pu[:n] - po[:n], axis=1))
             else:
                 Qo = o.shape.shape()
                 clear[(u.id, oid)] = (gu.t_s.to_numpy()[:n],
@@ -391,11 +391,15 @@ def draw_time(run_dir, dpi: float = 90):
     fig, ax = plt.subplots(n_ax, 1, figsize=(10, 16 + 2.5 * (n_ax - 6)), sharex=True, dpi=dpi)
     dist, clear = distances(traj, sc)
     tgt = sc.targets[0]
-    for uid, (t, d) in dist.items():
-        ax[0].plot(t, d, color=colors[uid], label=uid)
-    thr = float(np.max(tgt.shape.semi_axes_m) + max(np.max(u.safety.semi_axes_m) for u in sc.uavs))
+    target_ls = {o.id: ls for o, ls in zip(sc.targets, ["-", "--", "-.", ":"] * len(sc.targets))}
+    for (uid, tid), (t, d) in dist.items():
+        ax[0].plot(t, d, color=colors[uid], ls=target_ls[tid], label=uid if len(sc.targets) == 1 else f"{uid} to {tid}")
+    thr = float(max(np.max(o.shape.semi_axes_m) for o in sc.targets) + max(np.max(u.safety.semi_axes_m)
+                                                                             for u in sc.uavs))
     ax[0].axhline(thr, color="k", lw=0.8, ls="--", label="interception (radii)")
-    ax[0].set_ylabel(f"distance to {tgt.id} [m]")
+    ax[0].set_ylabel(f"distance to {tgt.id} [m]" if len(sc.targets) == 1 else "distance to target [m]")
+    ax[0].set_yscale("log")  # the approach and the interception on one axis
+    ax[0].set_ylim(bottom=0.25 * thr)
     obstacle_ls = {o.id: ls for o, ls in zip(sc.obstacles, ["-", "--", "-.", ":"] * len(sc.obstacles))}
     for (uid, oid), (t, c) in clear.items():
         ax[1].plot(t, c, color=colors[uid], ls=obstacle_ls[oid], label=f"{uid} to {oid}")
@@ -433,7 +437,7 @@ def draw_time(run_dir, dpi: float = 90):
         last = pred[pred.tau == hp]
         for (uid, oid), g in last.groupby(["uav_id", "object_id"]):
             s = np.hypot(g.sigma_x_m, g.sigma_y_m)
-            ax[5].plot(g.t_s, s, color=colors.get(uid, "0.3"), ls="-" if oid == tgt.id else ":",
+            ax[5].plot(g.t_s, s, color=colors.get(uid, "0.3"), ls="-" if oid in target_ls else ":",
                        label=f"{uid}: {oid}")
             out["sigma"][(uid, oid)] = (g.t_s.to_numpy(), s.to_numpy())
         ax[5].set_ylabel(f"predicted horizontal sigma\n{hp} steps ahead [m]")
@@ -468,10 +472,15 @@ def plot_time(run_dir, png, dpi: float = 90) -> dict:
 
 
 def plot_run(run_dir) -> list[Path]:
-    """All three figures into the run folder."""
+    """Every figure into the run folder (``mismatch.png`` when the run logged its plans)."""
+    from flightsim.study.mismatch_plots import plot_mismatch
+
     d = Path(run_dir)
     outs = [d / "plan.png", d / "view3d.png", d / "time.png"]
     plot_plan(d, outs[0])
     plot_3d(d, outs[1])
     plot_time(d, outs[2])
+    if (d / "plans.csv").is_file():
+        outs.append(d / "mismatch.png")
+        plot_mismatch(d, outs[-1])
     return outs
