@@ -148,3 +148,31 @@ def test_turbulent_missions_are_reproducible_and_every_vehicle_meets_its_own_air
         ra = ta[ta.id == uid].roll_deg.to_numpy()
         rc = tc[tc.id == uid].roll_deg.to_numpy()
         assert np.abs(ra - rc).max() > 0.5
+
+
+def test_a_biased_sensor_is_estimated_against_a_reference_and_removed(tmp_path):
+    def edit(s):
+        s = s.replace("cooperation = true\n", 'cooperation = true\n\n[estimation]\nestimate_bias = true\n'
+                      'reference_sensors = ["uav1"]\n', 1)
+        parts = s.split("[[uav]]")
+        parts[2] = parts[2].replace("comm_radii_m = [1500.0, 1500.0, 1500.0]\n",
+                                    "comm_radii_m = [1500.0, 1500.0, 1500.0]\nsensor_bias_m = [30.0, 0.0, 0.0]\n", 1)
+        return "[[uav]]".join(parts)
+
+    s = _run(_scenario(tmp_path, "paper-case-2.toml", edit), tmp_path / "run")
+    assert s["status"] == "completed" and s["collisions"] == 0
+    for uid in ("uav1", "uav2"):
+        b = s["sensor_bias"][uid]["obstacle"]
+        assert b["uav1"]["observability"] == "reference"
+        est, sig = np.array(b["uav2"]["bias_m"]), np.array(b["uav2"]["sigma_m"])
+        assert b["uav2"]["observability"] == "observable"
+        assert np.all(np.abs(est - [30.0, 0.0, 0.0]) <= 3.0 * sig + 1.0)
+        assert s["sensor_bias"][uid]["target"]["mission manager"]["observability"] == "unobservable"
+    # the biased measurements are logged as measured (bias included)
+    meas = pd.read_csv(tmp_path / "run" / "measurements.csv", keep_default_na=False)
+    traj = pd.read_csv(tmp_path / "run" / "trajectories.csv")
+    obs = traj[traj.id == "obstacle"].set_index("t_s")
+    for src, off in (("uav1", 0.0), ("uav2", 30.0)):
+        m = meas[(meas.object_id == "obstacle") & (meas.source == src)]
+        dx = m.x_m.to_numpy() - obs.loc[m.t_s, "x_m"].to_numpy()
+        assert abs(dx.mean() - off) < 2.0

@@ -208,6 +208,9 @@ def _with(text: str, **subs) -> str:
     ('[comm]\nlatency_samples = -1\n', "comm.latency_samples"),
     ('[comm]\nlosss = 0.1\n', "comm.losss"),
     ('[estimation]\nestimator = "kalman"\n', "estimation.estimator"),
+    ('[estimation]\nestimate_bias = true\nreference_sensors = ["nobody"]\n', "estimation.reference_sensors[0]"),
+    ('[estimation]\nreference_sensors = ["uav1"]\n', "estimation.reference_sensors"),
+    ('[mission]\nuav_priority = "rank"\n', "mission.uav_priority"),
 ])
 def test_bad_mission_fields_name_the_field(tmp_path, insert, field):
     text = CASE2.read_text()

@@ -226,6 +226,8 @@ class Mission:
         self._target_views: dict[str, TargetView] = {}
         self.network = Network(sc.comm, sc.seed, sc.ts_s)
         self._rank = {u.id: k for k, u in enumerate(sc.uavs)}
+        #: (UAV, object) -> the last sensor-bias estimate of that UAV's track of the object.
+        self._bias: dict = {}
         self._drift = sc.weather is not None and getattr(sc.weather, "drift_objects", False)
         self.plan_log = PlanLog(None, sc.ts_s)
         self.t_s = 0.0
@@ -368,6 +370,9 @@ class Mission:
             rec = a.tcu.step(t, self._measure(s.position_m), target, reports, **kw)
             if self.log is not None:
                 self.log.predictions(uid, a.tcu.estimates)
+            for oid, (_, est) in a.tcu.estimates.items():
+                if est.bias is not None and est.bias.bias_m:
+                    self._bias[(uid, oid)] = est.bias
             self.plan_log.add(uid, t, rec)
             if avoid and sc.cooperation and hasattr(a.tcu, "broadcast"):
                 a.plan_out = a.tcu.broadcast(rec)
@@ -732,6 +737,16 @@ class Mission:
                 self.log = None
         return summary
 
+    def _bias_summary(self) -> dict:
+        """Per UAV and object, the last bias estimate of every sensor its track saw (and whether it is observable)."""
+        out: dict = {}
+        for (uid, oid), b in sorted(self._bias.items()):
+            out.setdefault(uid, {})[oid] = {
+                src: {"bias_m": [round(float(v), 3) for v in b.bias_m[src]],
+                      "sigma_m": [round(float(v), 3) for v in b.sigma_m[src]], "observability": b.observability[src]}
+                for src in sorted(b.bias_m)}
+        return out
+
     def _uav_summary(self, i: int, a: UAVAgent) -> dict:
         def rms(k):
             n = a.turn_sq[k + 1]
@@ -773,6 +788,7 @@ class Mission:
             "policy": self.manager.policy,
             "comm": self.network.stats.as_dict(),
             "plan_error_m": self.plan_log.errors(),
+            **({"sensor_bias": self._bias_summary()} if self._bias else {}),
             "planner": {"solves": int(all_ms.size), "solve_ms_median": pct(50), "solve_ms_p95": pct(95),
                         "solve_ms_max": round(float(all_ms.max()), 3) if all_ms.size else None,
                         "fallbacks": int(sum(a.fallbacks for a in self.uavs))},

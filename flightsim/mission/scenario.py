@@ -127,6 +127,7 @@ class EstimationSpec:
     estimator: str | None = None
     start: str | None = None
     estimate_bias: bool = False
+    reference_sensors: tuple[str, ...] = ()  # calibrated sensors (bias 0): the others' biases become absolute
 
     def track_options(self) -> dict:
         out: dict = {}
@@ -135,7 +136,7 @@ class EstimationSpec:
         if self.start is not None:
             out["start"] = self.start
         if self.estimate_bias:
-            out["bias"] = BiasConfig()
+            out["bias"] = BiasConfig(source_sigma_m=tuple((u, 0.0) for u in self.reference_sensors))
         return out
 
 
@@ -460,9 +461,20 @@ def _comm(t: Table) -> CommConfig:
     return out
 
 
-def _estimation(t: Table) -> EstimationSpec:
+def _estimation(t: Table, uav_ids: list[str]) -> EstimationSpec:
+    refs: tuple[str, ...] = ()
+    if t.has("reference_sensors"):
+        raw = t._get("reference_sensors", None, True)
+        if not isinstance(raw, list) or not all(isinstance(v, str) for v in raw):
+            raise t.error("reference_sensors", "expected a list of UAV ids")
+        for i, v in enumerate(raw):
+            if v not in uav_ids:
+                raise t.error(f"reference_sensors[{i}]", f"unknown UAV {v!r} (UAVs: {', '.join(uav_ids)})")
+        refs = tuple(raw)
     out = EstimationSpec(_choice(t, "estimator", ESTIMATORS, None), _choice(t, "start", STARTS, None),
-                         t.boolean("estimate_bias", False))
+                         t.boolean("estimate_bias", False), refs)
+    if refs and not out.estimate_bias:
+        raise t.error("reference_sensors", "only with estimate_bias = true")
     t.done()
     return out
 
@@ -526,7 +538,7 @@ def load_scenario(path: str | Path, text: str | None = None) -> Scenario:
         if u.targets is not None and mission.policy != "visit-all":
             raise InputError(src, f"uav[{i}].targets", "a UAV's own targets are for [mission] policy = \"visit-all\"")
     comm = _comm(top.table("comm", required=False))
-    estimation = _estimation(top.table("estimation", required=False))
+    estimation = _estimation(top.table("estimation", required=False), [u.id for u in uavs])
     weather = None
     if top.has("wind"):
         from flightsim.flight.weather import weather_from_table
