@@ -371,3 +371,96 @@ def test_summary_agrees_with_the_logs_of_its_run(run):
                            axis=1).min()
         assert v <= d + 1e-3  # the run also looks between log samples
         assert v >= d - 2 * 30.0 - 50.0  # and not far below it (radii, a log interval's travel)
+
+
+# --- contact events against the trajectories ---------------------------------------------------------
+
+SMALL = """
+name = "contact"
+seed = 3
+duration_s = {duration}
+ts_s = 2.0
+fdm_rate_hz = 120
+cooperation = true
+{planner}
+[measurement]
+sigma_m = [1.0, 1.0, 1.0]
+
+[[uav]]
+id = "uav1"
+aircraft = "uav"
+model = "{root}/identification/uav.json"
+position_m = [0.0, 0.0, -400.0]
+heading_deg = 0.0
+speed_mps = 22.0
+safety_radii_m = [10.0, 10.0, 10.0]
+sensor_radii_m = [550.0, 550.0, 550.0]
+comm_radii_m = [1500.0, 1500.0, 1500.0]
+
+[[target]]
+id = "target"
+model = "{root}/identification/target.json"
+truth = "{root}/identification/target-truth.json"
+position_m = [{target_x}, 0.0, -400.0]
+radii_m = [25.0, 25.0, 25.0]
+[[target.setpoint]]
+t_s = 0.0
+speed_mps = 1.0
+heading_deg = 180.0
+z_m = -400.0
+{obstacle}
+"""
+
+ROCK = """
+[[obstacle]]
+id = "rock"
+model = "{root}/identification/obstacle.json"
+truth = "{root}/identification/obstacle-truth.json"
+position_m = [{x}, 0.0, -400.0]
+radii_m = [3.0, 3.0, 3.0]
+[[obstacle.setpoint]]
+t_s = 0.0
+speed_mps = 0.5
+heading_deg = 90.0
+z_m = -400.0
+"""
+
+
+def _fly_small(tmp_path, **kw):
+    p = tmp_path / "s.toml"
+    p.write_text(SMALL.format(root=ROOT, **kw))
+    out = tmp_path / "run"
+    summary = Mission(load_scenario(p)).run(out, progress=False)
+    return summary, pd.read_csv(out / "events.csv", keep_default_na=False), pd.read_csv(out / "trajectories.csv")
+
+
+def _gap_at(traj, a, b, t):
+    """Centre distance of a and b at time t, linearly interpolated between log samples [m]."""
+    pa, pb = (traj[traj.id == i].sort_values("t_s") for i in (a, b))
+    return float(np.linalg.norm([np.interp(t, pa.t_s, pa[c]) - np.interp(t, pb.t_s, pb[c])
+                                 for c in ("x_m", "y_m", "z_m")]))
+
+
+def test_a_collision_event_is_where_the_trajectories_touch(tmp_path):
+    # no avoidance (k1 = 0) and a 3 m rock on the straight path: the 10 m safety sphere hits it
+    summary, ev, traj = _fly_small(tmp_path, duration=24.0, target_x=900.0, obstacle=ROCK.format(root=ROOT, x=304.0),
+                                   planner="[planner]\nk1 = 0.0\n")
+    hits = ev[ev.event == "collision"]
+    assert summary["collisions"] == len(hits) == 1
+    h = hits.iloc[0]
+    assert (h.id, h.other_id) == ("uav1", "rock")
+    # at the event the centres are 13 m apart (to the interpolation of a 0.1 s log at 22 m/s)
+    assert _gap_at(traj, "uav1", "rock", h.t_s) == pytest.approx(13.0, abs=2.5)
+    assert _gap_at(traj, "uav1", "rock", h.t_s - 1.0) > 13.0 + 15.0  # a second earlier: well apart
+    assert summary["uavs"]["uav1"]["min_clearance_m"]["rock"] < 0.0
+
+
+def test_an_intercept_event_is_where_the_trajectories_touch(tmp_path):
+    summary, ev, traj = _fly_small(tmp_path, duration=30.0, target_x=330.0, obstacle="", planner="")
+    assert summary["collisions"] == 0
+    hits = ev[ev.event == "intercept"]
+    assert len(hits) == 1 and (hits.iloc[0].id, hits.iloc[0].other_id) == ("uav1", "target")
+    t = hits.iloc[0].t_s
+    assert summary["uavs"]["uav1"]["intercept_time_s"] == pytest.approx(t, abs=1e-3)
+    assert _gap_at(traj, "uav1", "target", t) == pytest.approx(35.0, abs=2.5)
+    assert _gap_at(traj, "uav1", "target", t - 1.0) > 35.0 + 15.0
