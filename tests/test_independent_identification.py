@@ -1,0 +1,102 @@
+"""Output-error identification pinned independently: the simulation against a difference equation
+written out by hand, the parameter Jacobian against finite differences, the pole stabilisation, the
+fit percentage and the sample budget worked by hand."""
+
+import numpy as np
+import pytest
+
+from flightsim.identification import oe
+
+
+def by_hand(b, a, d, u):
+    """y(k) = -sum a_i y(k-i) + sum b_i u(k-i-d), from the steady state of u[0]."""
+    n = len(b)
+    g = sum(b) / sum(a)
+    y = np.full(len(u), g * u[0])
+    for k in range(len(u)):
+        acc = 0.0
+        for i in range(1, n + 1):
+            yk = y[k - i] if k - i >= 0 else g * u[0]
+            uk = u[k - i - d] if k - i - d >= 0 else u[0]
+            acc += -a[i] * yk + b[i - 1] * uk
+        y[k] = acc
+    return y
+
+
+CASES = [(np.array([0.3]), np.array([1.0, -0.7]), 0),
+         (np.array([0.1, 0.05]), np.array([1.0, -1.2, 0.4]), 2),
+         (np.array([0.02, -0.01, 0.03]), np.array([1.0, -1.5, 0.8, -0.1]), 1)]
+
+
+@pytest.mark.parametrize("b, a, d", CASES)
+def test_simulation_is_the_difference_equation_from_trim(b, a, d):
+    rng = np.random.default_rng(0)
+    u = 3.0 + np.cumsum(rng.normal(0, 0.3, 60))
+    np.testing.assert_allclose(oe.simulate(b, a, d, u), by_hand(b, a, d, u), rtol=1e-10, atol=1e-10)
+    fit = oe.SisoFit(len(b), d, b, a, 0.0)
+    np.testing.assert_allclose(fit.simulate(u), by_hand(b, a, d, u), rtol=1e-10, atol=1e-10)
+
+
+@pytest.mark.parametrize("b, a, d", CASES)
+def test_jacobian_equals_finite_differences_of_the_simulation(b, a, d):
+    rng = np.random.default_rng(1)
+    u = 3.0 + np.cumsum(rng.normal(0, 0.3, 50))
+    n = len(b)
+    J = oe._jacobian(b, a, d, u, oe.simulate(b, a, d, u))
+    h = 1e-6
+    for j in range(n):  # d / d a_(j+1)
+        e = np.zeros(n + 1)
+        e[j + 1] = h
+        fd = (oe.simulate(b, a + e, d, u) - oe.simulate(b, a - e, d, u)) / (2 * h)
+        np.testing.assert_allclose(J[:, j], fd, rtol=1e-5, atol=1e-7)
+    for i in range(n):  # d / d b_(i+1)
+        e = np.zeros(n)
+        e[i] = h
+        fd = (oe.simulate(b + e, a, d, u) - oe.simulate(b - e, a, d, u)) / (2 * h)
+        np.testing.assert_allclose(J[:, n + i], fd, rtol=1e-5, atol=1e-7)
+
+
+def test_stabilisation_reflects_and_pulls_poles_inside_the_margin():
+    m = oe.MARGIN
+    a = np.poly([1.25, 0.5])  # a pole outside: reflected to 0.8
+    np.testing.assert_allclose(np.sort(np.roots(oe._stabilise(a)).real), [0.5, 0.8], atol=1e-9)
+    a = np.poly([0.9999, -0.3])  # a pole on the edge: pulled in to 1 - 2 margin
+    np.testing.assert_allclose(np.sort(np.roots(oe._stabilise(a)).real), [-0.3, 1 - 2 * m], atol=1e-9)
+    a = np.poly([0.6, 0.2])  # inside: unchanged
+    np.testing.assert_allclose(oe._stabilise(a), a, atol=1e-12)
+
+
+def test_fit_percent_worked_by_hand():
+    y = [np.array([1.0, 2.0, 3.0]), np.array([10.0, 12.0])]
+    s = [np.array([1.0, 2.0, 4.0]), np.array([10.0, 11.0])]
+    # ||y - s|| = sqrt(1 + 1) ; ||y - mean_each|| = sqrt(2 + 2)
+    assert oe.fit_percent(y, s) == pytest.approx(100.0 * (1.0 - np.sqrt(2.0) / 2.0), rel=1e-12)
+    assert oe.fit_percent([np.ones(4)], [np.ones(4)]) != oe.fit_percent([np.ones(4)], [np.ones(4)])  # nan
+    assert oe.fit_percent(y, y) == 100.0
+
+
+def test_reflection_parameterisation_round_trips():
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        k = rng.uniform(-0.95, 0.95, 3)
+        a = oe.step_up(k)
+        assert a[0] == 1.0 and np.all(np.abs(np.roots(a)) < 1.0)
+        np.testing.assert_allclose(oe.step_down(a), k, atol=1e-10)
+
+
+def test_sample_budget_worked_by_hand():
+    # five per parameter (2 n), plus the delay and the n samples before the first regressor
+    assert oe.min_samples(1, 0) == 12
+    assert oe.min_samples(2, 3) == 26
+    assert oe.min_samples(3, 1) == 35
+
+
+@pytest.mark.parametrize("b, a, d", CASES[:2])
+def test_noise_free_data_is_fitted_exactly(b, a, d):
+    rng = np.random.default_rng(4)
+    us = [2.0 + np.repeat(rng.normal(0, 1, 12), 8) for _ in range(2)]
+    ys = [oe.simulate(b, a, d, u) for u in us]
+    f = oe.fit_oe(us, ys, len(b), d)
+    np.testing.assert_allclose(f.a, a, atol=1e-5)
+    np.testing.assert_allclose(f.b, b, atol=1e-5)
+    assert oe.fit_percent(ys, [f.simulate(u) for u in us]) > 99.99
