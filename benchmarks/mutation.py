@@ -105,7 +105,7 @@ _PLAN = ["tests/test_independent_planning.py", "tests/test_independent_geometry.
          "tests/test_planner_sqp.py", "tests/test_peers.py", "tests/test_internal_model.py"]
 _MISSION = ["tests/test_independent_outputs.py", "tests/test_mission.py", "tests/test_mission_manager.py",
             "tests/test_mission_faults.py", "tests/test_broadphase.py"]
-_IDENT = ["tests/test_identification.py"]
+_IDENT = ["tests/test_independent_identification.py", "tests/test_identification.py"]
 
 #: File -> the tests that exercise it (paths relative to the repository), fastest and most specific first.
 #: Kept to what a mutant of the file can change: a survivor costs the whole list's time (the slow
