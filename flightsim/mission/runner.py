@@ -42,6 +42,7 @@ from flightsim.estimation.motion import MotionModel
 from flightsim.estimation.noise import NoiseConfig
 from flightsim.estimation.track import Track
 from flightsim.estimation.trackfile import PRED_COLUMNS, estimate_rows
+from flightsim.estimation.trackpool import TrackPool
 from flightsim.flight.autopilot import Setpoints
 from flightsim.flight.vehicle import FLYING, Vehicle
 from flightsim.geometry import _kernels as _gk
@@ -208,11 +209,13 @@ class Mission:
                                     **self._vehicle_kw(k + len(sc.uavs))) for k, o in enumerate(specs)]
         self.targets = [o for o in self.objects if o.kind == "target"]
         self.uavs = []
+        #: The TCUs' tracks, computed once where their inputs are identical (a group's shared measurements).
+        self.track_pool = TrackPool()
         for k, u in enumerate(sc.uavs):
             v = Vehicle(u.aircraft, u.position_m, u.heading_rad, u.speed_mps, seed=sc.seed, rate_hz=sc.fdm_rate_hz,
                         **self._vehicle_kw(k), **({"mismatch": u.mismatch} if u.mismatch is not None else {}))
             tcu = TCU(load_model(u.model, ts_s=sc.ts_s), self.classes, u.position_m, u.speed_mps, u.heading_rad,
-                      _tcu_config(sc, u))
+                      _tcu_config(sc, u), uav_id=u.id, pool=self.track_pool)
             self.uavs.append(UAVAgent(u, v, tcu, np.array([u.speed_mps, u.heading_rad, u.position_m[2]]),
                                       safety_body=Body.of(u.safety.shape()) if u.safety.is_sphere else None,
                                       biased=bool(np.any(u.sensor_bias_m != 0.0))))

@@ -50,6 +50,7 @@ from flightsim.estimation.ekf import Measurement
 from flightsim.estimation.motion import MotionModel
 from flightsim.estimation.prediction import Prediction
 from flightsim.estimation.track import Track
+from flightsim.estimation.trackpool import TrackPool
 from flightsim.geometry.ellipsoid import Ellipsoid, minkowski_outer
 from flightsim.identification.model import ObjectModel
 from flightsim.planning import _kernels
@@ -267,13 +268,19 @@ class TCU:
     config : TCUConfig
     uav_id : str
         This UAV's id (what :meth:`broadcast` signs, and which peer plans are its own).
+    pool : TrackPool, optional
+        Tracks shared with the other TCUs of a mission while their inputs are identical
+        (:mod:`flightsim.estimation.trackpool`): the same results, computed once.
     """
 
     def __init__(self, uav_model: ObjectModel, classes: dict[str, MotionModel], position_m, speed_mps: float,
-                 heading_rad: float, config: TCUConfig | None = None, uav_id: str = "") -> None:
+                 heading_rad: float, config: TCUConfig | None = None, uav_id: str = "",
+                 pool: TrackPool | None = None) -> None:
         self.config = c = config or TCUConfig()
         self.classes = classes
         self.uav_id = uav_id
+        self.pool = pool
+        self._keys: dict[str, int] = {}
         p = np.asarray(position_m, dtype=float)
         self.internal = InternalModel(uav_model, p, [speed_mps, heading_rad, p[2]], c.position_update)
         self.ts_s = uav_model.ts_s
@@ -296,6 +303,10 @@ class TCU:
     def reset(self, seed: int | None = None) -> None:  # deterministic: seed kept for the component API
         self.internal.reset()
         self.observer.reset()
+        if self.pool is not None:
+            for key in self._keys.values():
+                self.pool.release(key)
+        self._keys = {}
         self.tracks: dict[str, Track] = {}
         self.prev_plan: np.ndarray | None = None
         #: This sample's (track, estimate) per object, for logs (cleared each sample).
@@ -312,7 +323,14 @@ class TCU:
 
     # --- estimation ------------------------------------------------------------------
 
+    def _forget(self, oid: str) -> None:
+        del self.tracks[oid]
+        if self.pool is not None:
+            self.pool.release(self._keys.pop(oid, None))
+
     def _track(self, rep: ObjectReport, t_s: float) -> Prediction | None:
+        if self.pool is not None:
+            return self._pooled_track(rep, t_s)
         tr = self.tracks.get(rep.object_id)
         if tr is None:
             if rep.object_class not in self.classes:
@@ -321,9 +339,27 @@ class TCU:
                                                     **self.config.track_options)
         est = tr.step(t_s, list(rep.measurements), self.config.h_p)
         if tr.dropped:
-            del self.tracks[rep.object_id]
+            self._forget(rep.object_id)
         if est is not None:
             self.estimates[rep.object_id] = (tr, est)
+        return None if est is None else est.prediction
+
+    def _pooled_track(self, rep: ObjectReport, t_s: float) -> Prediction | None:
+        """:meth:`_track` through the shared pool (the same numbers, computed once per group)."""
+        oid, cls = rep.object_id, rep.object_class
+        if oid not in self.tracks and cls not in self.classes:
+            raise KeyError(f"no model for object class {cls!r}")
+        opts = self.config.track_options
+        key, est = self.pool.step(self._keys.get(oid), t_s, list(rep.measurements), self.config.h_p,
+                                  lambda: Track(self.classes[cls], oid, **opts),
+                                  (oid, cls, id(self.classes[cls]), repr(sorted(opts.items()))))
+        tr = self.pool.track(key)
+        self._keys[oid] = key
+        self.tracks[oid] = tr
+        if tr.dropped:
+            self._forget(oid)
+        if est is not None:
+            self.estimates[oid] = (tr, est)
         return None if est is None else est.prediction
 
     def _mismatch_update(self, t_s: float, measured_m: np.ndarray) -> None:
@@ -417,7 +453,7 @@ class TCU:
         reported = {o.object_id for o in obstacles}
         if c.forget_unreported_obstacles:
             for oid in [k for k in self.tracks if k not in reported and k != target_id]:
-                del self.tracks[oid]
+                self._forget(oid)
         y_free, phi = self.internal.responses(c.h_c, c.h_p)
         d_pred = dist.predict(c.h_p, self.ts_s)
         nominal, headings = self._nominal(y_free, phi, d_pred, dist)

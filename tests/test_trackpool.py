@@ -1,0 +1,73 @@
+"""Tracks shared through a TrackPool give exactly what each TCU's own track would (issue 13)."""
+
+from __future__ import annotations
+
+import filecmp
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from flightsim.estimation.ekf import Measurement
+from flightsim.estimation.motion import MotionModel
+from flightsim.estimation.track import Track
+from flightsim.estimation.trackpool import TrackPool
+from flightsim.identification.model import load_model
+from flightsim.mission.runner import Mission
+from flightsim.mission.scenario import load_scenario
+from flightsim.resources import data_root
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _motion():
+    return MotionModel(load_model(ROOT / "identification" / "obstacle.json", ts_s=2.0))
+
+
+def test_shared_then_diverging_tracks_equal_private_ones():
+    motion = _motion()
+    rng = np.random.default_rng(4)
+    pool = TrackPool()
+    keys = {"a": None, "b": None, "c": None}
+    private = {u: Track(motion, "o") for u in keys}
+    R = np.eye(3) * 4.0
+    for k in range(40):
+        t = 2.0 * k
+        truth = np.array([16.0 * t, 5.0 * t, -400.0])
+        m1 = Measurement(t, truth + rng.normal(0, 2, 3), R, "a")
+        m2 = Measurement(t, truth + rng.normal(0, 2, 3), R, "b")
+        # a and b share everything; c loses b's measurement from sample 15 on (a lost link)
+        given = {"a": [m1, m2], "b": [m1, m2], "c": [m1, m2] if k < 15 else [m1]}
+        for u in ("a", "b", "c"):
+            keys[u], est = pool.step(keys[u], t, given[u], 10, lambda: Track(motion, "o"), ("o",))
+            ref = private[u].step(t, given[u], 10)
+            assert (est is None) == (ref is None)
+            if est is not None:
+                assert np.array_equal(est.x_filt, ref.x_filt) and np.array_equal(est.P_filt, ref.P_filt)
+                assert np.array_equal(est.prediction.cov_m2, ref.prediction.cov_m2)
+        assert (keys["a"] == keys["b"]) and ((keys["c"] == keys["a"]) == (k < 15))
+    # once a and b share a key it is computed once per sample; c's own from sample 15
+    assert pool.computed == 15 + 2 * 25 and pool.shared == 40 * 3 - pool.computed
+    for key in keys.values():
+        pool.release(key)
+    assert not pool._tracks and not pool._refs
+
+
+def test_a_fleet_flies_byte_identically_with_and_without_the_pool(tmp_path):
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        from scale import fleet_scenario
+    finally:
+        sys.path.pop(0)
+    sc = load_scenario(data_root() / "scenarios" / "fleet.toml", fleet_scenario(8, 16, 1, 70.0))
+    pools = []
+    for d, use in (("pool", True), ("own", False)):
+        m = Mission(sc)
+        if not use:
+            for a in m.uavs:
+                a.tcu.pool = None
+        m.run(tmp_path / d, progress=False)
+        pools.append(m.track_pool)
+    assert pools[0].shared > pools[0].computed > 0  # there was something to share
+    for f in ("trajectories.csv", "predictions.csv", "plans.csv", "events.csv", "measurements.csv"):
+        assert filecmp.cmp(tmp_path / "pool" / f, tmp_path / "own" / f, shallow=False), f
