@@ -100,3 +100,49 @@ def test_noise_free_data_is_fitted_exactly(b, a, d):
     np.testing.assert_allclose(f.a, a, atol=1e-5)
     np.testing.assert_allclose(f.b, b, atol=1e-5)
     assert oe.fit_percent(ys, [f.simulate(u) for u in us]) > 99.99
+
+
+# --- model files ---------------------------------------------------------------------------------------
+
+import json  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from flightsim.errors import InputError  # noqa: E402
+from flightsim.identification.model import load_model, save_model  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_a_saved_model_keeps_everything_and_loads_to_the_same_model(tmp_path):
+    m = load_model(ROOT / "identification/uav.json")
+    save_model(m, tmp_path / "m.json")
+    orig, back = json.loads((ROOT / "identification/uav.json").read_text()), json.loads((tmp_path / "m.json").read_text())
+    for key in ("selection", "provenance", "airframe", "description", "name", "ts_s", "format", "version"):
+        assert back[key] == orig[key], key
+    for ch in orig["channels"]:
+        for k in ("num", "den", "delay_samples", "fit_estimation_pct", "fit_validation_pct"):
+            assert back["channels"][ch][k] == pytest.approx(orig["channels"][ch][k], rel=1e-12), (ch, k)
+    m2 = load_model(tmp_path / "m.json")
+    np.testing.assert_array_equal(m2.A_G, m.A_G)
+    assert [c.fit_validation_pct for c in m2.channels] == [c.fit_validation_pct for c in m.channels]
+    # loaded at its own period, or asked for it: the same; asked for another: refused, naming ts_s
+    assert load_model(tmp_path / "m.json", ts_s=m.ts_s).ts_s == m.ts_s
+    with pytest.raises(InputError, match="ts_s"):
+        load_model(tmp_path / "m.json", ts_s=m.ts_s * 2)
+
+
+@pytest.mark.parametrize("edit, field, words", [
+    (lambda c: c.update(num=[1.0, 0.5], den=[1.0, -0.5]), "channels.speed.num", "strictly proper"),
+    (lambda c: c.update(den=[1.0, -1.5]), "channels.speed.den", "unstable"),
+    (lambda c: c.update(num=[0.0, 0.0]), "channels.speed.num", "all coefficients are zero"),
+    (lambda c: c.update(input="r_heading_rad"), "channels.speed.input", "maps r_speed_mps -> speed_mps"),
+])
+def test_a_bad_channel_names_the_file_the_field_and_the_problem(tmp_path, edit, field, words):
+    d = json.loads((ROOT / "identification/uav.json").read_text())
+    edit(d["channels"]["speed"])
+    p = tmp_path / "bad.json"
+    p.write_text(json.dumps(d))
+    with pytest.raises(InputError) as e:
+        load_model(p)
+    msg = str(e.value)
+    assert str(p) in msg and field in msg and words in msg, msg
