@@ -200,3 +200,23 @@ def test_observers_start_from_the_first_residual():
     np.testing.assert_allclose(e.rate_mps, 0.0)
     w = WindObserver(TS, meas_noise_m=2.0, wind_prior_mps=5.0, speed_bias_prior_mps=3.0)
     np.testing.assert_allclose(np.diag(w.P0), [4.0, 4.0, 9.0 + 1e-12, 25.0, 25.0])
+
+
+@pytest.mark.xfail(strict=True, reason="bug: PlanningProblem._cache is an init field (planning/problem.py, "
+                   "`_cache: dict = field(default_factory=dict, ...)`), so dataclasses.replace() hands the copy "
+                   "the original's cache and the copy is solved with the original's precomputed constants")
+def test_a_replaced_problem_is_solved_with_its_own_constants():
+    import dataclasses
+
+    from flightsim.planning import sqp
+    from flightsim.planning.mpc import shifted
+    tcu = TCU(UAV, CLASSES, [0.0, 0.0, -400.0], 22.0, 0.0)
+    tgt = ObjectReport("t", "target", (Measurement(0.0, np.array([5000.0, 0.0, -400.0]), np.eye(3)),),
+                       Ellipsoid.sphere(50.0))
+    problem, *_ = tcu.problem(0.0, [0.0, 0.0, -400.0], tgt, [])
+    sqp.solve(problem, shifted(None, problem), max_iter=60)  # fills the original's cache
+    tight = dataclasses.replace(problem, speed_lo_mps=17.0, speed_hi_mps=23.0)
+    f = {x.name: getattr(tight, x.name) for x in dataclasses.fields(tight) if x.init and x.name != "_cache"}
+    fresh = type(problem)(**f)
+    R0 = shifted(None, problem)
+    np.testing.assert_allclose(sqp.solve(tight, R0, max_iter=60).R, sqp.solve(fresh, R0, max_iter=60).R, atol=1e-9)
