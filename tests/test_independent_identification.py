@@ -71,7 +71,7 @@ def test_fit_percent_worked_by_hand():
     s = [np.array([1.0, 2.0, 4.0]), np.array([10.0, 11.0])]
     # ||y - s|| = sqrt(1 + 1) ; ||y - mean_each|| = sqrt(2 + 2)
     assert oe.fit_percent(y, s) == pytest.approx(100.0 * (1.0 - np.sqrt(2.0) / 2.0), rel=1e-12)
-    assert oe.fit_percent([np.ones(4)], [np.ones(4)]) != oe.fit_percent([np.ones(4)], [np.ones(4)])  # nan
+    assert np.isnan(oe.fit_percent([np.ones(4)], [np.zeros(4)]))  # a constant output: no fit to speak of
     assert oe.fit_percent(y, y) == 100.0
 
 
