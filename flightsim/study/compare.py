@@ -18,8 +18,8 @@ import pandas as pd
 
 from flightsim.errors import InputError
 
-COLUMNS = ("run", "scenario", "status", "mission_time_s", "collisions", "uav_id", "intercept_time_s",
-           "min_clearance_m", "peak_bank_deg", "heading_rate_rms_dps", "solves", "solve_ms_median", "solve_ms_p95",
+COLUMNS = ("run", "scenario", "status", "mission_time_s", "collisions", "uav_collisions", "uav_id", "intercept_time_s",
+           "min_clearance_m", "peak_bank_deg", "heading_rate_rms_dps", "loiter_peak_bank_deg", "solves", "solve_ms_median", "solve_ms_p95",
            "solve_ms_max", "fallbacks")
 
 
@@ -29,18 +29,25 @@ def run_rows(run_dir: str | Path) -> list[dict]:
     if not (d / "summary.json").is_file():
         raise InputError(str(d), None, "not a run folder (no summary.json)")
     s = json.loads((d / "summary.json").read_text())
-    traj = pd.read_csv(d / "trajectories.csv")
+    traj = None
     rows = []
     for uid, u in s["uavs"].items():
-        g = traj[traj.id == uid]
-        hd = np.unwrap(np.radians(g.heading_deg.to_numpy()))
-        rate = np.degrees(np.diff(hd) / np.diff(g.t_s.to_numpy())) if len(g) > 1 else np.zeros(1)
+        rms = u.get("heading_rate_rms_dps")
+        if rms is None:  # a run from before the summary carried it: the whole run from the trajectories
+            if traj is None:
+                traj = pd.read_csv(d / "trajectories.csv")
+            g = traj[traj.id == uid]
+            hd = np.unwrap(np.radians(g.heading_deg.to_numpy()))
+            rate = np.degrees(np.diff(hd) / np.diff(g.t_s.to_numpy())) if len(g) > 1 else np.zeros(1)
+            rms = round(float(np.sqrt(np.mean(rate**2))), 3)
         rows.append({
             "run": d.name, "scenario": s["scenario"], "status": s["status"], "mission_time_s": s["mission_time_s"],
-            "collisions": s["collisions"], "uav_id": uid, "intercept_time_s": u["intercept_time_s"],
+            "collisions": s["collisions"], "uav_collisions": s.get("uav_collisions"), "uav_id": uid,
+            "intercept_time_s": u["intercept_time_s"],
             "min_clearance_m": min(u["min_clearance_m"].values()) if u["min_clearance_m"] else None,
-            "peak_bank_deg": u["peak_bank_deg"],
-            "heading_rate_rms_dps": round(float(np.sqrt(np.mean(rate**2))), 3),
+            # up to the UAV's last interception; its loiter apart (issue 14)
+            "peak_bank_deg": u["peak_bank_deg"], "heading_rate_rms_dps": rms,
+            "loiter_peak_bank_deg": (u.get("loiter") or {}).get("peak_bank_deg"),
             **{k: s["planner"][k] for k in ("solves", "solve_ms_median", "solve_ms_p95", "solve_ms_max", "fallbacks")},
         })
     return rows
