@@ -87,21 +87,70 @@ def shift_plan(peer: PeerPlan, t_s: float, ts_s: float, h_p: int
     return pos, cov, hd
 
 
+def shift_plans(peers, t_s: float, ts_s: float, h_p: int
+                ) -> tuple[list[int], np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`shift_plan` of many plans at once (stacked arrays, the same numbers).
+
+    Returns ``(kept, positions (K, h_p, 3), variances (K, h_p, 3, 3), headings (K, h_p))``
+    with ``kept`` the indices into ``peers`` of the K plans neither from the future nor
+    entirely elapsed, in order.
+    """
+    kept, Ps, Cs, Hs, lags, hs = [], [], [], [], [], []
+    for i, peer in enumerate(peers):
+        lag = round((t_s - peer.t_s) / ts_s)
+        P = np.asarray(peer.positions_m, dtype=float).reshape(-1, 3)
+        h = P.shape[0]
+        if lag < 0 or lag >= h or h == 0:
+            continue
+        if peer.heading_rad is not None:
+            H = np.asarray(peer.heading_rad, dtype=float).reshape(-1)
+        else:
+            d = np.diff(P, axis=0, prepend=P[:1]) if h > 1 else np.zeros((1, 3))
+            if h > 1:
+                d[0] = d[1]
+            H = np.arctan2(d[:, 1], d[:, 0])
+        kept.append(i)
+        Ps.append(P)
+        Cs.append(np.asarray(peer.cov_m2, dtype=float).reshape(-1, 3, 3))
+        Hs.append(H)
+        lags.append(lag)
+        hs.append(h)
+    K = len(kept)
+    if K == 0:
+        return kept, np.zeros((0, h_p, 3)), np.zeros((0, h_p, 3, 3)), np.zeros((0, h_p))
+    h = np.array(hs)
+    off = np.concatenate([[0], np.cumsum(h)[:-1]])
+    idx = np.array(lags)[:, None] + np.arange(h_p)[None, :]  # (K, h_p) index into each plan
+    g = off[:, None] + np.minimum(idx, h[:, None] - 1)
+    P = np.concatenate(Ps)
+    pos, cov, hd = P[g], np.concatenate(Cs)[g], np.concatenate(Hs)[g]
+    extra = idx - (h[:, None] - 1)
+    if np.any(extra > 0):
+        last = off + h - 1
+        v = np.where((h > 1)[:, None], P[last] - P[np.maximum(last - 1, 0)], 0.0)  # (K, 3)
+        k = np.maximum(extra, 0)[:, :, None]
+        pos += k * v[:, None, :]
+        grow = (EXTRAPOLATION_SIGMA_MPS * ts_s * np.maximum(extra, 0)) ** 2
+        cov += grow[:, :, None, None] * np.eye(3)
+    return kept, pos, cov, hd
+
+
 def swept(E: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """An ellipsoid (shape matrices, (h, 3, 3)) holding each ``E[t]`` swept along ``+-d[t] / 2``.
+    """An ellipsoid (shape matrices, (..., h, 3, 3)) holding each ``E[t]`` swept along ``+-d[t] / 2``.
 
     Plans are sampled every ``ts``: two UAVs closing head-on at 44 m/s move 88 m between
     samples, more than the 20 m of two safety spheres, so that a potential seen only at the
     samples could be stepped over. Each enlarged ellipsoid is widened to the trace-minimal
     outer bound (:func:`~flightsim.geometry.ellipsoid.minkowski_outer`) of its Minkowski sum
     with the segment of half the relative displacement per sample on either side (a
-    degenerate ellipsoid ``d d^T / 4``).
+    degenerate ellipsoid ``d d^T / 4``); its trace is ``(sqrt(tr E) + |d| / 2)^2``.
+    Any leading dimensions of ``E`` and ``d`` (..., h) are batched.
     """
-    out = np.array(E, dtype=float, copy=True)
-    for t in range(out.shape[0]):
-        q = 0.25 * float(d[t] @ d[t])
-        if q <= 1e-12:
-            continue
-        p = math.sqrt(float(np.trace(out[t])) / q)
-        out[t] = (1.0 + 1.0 / p) * out[t] + (1.0 + p) * 0.25 * np.outer(d[t], d[t])
-    return out
+    E = np.asarray(E, dtype=float)
+    d = np.asarray(d, dtype=float)
+    q = 0.25 * (d[..., None, :] @ d[..., :, None])[..., 0, 0]  # as d @ d, to the last bit
+    go = q > 1e-12
+    p = np.sqrt(np.trace(E, axis1=-2, axis2=-1) / np.where(go, q, 1.0))
+    a = np.where(go, 1.0 + 1.0 / np.where(go, p, 1.0), 1.0)
+    b = np.where(go, (1.0 + p) * 0.25, 0.0)
+    return a[..., None, None] * E + b[..., None, None] * (d[..., :, None] * d[..., None, :])

@@ -55,7 +55,7 @@ from flightsim.geometry.ellipsoid import Ellipsoid, minkowski_outer
 from flightsim.identification.model import ObjectModel
 from flightsim.planning import _kernels
 from flightsim.planning.mpc import Planner, PlannerConfig, PlanResult
-from flightsim.planning.peers import PeerPlan, shift_plan, swept
+from flightsim.planning.peers import PeerPlan, shift_plans, swept
 from flightsim.planning.problem import ObstacleTerm, PlanningProblem
 from flightsim.planning.uav_model import (
     DISTURBANCES,
@@ -229,12 +229,13 @@ def enlarged(Q_obj_m2: np.ndarray, Q_uav_m2: np.ndarray, direction: np.ndarray |
 
     Parameters
     ----------
-    Q_obj_m2, Q_uav_m2 : ndarray, shape (3, 3) or (h, 3, 3)
-    direction : ndarray, shape (3,) or (h, 3), optional
+    Q_obj_m2, Q_uav_m2 : ndarray, shape (3, 3) or (..., h, 3, 3)
+    direction : ndarray, shape (3,) or (..., h, 3), optional
+        Leading dimensions (many objects at once) are batched.
 
     Returns
     -------
-    ndarray, shape (h, 3, 3) (or (3, 3) for 2-D inputs and no direction)
+    ndarray, shape (..., h, 3, 3) (or (3, 3) for 2-D inputs and no direction)
     """
     Q1 = np.asarray(Q_obj_m2, dtype=float)
     Q2 = np.asarray(Q_uav_m2, dtype=float)
@@ -244,15 +245,16 @@ def enlarged(Q_obj_m2: np.ndarray, Q_uav_m2: np.ndarray, direction: np.ndarray |
         Q1, Q2 = np.broadcast_arrays(Q1, Q2)
         return np.array([minkowski_outer(a, b) for a, b in zip(Q1, Q2)])
     d = np.atleast_2d(np.asarray(direction, dtype=float))
-    h = d.shape[0]
-    Q1 = np.broadcast_to(Q1, (h, 3, 3))
-    Q2 = np.broadcast_to(Q2, (h, 3, 3))
-    a = np.einsum("ti,tij,tj->t", d, Q1, d)
-    b = np.einsum("ti,tij,tj->t", d, Q2, d)
-    tr = np.sqrt(np.trace(Q1, axis1=1, axis2=2) / np.trace(Q2, axis1=1, axis2=2))
-    ok = (a > 1e-12 * np.trace(Q1, axis1=1, axis2=2)) & (b > 1e-12 * np.trace(Q2, axis1=1, axis2=2))
+    Q1 = np.broadcast_to(Q1, d.shape + (3,))
+    Q2 = np.broadcast_to(Q2, d.shape + (3,))
+    a = np.einsum("...i,...ij,...j->...", d, Q1, d)
+    b = np.einsum("...i,...ij,...j->...", d, Q2, d)
+    t1 = np.trace(Q1, axis1=-2, axis2=-1)
+    t2 = np.trace(Q2, axis1=-2, axis2=-1)
+    tr = np.sqrt(t1 / t2)
+    ok = (a > 1e-12 * t1) & (b > 1e-12 * t2)
     p = np.where(ok, np.sqrt(np.where(ok, a, 1.0) / np.where(ok, b, 1.0)), tr)
-    return (1.0 + 1.0 / p)[:, None, None] * Q1 + (1.0 + p)[:, None, None] * Q2
+    return (1.0 + 1.0 / p)[..., None, None] * Q1 + (1.0 + p)[..., None, None] * Q2
 
 
 class TCU:
@@ -429,6 +431,72 @@ class TCU:
         k1_i = c.k1 * det_e ** (1.0 / 6.0) * math.sqrt(det_e)
         return ObstacleTerm(np.ascontiguousarray(centers_m, dtype=float), M, k1_i)
 
+    def _peer_terms(self, peers, t_s: float, nominal_m: np.ndarray, Q_safe: np.ndarray, d_pred: np.ndarray
+                    ) -> tuple[list[ObstacleTerm], list[str]]:
+        """The eq. 27 terms of all peers' plans at once (:meth:`_term` on stacked arrays, the same numbers).
+
+        Every plan is shifted onto this horizon (:func:`~flightsim.planning.peers.shift_plans`);
+        those whose potential cannot be felt are dropped before any enlargement by the bound of
+        :meth:`_may_matter` with an upper bound of ``tr M`` that needs no direction
+        (:meth:`_trace_bound`); the rest are enlarged (eq. 29), swept
+        (:func:`~flightsim.planning.peers.swept`) and tested exactly as one object is.
+        """
+        c = self.config
+        kept, pos, cov, hd = shift_plans(peers, t_s, self.ts_s, c.h_p)
+        if not kept:
+            return [], []
+        peers = [peers[i] for i in kept]
+        # Displacements over each step (the first extrapolated back one step, for both).
+        if c.h_p > 1:
+            own_prev = np.vstack([2 * nominal_m[:1] - nominal_m[1:2], nominal_m[:-1]])
+            peer_prev = np.concatenate([2 * pos[:, :1] - pos[:, 1:2], pos[:, :-1]], axis=1)
+        else:
+            own_prev, peer_prev = nominal_m, pos
+        rel = (pos - peer_prev) - (nominal_m - own_prev)
+        # The cheap bound first: tr M <= tr C + (sqrt(tr E_ub) + |rel| / 2)^2 (the sweep's trace).
+        tr_e = np.array([self._trace_bound(p.safety) for p in peers])[:, None]
+        q = 0.25 * np.sum(rel * rel, axis=-1)
+        tr_m = np.einsum("ktii->kt", cov) + (np.sqrt(tr_e) + np.sqrt(q)) ** 2
+        maybe = np.flatnonzero(self._min_exponent(pos, tr_m, d_pred) <= self.PRUNE_EXPONENT * (1.0 + 1e-6))
+        if maybe.size == 0:
+            return [], []
+        shapes: dict = {}
+        Q_peer = np.empty((maybe.size, c.h_p, 3, 3))
+        for j, k in enumerate(maybe):
+            sf = peers[k].safety
+            if sf.is_sphere:
+                Q = shapes.get(id(sf))
+                if Q is None:
+                    Q = shapes[id(sf)] = sf.shape()
+                Q_peer[j] = Q
+            else:
+                Q_peer[j] = [sf.shape(yaw_offset_rad=h) for h in hd[k]]
+        pos, cov, rel = pos[maybe], cov[maybe], rel[maybe]
+        E = swept(enlarged(Q_peer, Q_safe, nominal_m - pos), rel)
+        M = cov + E
+        ok = self._min_exponent(pos, np.trace(M, axis1=-2, axis2=-1), d_pred) <= self.PRUNE_EXPONENT
+        det_e = np.linalg.det(E[:, 0])
+        terms, used = [], []
+        for j in np.flatnonzero(ok):
+            de = float(det_e[j])
+            k1_i = c.k1 * de ** (1.0 / 6.0) * math.sqrt(de)
+            terms.append(ObstacleTerm(pos[j], M[j], k1_i))
+            used.append(peers[maybe[j]].uav_id)
+        return terms, used
+
+    def _trace_bound(self, other: Ellipsoid) -> float:
+        """An upper bound of ``tr E`` for ``E = enlarged(Q_other, Q_safe, l)``, any direction ``l``, any yaw.
+
+        ``tr E = tr Q1 + tr Q2 + tr Q1 / p + p tr Q2`` with ``p = sqrt(l^T Q1 l / l^T Q2 l)``
+        (or ``sqrt(tr Q1 / tr Q2)``), within ``[q1_min / q2_max, q1_max / q2_min]`` (the
+        semi-axes); a relative margin of 1e-9 covers the rounding of the turned matrices.
+        """
+        lo1, hi1 = other.radii
+        lo2, hi2 = self.config.safety.radii
+        t1 = float(np.sum(np.square(other.semi_axes_m)))
+        t2 = float(np.sum(np.square(self.config.safety.semi_axes_m)))
+        return (t1 + t2 + t1 * hi2 / lo1 + t2 * hi1 / lo2) * (1.0 + 1e-9)
+
     def problem(self, t_s: float, uav_position_m, target: ObjectReport | None,
                 obstacles: list[ObjectReport], peers=(), target_path_m=None
                 ) -> tuple[PlanningProblem, dict, np.ndarray | None, DisturbanceEstimate]:
@@ -471,24 +539,9 @@ class TCU:
                               minkowski_outer(Q_obj, Q_safe_ref), d_pred)
             if term is not None:
                 terms.append(term)
-        used = []
-        for peer in peers:
-            if peer.uav_id == self.uav_id and self.uav_id:
-                continue
-            sh = shift_plan(peer, t_s, self.ts_s, c.h_p)
-            if sh is None:
-                continue
-            pos, cov, hd = sh
-            Q_peer = (np.broadcast_to(peer.safety.shape(), (c.h_p, 3, 3)) if peer.safety.is_sphere
-                      else np.array([peer.safety.shape(yaw_offset_rad=h) for h in hd]))
-            # Displacements over each step (the first extrapolated back one step, for both).
-            own_prev = np.vstack([2 * nominal[:1] - nominal[1:2], nominal[:-1]]) if c.h_p > 1 else nominal
-            peer_prev = np.vstack([2 * pos[:1] - pos[1:2], pos[:-1]]) if c.h_p > 1 else pos
-            rel = (pos - peer_prev) - (nominal - own_prev)
-            term = self._term(pos, cov, Q_peer, Q_safe, nominal, None, d_pred, sweep=rel)
-            if term is not None:
-                terms.append(term)
-                used.append(peer.uav_id)
+        own = [p for p in peers if not (p.uav_id == self.uav_id and self.uav_id)]
+        peer_terms, used = self._peer_terms(own, t_s, nominal, Q_safe, d_pred) if own else ([], [])
+        terms.extend(peer_terms)
         self._used_peers = tuple(used)
         th = self.internal.outputs[1]
         r_prev = self.internal.r_applied.copy()
@@ -526,15 +579,21 @@ class TCU:
         whose bound exceeds :attr:`PRUNE_EXPONENT` at every step contributes nothing (with many
         obstacles shared by a large fleet, most do not).
         """
+        return bool(self._min_exponent(centers_m, np.trace(M_m2, axis1=1, axis2=2), d_pred_m)
+                    <= self.PRUNE_EXPONENT)
+
+    def _min_exponent(self, centers_m: np.ndarray, trace_m2: np.ndarray, d_pred_m: np.ndarray) -> np.ndarray:
+        """The lower bound of :meth:`_may_matter` on eq. 27's exponent, smallest over the horizon, for
+        centres (..., h_p, 3) and traces ``tr M`` (..., h_p): shape (...)."""
         c = self.config
         tau = np.arange(1, c.h_p + 1)
         v_w = float(np.sum(np.abs(self._wind_now))) if self._wind_now is not None else 0.0
         v_max = 1.5 * max(c.speed_range_mps[1], abs(float(self.internal.outputs[0]))) + v_w
         reach = tau * self.ts_s * v_max
-        rel = centers_m[:, :2] - (self.internal.position_m[:2] + d_pred_m[:, :2])
-        gap = np.maximum(np.sqrt(np.sum(rel * rel, axis=1)) - reach, 0.0)
-        expo = gap * gap / (2.0 * c.k2 * np.trace(M_m2, axis1=1, axis2=2))
-        return bool(np.min(expo) <= self.PRUNE_EXPONENT)
+        rel = centers_m[..., :2] - (self.internal.position_m[:2] + d_pred_m[:, :2])
+        gap = np.maximum(np.sqrt(np.sum(rel * rel, axis=-1)) - reach, 0.0)
+        expo = gap * gap / (2.0 * c.k2 * trace_m2)
+        return np.min(expo, axis=-1)
 
     # --- one sample -------------------------------------------------------------------
 
