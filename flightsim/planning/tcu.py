@@ -283,6 +283,8 @@ class TCU:
         self.uav_id = uav_id
         self.pool = pool
         self._keys: dict[str, int] = {}
+        #: Per ellipsoid met (held with its id): trace bounds and sphere shape matrices.
+        self._bounds: dict = {}
         p = np.asarray(position_m, dtype=float)
         self.internal = InternalModel(uav_model, p, [speed_mps, heading_rad, p[2]], c.position_update)
         self.ts_s = uav_model.ts_s
@@ -431,6 +433,30 @@ class TCU:
         k1_i = c.k1 * det_e ** (1.0 / 6.0) * math.sqrt(det_e)
         return ObstacleTerm(np.ascontiguousarray(centers_m, dtype=float), M, k1_i)
 
+    def _obstacle_terms(self, seen, nominal_m: np.ndarray, Q_safe: np.ndarray, Q_safe_ref: np.ndarray,
+                        d_pred: np.ndarray) -> list[ObstacleTerm]:
+        """The eq. 27 terms of the tracked obstacles ``seen`` ((report, prediction) pairs) at once:
+        :meth:`_term` on stacked arrays (the same numbers), those that cannot matter dropped first
+        by the bound of :meth:`_may_matter` with :meth:`_trace_bound` for ``tr E``."""
+        c = self.config
+        centers = np.stack([pr.position_m for _, pr in seen])
+        cov = np.stack([pr.cov_m2 for _, pr in seen])
+        tr_m = np.einsum("ktii->kt", cov) + np.array([self._trace_bound(rep.shape) for rep, _ in seen])[:, None]
+        maybe = np.flatnonzero(self._min_exponent(centers, tr_m, d_pred) <= self.PRUNE_EXPONENT * (1.0 + 1e-6))
+        if maybe.size == 0:
+            return []
+        Q_obj = np.stack([seen[k][0].shape.shape() for k in maybe])
+        centers, cov = centers[maybe], cov[maybe]
+        E = enlarged(Q_obj[:, None], Q_safe, nominal_m - centers)
+        M = cov + E
+        ok = self._min_exponent(centers, np.trace(M, axis1=-2, axis2=-1), d_pred) <= self.PRUNE_EXPONENT
+        terms = []
+        for j in np.flatnonzero(ok):
+            det_e = float(np.linalg.det(minkowski_outer(Q_obj[j], Q_safe_ref)))
+            k1_i = c.k1 * det_e ** (1.0 / 6.0) * math.sqrt(det_e)
+            terms.append(ObstacleTerm(np.ascontiguousarray(centers[j]), M[j], k1_i))
+        return terms
+
     def _peer_terms(self, peers, t_s: float, nominal_m: np.ndarray, Q_safe: np.ndarray, d_pred: np.ndarray
                     ) -> tuple[list[ObstacleTerm], list[str]]:
         """The eq. 27 terms of all peers' plans at once (:meth:`_term` on stacked arrays, the same numbers).
@@ -460,15 +486,15 @@ class TCU:
         maybe = np.flatnonzero(self._min_exponent(pos, tr_m, d_pred) <= self.PRUNE_EXPONENT * (1.0 + 1e-6))
         if maybe.size == 0:
             return [], []
-        shapes: dict = {}
+        shapes = self._bounds
         Q_peer = np.empty((maybe.size, c.h_p, 3, 3))
         for j, k in enumerate(maybe):
             sf = peers[k].safety
             if sf.is_sphere:
-                Q = shapes.get(id(sf))
-                if Q is None:
-                    Q = shapes[id(sf)] = sf.shape()
-                Q_peer[j] = Q
+                hit = shapes.get((id(sf), "shape"))
+                if hit is None or hit[0] is not sf:
+                    hit = shapes[id(sf), "shape"] = (sf, sf.shape())
+                Q_peer[j] = hit[1]
             else:
                 Q_peer[j] = [sf.shape(yaw_offset_rad=h) for h in hd[k]]
         pos, cov, rel = pos[maybe], cov[maybe], rel[maybe]
@@ -491,11 +517,18 @@ class TCU:
         (or ``sqrt(tr Q1 / tr Q2)``), within ``[q1_min / q2_max, q1_max / q2_min]`` (the
         semi-axes); a relative margin of 1e-9 covers the rounding of the turned matrices.
         """
+        hit = self._bounds.get(id(other))
+        if hit is not None and hit[0] is other:
+            return hit[1]
         lo1, hi1 = other.radii
         lo2, hi2 = self.config.safety.radii
         t1 = float(np.sum(np.square(other.semi_axes_m)))
         t2 = float(np.sum(np.square(self.config.safety.semi_axes_m)))
-        return (t1 + t2 + t1 * hi2 / lo1 + t2 * hi1 / lo2) * (1.0 + 1e-9)
+        bound = (t1 + t2 + t1 * hi2 / lo1 + t2 * hi1 / lo2) * (1.0 + 1e-9)
+        if len(self._bounds) > 1024:  # callers that make a new ellipsoid each sample: stay bounded
+            self._bounds.clear()
+        self._bounds[id(other)] = (other, bound)  # the object held: its id is not reused
+        return bound
 
     def problem(self, t_s: float, uav_position_m, target: ObjectReport | None,
                 obstacles: list[ObjectReport], peers=(), target_path_m=None
@@ -528,17 +561,13 @@ class TCU:
         Q_safe_ref = c.safety.shape()
         Q_safe = (np.broadcast_to(Q_safe_ref, (c.h_p, 3, 3)) if c.safety.is_sphere
                   else np.array([c.safety.shape(yaw_offset_rad=h) for h in headings]))
-        terms, preds = [], {}
+        preds, seen = {}, []
         for rep in obstacles:
             pred = self._track(rep, t_s)
-            if pred is None:
-                continue
-            preds[rep.object_id] = pred
-            Q_obj = rep.shape.shape()
-            term = self._term(pred.position_m, pred.cov_m2, Q_obj, Q_safe, nominal,
-                              minkowski_outer(Q_obj, Q_safe_ref), d_pred)
-            if term is not None:
-                terms.append(term)
+            if pred is not None:
+                preds[rep.object_id] = pred
+                seen.append((rep, pred))
+        terms = self._obstacle_terms(seen, nominal, Q_safe, Q_safe_ref, d_pred) if seen else []
         own = [p for p in peers if not (p.uav_id == self.uav_id and self.uav_id)]
         peer_terms, used = self._peer_terms(own, t_s, nominal, Q_safe, d_pred) if own else ([], [])
         terms.extend(peer_terms)

@@ -131,7 +131,7 @@ class DisturbanceEstimate:
 
     @property
     def has_wind(self) -> bool:
-        return bool(np.any(self.wind_mps != 0.0))
+        return bool(np.asarray(self.wind_mps).any())  # any non-zero (or NaN) coefficient
 
 
 class DisturbanceObserver:
