@@ -135,6 +135,7 @@ def test_a_saved_model_keeps_everything_and_loads_to_the_same_model(tmp_path):
     (lambda c: c.update(num=[1.0, 0.5], den=[1.0, -0.5]), "channels.speed.num", "strictly proper"),
     (lambda c: c.update(den=[1.0, -1.5]), "channels.speed.den", "unstable"),
     (lambda c: c.update(num=[0.0, 0.0]), "channels.speed.num", "all coefficients are zero"),
+    (lambda c: c.update(num=[0.5], den=[5e-324, 1.0]), "channels.speed.den", "cannot be realized numerically"),
     (lambda c: c.update(input="r_heading_rad"), "channels.speed.input", "maps r_speed_mps -> speed_mps"),
 ])
 def test_a_bad_channel_names_the_file_the_field_and_the_problem(tmp_path, edit, field, words):
