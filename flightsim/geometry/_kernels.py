@@ -138,21 +138,69 @@ def clearance_from(c1, Q1, w1, U1, c2, Q2, w2, U2, start):
 
 
 @njit(cache=True)
-def clearances_from(ii, jj, c1, Q1, w1, U1, c2, Q2, w2, U2, start, apart):
+def sphere_distance(c1, r1, c2, w2, U2):
+    """Distance [m] from a sphere (centre ``c1``, radius ``r1``) to a disjoint ellipsoid (centre
+    ``c2``, ``Q2 = U2 diag(w2) U2^T``) in closed form per Newton step: the distance from ``c1`` to
+    the ellipsoid's closest point, less ``r1``; also returns the sphere's point nearest the ellipsoid.
+
+    The same minimum as :func:`min_distance_from` (between a sphere and a convex set the closest
+    points lie on the line from the sphere's centre to the set's point nearest that centre) with
+    one closest-point solve instead of alternating projections, on scalars (no temporaries)."""
+    p0 = c1[0] - c2[0]
+    p1 = c1[1] - c2[1]
+    p2 = c1[2] - c2[2]
+    q0 = U2[0, 0] * p0 + U2[1, 0] * p1 + U2[2, 0] * p2
+    q1 = U2[0, 1] * p0 + U2[1, 1] * p1 + U2[2, 1] * p2
+    q2 = U2[0, 2] * p0 + U2[1, 2] * p1 + U2[2, 2] * p2
+    a0, a1, a2 = w2[0], w2[1], w2[2]
+    t = 0.0
+    for _ in range(100):
+        s0, s1, s2 = a0 + t, a1 + t, a2 + t
+        v0 = a0 * q0 * q0 / (s0 * s0)
+        v1 = a1 * q1 * q1 / (s1 * s1)
+        v2 = a2 * q2 * q2 / (s2 * s2)
+        g = v0 + v1 + v2 - 1.0
+        dg = -2.0 * (v0 / s0 + v1 / s1 + v2 / s2)
+        step = -g / dg
+        t += step
+        if step <= 1e-15 * max(t, 1.0):
+            break
+    x0 = a0 * q0 / (a0 + t)
+    x1 = a1 * q1 / (a1 + t)
+    x2 = a2 * q2 / (a2 + t)
+    # the ellipsoid's point, relative to the sphere's centre
+    y0 = c2[0] + U2[0, 0] * x0 + U2[0, 1] * x1 + U2[0, 2] * x2 - c1[0]
+    y1 = c2[1] + U2[1, 0] * x0 + U2[1, 1] * x1 + U2[1, 2] * x2 - c1[1]
+    y2 = c2[2] + U2[2, 0] * x0 + U2[2, 1] * x1 + U2[2, 2] * x2 - c1[2]
+    d = math.sqrt(y0 * y0 + y1 * y1 + y2 * y2)
+    x = np.empty(3)
+    f = r1 / d if d > 0.0 else 0.0
+    x[0] = c1[0] + f * y0
+    x[1] = c1[1] + f * y1
+    x[2] = c1[2] + f * y2
+    return d - r1, x
+
+
+@njit(cache=True)
+def clearances_from(ii, jj, c1, Q1, w1, U1, c2, Q2, w2, U2, start, apart, r1):
     """:func:`clearance_from` for many pairs in one call: pair ``k`` is ellipsoid ``ii[k]`` of the
     first set (centres ``c1`` (N, 3), shapes ``Q1`` (N, 3, 3), eigen-decompositions ``w1``, ``U1``)
     against ellipsoid ``jj[k]`` of the second. ``start`` (N, M, 3) holds each pair's last closest
     point (NaN: none yet, start from the other centre) and is updated in place. ``apart[k]``: the
     pair is known to be disjoint (a positive separation bound), so the overlap test is skipped
-    and only the distance iteration runs."""
+    and only the distance runs: :func:`sphere_distance` when the first is a sphere (``r1[i] > 0``,
+    its radius; <= 0: an ellipsoid), else the alternating iteration."""
     out = np.empty(ii.shape[0])
     for k in range(ii.shape[0]):
         i, j = ii[k], jj[k]
-        s = start[i, j] if not np.isnan(start[i, j, 0]) else c2[j]
-        if apart[k]:
-            c, x = min_distance_from(c1[i], w1[i], U1[i], c2[j], w2[j], U2[j], s)
+        if apart[k] and r1[i] > 0.0:
+            c, x = sphere_distance(c1[i], r1[i], c2[j], w2[j], U2[j])
         else:
-            c, x = clearance_from(c1[i], Q1[i], w1[i], U1[i], c2[j], Q2[j], w2[j], U2[j], s)
+            s = start[i, j] if not np.isnan(start[i, j, 0]) else c2[j]
+            if apart[k]:
+                c, x = min_distance_from(c1[i], w1[i], U1[i], c2[j], w2[j], U2[j], s)
+            else:
+                c, x = clearance_from(c1[i], Q1[i], w1[i], U1[i], c2[j], Q2[j], w2[j], U2[j], s)
         out[k] = c
         start[i, j, 0] = x[0]
         start[i, j, 1] = x[1]

@@ -266,6 +266,9 @@ class Mission:
         self._w_uav = np.array([b.w for b in bu]).reshape(-1, 3)
         self._U_uav = np.ascontiguousarray(np.array([b.U for b in bu]).reshape(-1, 3, 3))
         self._uav_spheres_all = all(a.safety_body is not None for a in self.uavs)
+        #: Per UAV, its safety sphere's radius (closed-form distances), or -1 for an ellipsoid.
+        self._r_sphere_uav = np.array([-1.0 if a.safety_body is None or a.safety_body.sphere is None
+                                       else a.safety_body.sphere for a in self.uavs], dtype=float)
         #: (N, M, 3) last closest point on each UAV's safety ellipsoid to each object (NaN: none yet).
         self._closest = np.full((len(self.uavs), len(self.objects), 3), np.nan)
 
@@ -511,7 +514,7 @@ class Mission:
                 for i in set(ei.tolist()):
                     wu[i], Uu[i] = body(i).w, body(i).U
             c = _gk.clearances_from(ei, ej, pu, Qu, wu, Uu, po, self._Q_obj, self._w_obj, self._U_obj, self._closest,
-                                    bound[ei, ej] > 0.0)
+                                    bound[ei, ej] > 0.0, self._r_sphere_uav)
             self._min_clear[ei, ej] = np.minimum(self._min_clear[ei, ej], c)
         for i, j in zip(*np.nonzero(maybe)):
             a, o = self.uavs[i], self.objects[j]
