@@ -147,3 +147,25 @@ def test_a_bad_channel_names_the_file_the_field_and_the_problem(tmp_path, edit, 
         load_model(p)
     msg = str(e.value)
     assert str(p) in msg and field in msg and words in msg, msg
+
+
+def test_the_sampling_grid_is_anchored_on_the_first_setpoint_change(tmp_path):
+    import csv
+
+    from flightsim.flight.steptest import COLUMNS
+    from flightsim.identification.data import read_steptest_csv
+    p = tmp_path / "late.csv"
+    with open(p, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(COLUMNS)
+        for k in range(60):
+            t = 3.25 + 0.25 * k  # the log starts at 3.25 s; the setpoint steps at 6.75 s
+            r = 22.0 + (t >= 6.75)
+            w.writerow([t, 0, 0, -400, 22, 0, r, 0, -400, 22, 0, 0, 0.5])
+    rec = read_steptest_csv(p, 2.0)
+    # the grid runs through 6.75 s: 4.75, 6.75, 8.75, ... (3.25 + fmod(6.75 - 3.25, 2))
+    assert rec.t_s[0] == pytest.approx(4.75)
+    np.testing.assert_allclose(np.diff(rec.t_s), 2.0)
+    assert rec.off_grid_changes == 0
+    k = int(np.argmin(np.abs(rec.t_s - 6.75)))
+    assert rec.t_s[k] == pytest.approx(6.75) and rec.u[k, 0] == 23.0 and rec.u[k - 1, 0] == 22.0
