@@ -169,3 +169,42 @@ def test_the_sampling_grid_is_anchored_on_the_first_setpoint_change(tmp_path):
     assert rec.off_grid_changes == 0
     k = int(np.argmin(np.abs(rec.t_s - 6.75)))
     assert rec.t_s[k] == pytest.approx(6.75) and rec.u[k, 0] == 23.0 and rec.u[k - 1, 0] == 22.0
+
+
+def test_an_identification_plan_gets_the_documented_defaults(tmp_path):
+    from flightsim.identification.plan import load_identification_plan
+    p = tmp_path / "plan.toml"
+    p.write_text('''name = "mini"
+aircraft = "uav"
+
+[[estimation]]
+name = "est-a"
+duration_s = 40
+[estimation.initial]
+speed_mps = 22.0
+heading_deg = 0.0
+z_m = -400.0
+
+[[estimation]]
+name = "est-b"
+duration_s = 40
+[estimation.initial]
+speed_mps = 22.0
+heading_deg = 0.0
+z_m = -400.0
+
+[[validation]]
+name = "val-a"
+duration_s = 40
+[validation.initial]
+speed_mps = 22.0
+heading_deg = 0.0
+z_m = -400.0
+''')
+    plan = load_identification_plan(p)
+    assert (plan.name, plan.aircraft, plan.ts_s, plan.max_order, plan.max_delay) == ("mini", "uav", 2.0, 3, 2)
+    assert [(t.name, t.role) for t in plan.tests] == [("est-a", "estimation"), ("est-b", "estimation"),
+                                                      ("val-a", "validation")]
+    for t in plan.tests:
+        assert (t.plan.rate_hz, t.plan.sample_s) == (120.0, 0.1)
+    assert [t.plan.seed for t in plan.tests] == [1, 2, 1]  # 1 + the test's index within its role
