@@ -464,3 +464,19 @@ def test_an_intercept_event_is_where_the_trajectories_touch(tmp_path):
     assert summary["uavs"]["uav1"]["intercept_time_s"] == pytest.approx(t, abs=1e-3)
     assert _gap_at(traj, "uav1", "target", t) == pytest.approx(35.0, abs=2.5)
     assert _gap_at(traj, "uav1", "target", t - 1.0) > 35.0 + 15.0
+
+
+def test_a_link_needs_each_ellipsoid_to_hold_the_other_turned_with_its_heading():
+    from flightsim.geometry.ellipsoid import Ellipsoid
+    from flightsim.mission import sensing
+    long_ = Ellipsoid(np.array([1500.0, 300.0, 300.0]))  # 1500 m along the heading, 300 m across
+    round_ = Ellipsoid.sphere(1500.0)
+    a, b = np.zeros(3), np.array([0.0, 1000.0, 0.0])  # b is 1000 m east of a
+    # a heads north: b is across its long axis, outside; b's sphere holds a: no link either way
+    assert sensing.links(["a", "b"], [a, b], [0.0, 0.0], [long_, round_]) == set()
+    assert sensing.links(["b", "a"], [b, a], [0.0, 0.0], [round_, long_]) == set()
+    # a heads east: b is along its long axis: linked
+    assert sensing.links(["a", "b"], [a, b], [math.pi / 2, 0.0], [long_, round_]) == {("a", "b")}
+    # three in a row 1000 m apart with spheres of 1500 m: neighbours only
+    pos = [np.zeros(3), np.array([1000.0, 0, 0]), np.array([2000.0, 0, 0])]
+    assert sensing.links(["a", "b", "c"], pos, [0, 0, 0], [round_] * 3) == {("a", "b"), ("b", "c")}
