@@ -236,3 +236,26 @@ def test_work_per_solve_has_no_tail_on_recorded_problems():
     assert np.percentile(its, 95) <= 3 * np.median(its)
     assert its.max() <= 10 * np.median(its)
     assert math.isfinite(its.sum())
+
+
+def test_no_crawl_along_negative_curvature_on_synthetic_problems():
+    # Synthetic problems 24 and 79 (seed 7) once took 505 and 222 iterations: the Hessian was
+    # convexified at every iterate and full steps crept along a valley (issue 13). With the
+    # extrapolated steps every problem of the set ends within a few dozen iterations, feasible.
+    pl = Planner()
+    items = BENCH.problems(120, 7)
+    for i in (24, 28, 75, 79):
+        p, prev = items[i]
+        res = pl.solve(p, prev)
+        assert res.status == OPTIMAL
+        assert res.iterations <= 60, (i, res.iterations)
+
+
+def test_convexified_reports_whether_the_hessian_was_positive_definite():
+    H = np.diag([2.0, 1.0, 0.5])
+    K, pd = sqp._convexified(H)
+    assert pd and np.array_equal(K, H)
+    K, pd = sqp._convexified(np.diag([2.0, -1.0, 0.5]))
+    assert not pd
+    np.testing.assert_allclose(K, np.diag([2.0, 1.0, 0.5]), atol=1e-12)
+    np.testing.assert_allclose(sqp.convexify(np.diag([2.0, -1.0, 0.5])), K)

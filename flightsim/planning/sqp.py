@@ -20,7 +20,11 @@ Each iteration at the plan ``R`` (shape (n,), ``n = 3 h_c``):
    primal-dual interior point method (:func:`qp_ipm`) is kept as its cross-check in the
    tests;
 4. a backtracking line search on the l1 merit function ``j / j0 + nu sum max(0, -g_i)``
-   (the bounds of eq. 33 hold at every iterate).
+   (the bounds of eq. 33 hold at every iterate); where the Hessian had to be convexified
+   and the full step is accepted, the step is doubled while the merit keeps falling (up
+   to :data:`EXTRAPOLATIONS` times): along a direction of negative curvature the mirrored
+   model under-estimates how far the cost keeps decreasing, and full steps alone crept
+   along such valleys for hundreds of iterations (issue 13).
 
 It stops when the QP's predicted decrease is below ``ftol`` (relative to the cost at the
 start) at a point feasible within :data:`flightsim.planning.mpc.FEAS_TOL`. Everything
@@ -40,6 +44,9 @@ from numba import njit
 
 from flightsim.planning import _kernels
 from flightsim.planning.problem import PlanningProblem
+
+#: Doublings of a full step tried where the Hessian was convexified (:func:`_sqp`, step 4).
+EXTRAPOLATIONS = 6
 
 # Status codes of :func:`_sqp`.
 CONVERGED, MAX_ITER, QP_FAILED, LINE_SEARCH_FAILED, NOT_FINITE = 0, 1, 2, 3, 4
@@ -224,10 +231,16 @@ def convexify(H):
     largest: the obstacle potential is concave on its flanks and the motion equations'
     curvature has either sign, and a mirrored Hessian still measures how fast the cost
     turns along each direction, which a shift of the diagonal would not."""
+    return _convexified(H)[0]
+
+
+@njit(cache=True)
+def _convexified(H):
+    """:func:`convexify` and whether ``H`` was positive definite already."""
     n = H.shape[0]
     _L, ok = _cholesky(H)
     if ok:
-        return H
+        return H, True
     w, U = np.linalg.eigh(H)
     wmax = 0.0
     for k in range(n):
@@ -243,7 +256,7 @@ def convexify(H):
                 acc += U[a, k] * w[k] * U[b, k]
             K[a, b] = acc
             K[b, a] = acc
-    return K
+    return K, False
 
 
 @njit(cache=True)
@@ -623,7 +636,7 @@ def _sqp(R0, lo, hi, rng, y_free, phi2, p0, dist, ts, r_prev, lam3, target, has_
             break
         H = lagrangian_hessian(R, y, P, Jx, Jy, Jz, phi2, lam3, target, has_target, eps, O, Minv, coef,
                                has_sensor, sc, sQ, speed, ref, ts, mu_sens, mu_lo, mu_hi, trap, wind) / f0
-        H = convexify(H)
+        H, convex = _convexified(H)
         q = grad / f0
         for i in range(mg):
             for k in range(n):
@@ -682,6 +695,26 @@ def _sqp(R0, lo, hi, rng, y_free, phi2, p0, dist, ts, r_prev, lam3, target, has_
                 accepted = True
                 break
             alpha *= 0.5
+        if accepted and not convex and alpha == 1.0:
+            # Where the Hessian was convexified the cost curves down along the step more than
+            # the model (its curvature mirrored) says: a full step is then too short (a crawl of
+            # hundreds of iterations along such a valley). Longer steps while the merit keeps falling.
+            for _ in range(EXTRAPOLATIONS):
+                a2 = 2.0 * alpha
+                R2 = R + a2 * d
+                for k in range(n):
+                    R2[k] = min(max(R2[k], lo[k]), hi[k])
+                e2 = _kernels.evaluate(R2, y_free, phi2, p0, dist, ts, r_prev, lam3, target, has_target, eps, O,
+                                       Minv, coef, trap, wind)
+                f2 = e2[6] + e2[7] + e2[8]
+                g2, _Jg2 = _kernels.constraints(e2[0], e2[1], e2[2], e2[3], e2[4], e2[5], dr_lo, dr_hi, has_sensor,
+                                                sc, sQ, speed, slo, shi, ts, phi2, False)
+                n_eval += 1
+                m2, _v2 = _merit(f2, f0, g2, nu)
+                if not (np.isfinite(m2) and m2 < mt):
+                    break
+                alpha, mt, Rt, ft = a2, m2, R2, f2
+                yt, Pt, Jxt, Jyt, Jzt, drt, gradt = e2[0], e2[1], e2[2], e2[3], e2[4], e2[5], e2[9]
         if not accepted:
             # No decrease along the step: at the precision of the merit function the point
             # is stationary if it is feasible (a converged plan), else the start failed.
