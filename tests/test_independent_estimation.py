@@ -371,13 +371,17 @@ def _ekf_and_two_sensors():
 
 
 def test_each_measurement_is_gated_with_its_own_block_of_the_bias_covariance():
-    m, ekf, a, b, R_extra = _ekf_and_two_sensors()
-    nis, rejected, _ = ekf.gate([a, b], R_extra)
-    for i, mm in enumerate((a, b)):
+    m, ekf, a, b, _ = _ekf_and_two_sensors()
+    c = meas(0.0, a.position_m + [2.0, 0.0, -1.0])
+    L = np.random.default_rng(6).normal(0, 1.5, (9, 9))
+    R_extra = L @ L.T  # three sensors: the middle one's block is not at an edge of the matrix
+    nis, rejected, _ = ekf.gate([a, b, c], R_extra)
+    assert len(nis) == 3
+    for i, mm in enumerate((a, b, c)):
         nu = mm.position_m - m.S @ ekf.x_prior
         S = m.S @ ekf.P_prior @ m.S.T + mm.cov_m2 + R_extra[3 * i:3 * i + 3, 3 * i:3 * i + 3]
         assert nis[i] == pytest.approx(float(nu @ np.linalg.solve(S, nu)), rel=1e-10)
-    assert rejected == [False, False]
+    assert rejected == [False, False, False]
 
 
 def test_a_rejected_measurement_takes_its_rows_of_the_bias_covariance_with_it():
