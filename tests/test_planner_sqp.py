@@ -62,7 +62,7 @@ def test_lagrangian_hessian_matches_finite_differences(trap, wind):
     # Both position updates (eq. 11 and the trapezoid) and the along-track "wind" disturbance.
     p0, prev = max(_with(lambda q: q.sensor_Qinv is not None and q.target_m is not None),
                    key=lambda t: len(t[0].obstacles))
-    p = replace(p0, trapezoid=trap, wind_mps=None if wind is None else np.array(wind), _cache={})
+    p = replace(p0, trapezoid=trap, wind_mps=None if wind is None else np.array(wind))
     assert len(p.obstacles) >= 2
     rng = np.random.default_rng(3)
     R = shifted(prev, p) + rng.normal(0, [0.5, 0.05, 2.0] * p.h_c)
@@ -103,15 +103,15 @@ def test_kernel_positions_match_the_numpy_motion_equations():
     p0, prev = _with(lambda q: q.target_m is not None)[5]
     for trap in (False, True):
         for wind in (None, np.array([0.5, -3.0, 4.0])):
-            p = replace(p0, trapezoid=trap, wind_mps=wind, _cache={})
+            p = replace(p0, trapezoid=trap, wind_mps=wind)
             R = shifted(prev, p)
             y, P, _ = p.trajectory(R)
             xy = motion_positions(y, p.p0_m, p.ts_s, trap, wind) + p.dist_m[:, :2]
             np.testing.assert_allclose(P[:, :2], xy, atol=1e-9)
             np.testing.assert_allclose(P[:, 2], y[1:, 2] + p.dist_m[:, 2], atol=1e-9)
     # and the two updates differ by what the trapezoid adds: half a step of the velocity change
-    a = replace(p0, trapezoid=False, _cache={})
-    b = replace(p0, trapezoid=True, _cache={})
+    a = replace(p0, trapezoid=False)
+    b = replace(p0, trapezoid=True)
     R = shifted(prev, p0)
     assert np.abs(a.trajectory(R)[1] - b.trajectory(R)[1]).max() > 0.01
 
@@ -119,7 +119,7 @@ def test_kernel_positions_match_the_numpy_motion_equations():
 def test_sqp_solves_trapezoid_and_wind_problems_to_kkt_points():
     sq = Planner()
     for _, p0, prev in RECORDED[::25]:
-        p = replace(p0, trapezoid=True, wind_mps=np.array([0.3, 4.0, -3.0]), _cache={})
+        p = replace(p0, trapezoid=True, wind_mps=np.array([0.3, 4.0, -3.0]))
         res = sq.solve(p, prev)
         assert res.status == OPTIMAL
         R = res.R.reshape(-1)
@@ -207,7 +207,7 @@ def test_sqp_start_from_infeasible_point_reaches_feasibility():
 def test_infeasible_problem_falls_back(method):
     # A 1 m sensor ellipsoid at the UAV: eq. 34 cannot hold once it moves at >= 17 m/s.
     _, p, prev = next(t for t in RECORDED if t[2] is not None and t[1].sensor_Qinv is not None)
-    bad = replace(p, sensor_Qinv=np.eye(3), _cache={})
+    bad = replace(p, sensor_Qinv=np.eye(3))
     pl = Planner(PlannerConfig(method=method))
     for prev_plan, want in ((None, FALLBACK_HOLD), (prev, FALLBACK_SHIFTED)):
         res = pl.solve(bad, prev_plan)

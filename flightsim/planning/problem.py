@@ -87,7 +87,9 @@ class PlanningProblem:
     eps_m: float = 1.0
     trapezoid: bool = False  # the position update (module docstring); False: eq. 11 (Euler)
     wind_mps: np.ndarray | None = None  # (3,) [b, w_n, w_e] along-track disturbance [m/s]; None: zero
-    _cache: dict = field(default_factory=dict, compare=False, repr=False)
+    #: Constants computed once per problem (:meth:`_pre`); not an argument, so that
+    #: ``dataclasses.replace`` gives a new problem a cache of its own.
+    _cache: dict = field(default_factory=dict, init=False, compare=False, repr=False)
 
     @property
     def n(self) -> int:

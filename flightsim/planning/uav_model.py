@@ -382,7 +382,7 @@ class MixtureObserver:
     def reset(self, seed: int | None = None) -> None:  # deterministic: seed kept for the component API
         for ob in self.observers.values():
             ob.reset()
-        self._pending = {k: [] for k in self.observers}  # [estimate, steps, along-track (2,)]
+        self._pending = {k: [] for k in self.observers}  # [estimate, steps, along-track (2,), has wind]
         self._J = {k: 0.0 for k in self.observers}
         self._W = 0.0
         self.weights = {k: 1.0 / len(self.observers) for k in self.observers}
@@ -400,7 +400,7 @@ class MixtureObserver:
                 for p in pend:
                     est = p[0]
                     p[1] += 1
-                    if est.has_wind:
+                    if p[3]:
                         p[2] = p[2] + self.ts_s * (U @ est.wind_mps)
                     pred = est.additive(p[1], self.ts_s)
                     pred[:2] += p[2]
@@ -413,7 +413,7 @@ class MixtureObserver:
         ests = {}
         for k, ob in self.observers.items():
             ests[k] = ob.step(r, headings_rad)
-            self._pending[k].append([ests[k], 0, np.zeros(2)])
+            self._pending[k].append([ests[k], 0, np.zeros(2), ests[k].has_wind])
         if self._W > 0.0:
             inv = {k: (self._J[k] / self._W + 1e-9) ** -self.power for k in self._J}
             tot = sum(inv.values())
