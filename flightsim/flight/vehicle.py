@@ -233,6 +233,8 @@ class Vehicle:
             raise AircraftError(str(src.xml_path), missing[0], "property not in JSBSim's catalog after loading "
                                 f"({len(missing)} missing)")
         self._node = {p: pm.get_node(p) for p in _STATE_PROPS}
+        #: The state properties' readers, in the order of _STATE_PROPS (state() unpacks them).
+        self._getters = tuple(self._node[p].get_double_value for p in _STATE_PROPS)
         self._has_engines = fdm.get_propulsion().get_num_engines() > 0
         if self.weather is not None:
             missing = [p for p in _WIND_PROPS if not pm.hasNode(p)]
@@ -520,17 +522,12 @@ class Vehicle:
 
     def state(self) -> VehicleState:
         """The current state (see :class:`VehicleState`)."""
-        g = {p: n.get_double_value() for p, n in self._node.items()}
-        x, y = geodetic_to_ned(g["position/lat-geod-rad"], g["position/long-gc-rad"])
-        vn, ve = g["velocities/v-north-fps"] * M_PER_FT, g["velocities/v-east-fps"] * M_PER_FT
-        return VehicleState(
-            t_s=g["simulation/sim-time-sec"], x_m=x, y_m=y, z_m=-g["position/h-sl-ft"] * M_PER_FT,
-            vn_mps=vn, ve_mps=ve, vd_mps=g["velocities/v-down-fps"] * M_PER_FT,
-            speed_xy_mps=math.hypot(vn, ve), heading_rad=math.atan2(ve, vn),
-            airspeed_mps=g["velocities/vt-fps"] * M_PER_FT, roll_rad=g["attitude/phi-rad"],
-            pitch_rad=g["attitude/theta-rad"], yaw_rad=g["attitude/psi-rad"],
-            throttle_norm=g["fcs/throttle-cmd-norm"],
-        )
+        t, lat, lon, h, _agl, vn_f, ve_f, vd_f, vt, phi, theta, psi, thr, _gear, _beta = [
+            g() for g in self._getters]
+        x, y = geodetic_to_ned(lat, lon)
+        vn, ve = vn_f * M_PER_FT, ve_f * M_PER_FT
+        return VehicleState(t, x, y, -h * M_PER_FT, vn, ve, vd_f * M_PER_FT, math.hypot(vn, ve), math.atan2(ve, vn),
+                            vt * M_PER_FT, phi, theta, psi, thr)
 
     def __getitem__(self, prop: str) -> float:
         """Raw JSBSim property read, for diagnostics and tests (JSBSim units)."""

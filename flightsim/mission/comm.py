@@ -116,9 +116,11 @@ class Network:
         #: Per source, the UAVs its last packet reaches (now or later), sorted.
         self.reached: dict[str, list[str]] = {}
 
-    def _up(self, ids: list[str], links: set[tuple[str, str]]) -> dict[str, list[str]]:
-        """Directed links that carry their packet this sample (one loss draw each, in a fixed order)."""
-        out: dict[str, list[str]] = {i: [] for i in ids}
+    def _up(self, ids: list[str], links: set[tuple[str, str]]) -> np.ndarray:
+        """(N, N) directed links (in the order of ``ids``) that carry their packet this sample (one
+        loss draw each, in a fixed order: the directed links sorted by id)."""
+        idx = {u: k for k, u in enumerate(ids)}
+        n = len(ids)
         directed = sorted([(a, b) for a, b in links] + [(b, a) for a, b in links])
         if self.config.loss > 0.0 and directed:
             kept = self.rng.random(len(directed)) >= self.config.loss
@@ -126,26 +128,29 @@ class Network:
             kept = np.ones(len(directed), dtype=bool)
         self.stats.sent += len(directed)
         self.stats.lost += int(np.count_nonzero(~kept))
-        for (a, b), ok in zip(directed, kept):
-            if ok:
-                out[a].append(b)
-        for v in out.values():
-            v.sort()
-        return out
+        up = np.zeros((n, n), dtype=bool)
+        if directed:
+            src = np.array([idx[a] for a, _ in directed])
+            dst = np.array([idx[b] for _, b in directed])
+            up[src[kept], dst[kept]] = True
+        return up
 
     @staticmethod
-    def _reach(source: str, adj: dict[str, list[str]]) -> dict[str, int]:
-        """Hops from ``source`` to every UAV its packet reaches (breadth first)."""
-        hops = {source: 0}
-        frontier = [source]
-        while frontier:
-            nxt = []
-            for u in frontier:
-                for v in adj[u]:
-                    if v not in hops:
-                        hops[v] = hops[u] + 1
-                        nxt.append(v)
-            frontier = nxt
+    def _hops(adj: np.ndarray) -> np.ndarray:
+        """(N, N) hops from every UAV (rows) to every other its packet reaches, -1 where it does not
+        (breadth first from all sources at once: frontier by frontier, as boolean matrix products)."""
+        n = adj.shape[0]
+        hops = np.full((n, n), -1, dtype=np.int64)
+        np.fill_diagonal(hops, 0)
+        seen = np.eye(n, dtype=bool)
+        frontier = seen.copy()
+        a = adj.astype(np.int64)
+        h = 0
+        while frontier.any():
+            h += 1
+            frontier = ((frontier.astype(np.int64) @ a) > 0) & ~seen
+            hops[frontier] = h
+            seen |= frontier
         return hops
 
     def step(self, t_s: float, ids: list[str], links: set[tuple[str, str]],
@@ -166,21 +171,42 @@ class Network:
         k = self._k
         self._k += 1
         lat = self.config.latency_samples
-        adj = self._up(ids, links)
-        full = {i: [] for i in ids}
-        for a, b in links:
-            full[a].append(b)
-            full[b].append(a)
-        for src in sorted(packets):
-            pk = packets[src]
-            ideal = self._reach(src, full)
-            self.stats.ideal_deliveries += len(ideal) - 1
-            got = self._reach(src, adj)
-            self.reached[src] = sorted(r for r in got if r != src)
-            for r, h in got.items():
-                if r != src:
-                    self._queue.append((k + h * lat, r, Delivery(pk, h)))
+        idx = {u: i for i, u in enumerate(ids)}
+        up = self._up(ids, links)
+        got = self._hops(up)
+        if self.config.loss > 0.0:
+            full = np.zeros_like(up)
+            for a, b in links:
+                full[idx[a], idx[b]] = full[idx[b], idx[a]] = True
+            ideal = self._hops(full)
+        else:
+            ideal = got
+        order = sorted(packets)
         out: dict[str, list[Delivery]] = {i: [] for i in ids}
+        by_id = np.array(sorted(range(len(ids)), key=ids.__getitem__), dtype=np.int64)  # receivers by id
+        for src in order:
+            pk = packets[src]
+            i = idx[src]
+            self.stats.ideal_deliveries += int(np.count_nonzero(ideal[i] > 0))
+            row = got[i]
+            recv = by_id[row[by_id] > 0]
+            self.reached[src] = [ids[r] for r in recv]
+            if lat == 0:  # everything arrives now; one delivery per (packet, hops), shared by its receivers
+                cache: dict[int, Delivery] = {}
+                for r in recv:
+                    h = int(row[r])
+                    d = cache.get(h)
+                    if d is None:
+                        d = cache[h] = Delivery(pk, h)
+                    out[ids[r]].append(d)
+            else:
+                for r in recv:
+                    self._queue.append((k + int(row[r]) * lat, ids[r], Delivery(pk, int(row[r]))))
+        if lat == 0:
+            n_now = sum(len(v) for v in out.values())
+            self.stats.delivered += n_now
+            # sources in id order, one packet each, all of this sample: already in the order below
+            return out
         keep: deque = deque()
         for arrival, r, d in self._queue:
             if arrival <= k:

@@ -111,6 +111,8 @@ class MissionLog:
         self._meas = folder.writer("measurements.csv", MEASUREMENT_COLUMNS)
         self.plans = folder.writer("plans.csv", PLAN_COLUMNS)
         self._folder = folder
+        #: (id of an estimate, id of its motion model) -> (the estimate, its rows), this sample's.
+        self._rows_cache: dict = {}
 
     def event(self, t_s: float, event: str, oid: str, other: str) -> None:
         self._events.writerow([f"{t_s:.3f}", event, oid, other])
@@ -125,11 +127,25 @@ class MissionLog:
         self._meas.writerow([f"{m.t_s:.3f}", object_id, *(f"{v:.6f}" for v in m.position_m), *(f"{v:.6f}" for v in sd),
                              m.source, " ".join(received_by)])
 
+    def new_sample(self) -> None:
+        """A TCU sample begins: the rows of the last one's estimates are not needed again."""
+        self._rows_cache.clear()
+
     def predictions(self, uav_id: str, estimates: dict) -> None:
-        """One TCU's estimates and predictions of every object it tracks this sample."""
+        """One TCU's estimates and predictions of every object it tracks this sample.
+
+        The TCUs of a group share their estimates (the track pool): each shared one is formatted
+        once per sample and its rows reused for every TCU holding it.
+        """
+        cache = self._rows_cache
+        rows = []
         for oid, (tr, est) in sorted(estimates.items()):
-            for row in estimate_rows(tr, est):
-                self._pred.writerow([uav_id, oid, *row])
+            key = (id(est), id(tr.motion))
+            hit = cache.get(key)
+            if hit is None or hit[0] is not est:
+                hit = cache[key] = (est, estimate_rows(tr, est))
+            rows.extend([uav_id, oid, *r] for r in hit[1])
+        self._pred.writerows(rows)
 
 
 @contextmanager
@@ -348,19 +364,35 @@ class Mission:
                 for oid, m in own[a.spec.id].items():
                     self.log.measurements(oid, m, [a.spec.id, *reach])
         avoid = sc.mission.avoid_uavs
+        if self.log is not None:
+            self.log.new_sample()
+        #: The reports of one set of this sample's packets (own and received, by source): every UAV
+        #: of a group receiving them all gets the same list, built once.
+        same_reports: dict[tuple, list] = {}
         for a, s in zip(self.uavs, ust):
             uid = a.spec.id
-            known: dict[str, list] = {oid: [m] for oid, m in own[uid].items()}
-            for d in arrived[uid]:
-                for oid, m in d.packet.measurements.items():
-                    known.setdefault(oid, []).append(m if m.t_s >= t else self._forward(a, oid, m, t))
-                if avoid and d.hops == 1 and d.packet.plan is not None and (
-                        sc.mission.uav_priority == "mutual" or self._rank[d.packet.source] < self._rank[uid]):
-                    a.peer_plans[d.packet.source] = d.packet.plan
-            # Sorted by source (then time), the same order for every UAV of a group: identical inputs
-            # give identical tracks, which the track pool computes once (issue 13).
-            reports = [ObjectReport(oid, oid, tuple(sorted(ms, key=_by_source)), shapes[oid])
-                       for oid, ms in sorted(known.items())]
+            got = arrived[uid]
+            if avoid:
+                for d in got:
+                    if d.hops == 1 and d.packet.plan is not None and (
+                            sc.mission.uav_priority == "mutual" or self._rank[d.packet.source] < self._rank[uid]):
+                        a.peer_plans[d.packet.source] = d.packet.plan
+            # Packets of this sample only (no late one to carry forward): the reports depend on
+            # which sources they come from, nothing else.
+            key = (tuple(sorted([uid, *(d.packet.source for d in got)]))
+                   if all(d.packet.t_s >= t for d in got) else None)
+            reports = same_reports.get(key) if key is not None else None
+            if reports is None:
+                known: dict[str, list] = {oid: [m] for oid, m in own[uid].items()}
+                for d in got:
+                    for oid, m in d.packet.measurements.items():
+                        known.setdefault(oid, []).append(m if m.t_s >= t else self._forward(a, oid, m, t))
+                # Sorted by source (then time), the same order for every UAV of a group: identical inputs
+                # give identical tracks, which the track pool computes once (issue 13).
+                reports = [ObjectReport(oid, oid, tuple(sorted(ms, key=_by_source)), shapes[oid])
+                           for oid, ms in sorted(known.items())]
+                if key is not None:
+                    same_reports[key] = reports
             kw = {}
             if avoid and a.peer_plans:
                 h_p = a.tcu.config.h_p
