@@ -11,7 +11,7 @@ from flightsim.estimation.noise import NoiseConfig
 from flightsim.geometry.ellipsoid import Ellipsoid
 from flightsim.identification.model import load_model
 from flightsim.planning.mpc import OPTIMAL
-from flightsim.planning.peers import PeerPlan, shift_plan, swept
+from flightsim.planning.peers import PeerPlan, shift_plan, shift_plans, swept
 from flightsim.planning.tcu import TCU, TCUConfig
 from flightsim.planning.uav_model import InternalModel
 
@@ -139,3 +139,102 @@ def test_own_plan_is_not_an_obstacle(own):
         plan = PeerPlan("other", plan.t_s, plan.positions_m + [30.0, 0.0, 0.0], plan.cov_m2, plan.safety)
     rec2 = tcu.step(2.0, tcu.internal.position_m.copy(), peers=[plan], target_path_m=path)
     assert rec2.peers == (() if own else ("other",))
+
+
+def _loop_swept(E, d):
+    """The per-step sweep as first written (the reference of the batched one)."""
+    out = np.array(E, dtype=float, copy=True)
+    for t in range(out.shape[0]):
+        q = 0.25 * float(d[t] @ d[t])
+        if q <= 1e-12:
+            continue
+        p = math.sqrt(float(np.trace(out[t])) / q)
+        out[t] = (1.0 + 1.0 / p) * out[t] + (1.0 + p) * 0.25 * np.outer(d[t], d[t])
+    return out
+
+
+def test_batched_shift_and_sweep_are_the_per_plan_numbers_to_the_bit():
+    rng = np.random.default_rng(3)
+    peers = []
+    for k in range(12):
+        h = int(rng.integers(1, 13))
+        hd = rng.normal(size=h) if k % 2 else None
+        peers.append(PeerPlan(f"p{k}", 2.0 * float(rng.integers(-2, 12)), rng.normal(size=(h, 3)) * 300.0,
+                              rng.normal(size=(h, 3, 3)), heading_rad=hd))
+    kept, pos, cov, hd = shift_plans(peers, 8.0, TS, 10)
+    assert kept == [i for i, p in enumerate(peers) if shift_plan(p, 8.0, TS, 10) is not None]
+    for j, i in enumerate(kept):
+        ref = shift_plan(peers[i], 8.0, TS, 10)
+        assert all(np.array_equal(a, b) for a, b in zip(ref, (pos[j], cov[j], hd[j])))
+    assert shift_plans(peers[:0], 8.0, TS, 10)[1].shape == (0, 10, 3)
+    A = rng.normal(size=(5, 10, 3, 3)) * 20.0
+    E = A @ np.swapaxes(A, -1, -2)
+    d = rng.normal(size=(5, 10, 3)) * 40.0
+    d[1, 4] = 0.0  # no relative motion: left as it is
+    S = swept(E, d)
+    for k in range(5):
+        assert np.array_equal(S[k], _loop_swept(E[k], d[k]))
+
+
+def test_peer_terms_at_once_are_the_per_peer_terms_and_the_prune_keeps_every_one_that_matters():
+    tcu = TCU(UAV, CLASSES, [0.0, 0.0, -400.0], 22.0, 0.0, TCUConfig(), uav_id="me")
+    rng = np.random.default_rng(5)
+    c = tcu.config
+    peers = []
+    for k in range(40):
+        # peers from 30 m to 3 km away, some made a sample or two ago, some ellipsoids turned
+        r, b = rng.uniform(30.0, 3000.0), rng.uniform(-math.pi, math.pi)
+        p0 = np.array([r * math.cos(b), r * math.sin(b), -400.0 + rng.uniform(-30, 30)])
+        v = rng.normal(size=3) * [15.0, 15.0, 0.5]
+        tau = np.arange(1, c.h_p + 1)[:, None]
+        safety = Ellipsoid.sphere(10.0) if k % 3 else Ellipsoid(np.array([14.0, 8.0, 5.0]), np.array([0.0, 0.1, 0.3]))
+        cov = np.array([np.eye(3) * (3.0 + t) ** 2 for t in range(c.h_p)])
+        peers.append(PeerPlan(f"p{k}", -TS * float(k % 3), p0 + tau * TS * v, cov, safety,
+                              rng.uniform(-3, 3, c.h_p)))
+    peers.append(PeerPlan("me", 0.0, peers[0].positions_m, peers[0].cov_m2))  # its own: left out
+    seen = {}
+    batched = tcu._peer_terms
+
+    def spy(own, t_s, nominal, Q_safe, d_pred):
+        seen.update(own=own, nominal=nominal, Q_safe=Q_safe, d_pred=d_pred)
+        return batched(own, t_s, nominal, Q_safe, d_pred)
+
+    tcu._peer_terms = spy
+    problem, *_ = tcu.problem(0.0, [0.0, 0.0, -400.0], None, [], peers,
+                              target_path_m=np.tile([4000.0, 0.0, -400.0], (c.h_p, 1)))
+    assert [p.uav_id for p in seen["own"]] == [p.uav_id for p in peers[:-1]]
+    # the same problem built one peer at a time, as before: _term per shifted plan
+    nominal, Q_safe, d_pred = seen["nominal"], seen["Q_safe"], seen["d_pred"]
+    want, ids = [], []
+    for peer in peers[:-1]:
+        pos, cov, hd = shift_plan(peer, 0.0, TS, c.h_p)
+        Qp = (np.broadcast_to(peer.safety.shape(), (c.h_p, 3, 3)) if peer.safety.is_sphere
+              else np.array([peer.safety.shape(yaw_offset_rad=h) for h in hd]))
+        own_prev = np.vstack([2 * nominal[:1] - nominal[1:2], nominal[:-1]])
+        peer_prev = np.vstack([2 * pos[:1] - pos[1:2], pos[:-1]])
+        term = tcu._term(pos, cov, Qp, Q_safe, nominal, None, d_pred, sweep=(pos - peer_prev) - (nominal - own_prev))
+        if term is not None:
+            want.append(term)
+            ids.append(peer.uav_id)
+    assert 0 < len(want) < 40  # some near, some pruned
+    assert tcu._used_peers == tuple(ids)
+    assert len(problem.obstacles) == len(want)
+    for a, b in zip(problem.obstacles, want):
+        assert np.array_equal(a.position_m, b.position_m) and np.array_equal(a.M_m2, b.M_m2) and a.k1 == b.k1
+
+
+def test_trace_bound_holds_for_every_direction_and_yaw():
+    from flightsim.planning.tcu import enlarged
+    rng = np.random.default_rng(11)
+    safety = Ellipsoid(np.array([12.0, 9.0, 6.0]), np.array([0.0, 0.0, 0.4]))
+    tcu = TCU(UAV, CLASSES, [0.0, 0.0, -400.0], 22.0, 0.0, TCUConfig(safety=safety))
+    for other in (Ellipsoid.sphere(10.0), Ellipsoid(np.array([90.0, 40.0, 30.0]), np.array([0.3, -0.2, 1.0])),
+                  Ellipsoid(np.array([5.0, 5.0, 60.0]), np.zeros(3))):
+        bound = tcu._trace_bound(other)
+        assert tcu._trace_bound(other) == bound  # kept per ellipsoid
+        for _ in range(200):
+            l = rng.normal(size=3)
+            Q1 = other.shape(yaw_offset_rad=rng.uniform(-3, 3))
+            Q2 = safety.shape(yaw_offset_rad=rng.uniform(-3, 3))
+            assert np.trace(enlarged(Q1, Q2, l)[0]) <= bound
+            assert np.trace(enlarged(Q1, Q2, np.zeros(3))[0]) <= bound  # no direction: the trace-ratio member
