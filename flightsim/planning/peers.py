@@ -98,12 +98,23 @@ def shift_plans(peers, t_s: float, ts_s: float, h_p: int
     kept, Ps, Cs, Hs, lags, hs = [], [], [], [], [], []
     for i, peer in enumerate(peers):
         lag = round((t_s - peer.t_s) / ts_s)
-        P = np.asarray(peer.positions_m, dtype=float).reshape(-1, 3)
+        P = peer.positions_m
+        if type(P) is not np.ndarray or P.dtype != np.float64 or P.ndim != 2 or P.shape[1] != 3:  # broadcast's: as is
+            P = np.asarray(P, dtype=float).reshape(-1, 3)
         h = P.shape[0]
         if lag < 0 or lag >= h or h == 0:
             continue
-        if peer.heading_rad is not None:
-            H = np.asarray(peer.heading_rad, dtype=float).reshape(-1)
+        C = peer.cov_m2
+        if type(C) is not np.ndarray or C.dtype != np.float64 or C.shape[1:] != (3, 3):
+            C = np.asarray(C, dtype=float).reshape(-1, 3, 3)
+        if C.shape[0] != h:
+            raise ValueError(f"peer {peer.uav_id!r}: {C.shape[0]} variances for {h} positions")
+        H = peer.heading_rad
+        if H is not None:
+            if type(H) is not np.ndarray or H.dtype != np.float64 or H.ndim != 1:
+                H = np.asarray(H, dtype=float).reshape(-1)
+            if H.shape[0] != h:
+                raise ValueError(f"peer {peer.uav_id!r}: {H.shape[0]} headings for {h} positions")
         else:
             d = np.diff(P, axis=0, prepend=P[:1]) if h > 1 else np.zeros((1, 3))
             if h > 1:
@@ -111,7 +122,7 @@ def shift_plans(peers, t_s: float, ts_s: float, h_p: int
             H = np.arctan2(d[:, 1], d[:, 0])
         kept.append(i)
         Ps.append(P)
-        Cs.append(np.asarray(peer.cov_m2, dtype=float).reshape(-1, 3, 3))
+        Cs.append(C)
         Hs.append(H)
         lags.append(lag)
         hs.append(h)
