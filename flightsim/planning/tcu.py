@@ -20,6 +20,13 @@ UAVs' plans (``peers``, :mod:`flightsim.planning.peers`), their safety ellipsoid
 place of the obstacle's, widened by the relative motion over one sample
 (:func:`flightsim.planning.peers.swept`).
 
+At scale (issue 13) every object of a sample is handled at once: the obstacles' and the
+peers' plans are stacked ((K, h_p, 3) centres, (K, h_p, 3, 3) variances), those whose
+potential cannot be felt anywhere the UAV can reach are dropped by the bound of
+:meth:`TCU._may_matter` with an upper bound of ``tr M`` that needs no enlargement
+(:meth:`TCU._trace_bound`), and the rest are enlarged, swept and tested exactly, with the
+same numbers as one object at a time (:meth:`TCU._term`).
+
 ``k1`` and ``k2`` (eq. 27): the potential of obstacle ``i`` is
 ``k1_i / sqrt|M| exp(-chi^T (k2 M)^-1 chi / 2)`` with ``k1_i = k1 r_i sqrt|E_i|``,
 ``E_i`` the enlarged ellipsoid and ``r_i = |E_i|^(1/6)`` its mean radius. That makes
