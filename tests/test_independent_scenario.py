@@ -142,6 +142,7 @@ start = "three"
     (dict(extra="[planner]\nh_q = 3\n"), "h_q", ""),
     (dict(extra="[comm]\nlatency = 3\n"), "latency", ""),
     (dict(truth=f"{ROOT}/identification/no-such-truth.json"), "truth", ""),
+    (dict(truth="jsbsim:no-such-aircraft"), "target[0].truth", "no-such-aircraft"),
 ])
 def test_a_bad_scenario_names_the_file_the_field_and_the_problem(tmp_path, kw, field, words):
     p = scenario(tmp_path, **kw)
