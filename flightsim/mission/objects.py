@@ -63,9 +63,13 @@ class ModelObject:
         for A, B, r in zip(self._A, self._B, self.r):
             self._x.append(np.linalg.solve(np.eye(A.shape[0]) - A, B * r))  # settled on r
         self._xy = self._p0[:2].copy()
+        self._y = None
 
     def _outputs(self) -> np.ndarray:
-        return np.array([C @ x for C, x in zip(self._C, self._x)])
+        """Speed, heading and z now (computed once per state: read many times between steps)."""
+        if self._y is None:
+            self._y = np.array([C @ x for C, x in zip(self._C, self._x)])
+        return self._y
 
     def set_setpoints(self, setpoints) -> None:
         self.r = np.asarray(setpoints, dtype=float).copy()
@@ -105,8 +109,10 @@ class ModelObject:
         ys = []
         for (CA, CS, An, Sn), i in zip(self._powers(n), range(3)):
             x, r = self._x[i], self.r[i]
-            ys.append(CA @ x + CS * r)
+            if i < 2:  # speed and heading along the interval (the position integrates them); z at its end
+                ys.append(CA @ x + CS * r)
             self._x[i] = An @ x + Sn * r
+        self._y = None
         s, th = ys[0], ys[1]
         v = np.column_stack([s * np.cos(th), s * np.sin(th)])
         self._xy = self._xy + 0.5 * self.dt_s * np.sum(v[:-1] + v[1:], axis=0)

@@ -263,6 +263,10 @@ class Mission:
                              & np.array([o.body.sphere is not None for o in self.objects])[None, :])
         self._both_spheres = self._sphere_pair.copy()
         self._sphere_pair &= self._obstacle[None, :]
+        self._all_spheres = bool(self._both_spheres.all())
+        #: (N, M) UAV-obstacle pairs of which one is not a sphere (their clearance is computed).
+        self._ellipsoid_obstacle = ~self._sphere_pair & self._obstacle[None, :]
+        self._gap_snap = None
         #: (N, M) UAV-target pairs whose contact no longer matters.
         self._settled = np.zeros((len(self.uavs), len(self.objects)), dtype=bool)
         #: (N, M) smallest clearance so far, UAV safety ellipsoid to obstacle [m] (inf for targets).
@@ -489,8 +493,18 @@ class Mission:
             snap = self._arr = (self.t_s, pu, po, dist)
         return snap[1], snap[2], snap[3]
 
+    def _gap(self) -> np.ndarray:
+        """(N, M) gaps between the bounding spheres now [m] (the clearance itself for two spheres)."""
+        snap = self._gap_snap
+        if snap is None or snap[0] != self.t_s:
+            dist = self._arrays()[2]
+            snap = self._gap_snap = (self.t_s, dist - self._r_uav[:, None] - self._r_obj[None, :])
+        return snap[1]
+
     def _uav_shapes(self, ust) -> np.ndarray:
         """(N, 3, 3) safety shape matrices now (turned with each UAV's heading unless a sphere) [m^2]."""
+        if self._uav_spheres_all:
+            return self._Q_uav  # read only
         Qs = self._Q_uav.copy()
         for i, a in enumerate(self.uavs):
             if a.safety_body is None:
@@ -515,21 +529,27 @@ class Mission:
                 a.loiter_peak_bank_deg = max(a.loiter_peak_bank_deg, bank)
             else:
                 a.peak_bank_deg = max(a.peak_bank_deg, bank)
-        live = np.ones(dist.shape, dtype=bool) if near is None else near
-        ii, jj = np.nonzero(live)
-        if ii.size == 0:
+        if near is not None and not near.any():
             return
-        Qu = self._uav_shapes(ust)
-        bound = np.full(dist.shape, np.inf)
-        bound[ii, jj] = separation_bound(pu[ii], Qu[ii], po[jj], self._Q_obj[jj])
-        sp = live & self._both_spheres  # closed form, to the last bit
-        bound[sp] = (dist - self._r_uav[:, None] - self._r_obj[None, :])[sp]
+        live = np.ones(dist.shape, dtype=bool) if near is None else near
+        gap = self._gap()  # sphere pairs: closed form, to the last bit
+        # The bound is +inf outside ``live``, so no test below picks a pair that is not live.
+        if self._all_spheres:  # every bound is a sphere gap: no shapes needed
+            Qu = self._Q_uav
+            bound = gap if near is None else np.where(near, gap, np.inf)
+        else:
+            ii, jj = np.nonzero(live)
+            Qu = self._uav_shapes(ust)
+            bound = np.full(dist.shape, np.inf)
+            bound[ii, jj] = separation_bound(pu[ii], Qu[ii], po[jj], self._Q_obj[jj])
+            sp = live & self._both_spheres
+            bound[sp] = gap[sp]
         # Sphere pairs: the bound is the clearance itself.
-        upd = live & self._sphere_pair & (bound < self._min_clear)
+        upd = self._sphere_pair & (bound < self._min_clear)
         self._min_clear[upd] = bound[upd]
         # Ellipsoid pairs where the exact clearance could set a new minimum, and pairs that may touch.
-        exact = live & ~self._sphere_pair & self._obstacle[None, :] & (bound < self._min_clear)
-        maybe = live & (bound <= 0.0)
+        exact = self._ellipsoid_obstacle & (bound < self._min_clear)
+        maybe = bound <= 0.0
         bodies: dict[int, Body] = {}
 
         def body(i: int) -> Body:
@@ -608,7 +628,7 @@ class Mission:
         _, _, dist = self._arrays()
         v_u = np.array([math.sqrt(s.vn_mps**2 + s.ve_mps**2 + s.vd_mps**2) for s in ust])
         v_o = np.array([st[1] for st in ost])
-        gap = dist - self._r_uav[:, None] - self._r_obj[None, :]
+        gap = self._gap()
         # speeds can grow within the interval: allow 10 m/s more for each
         near = gap <= (v_u[:, None] + v_o[None, :] + 20.0) * horizon_s + 1.0
         # A pair whose interception is recorded (visit-all), or a target someone intercepted (assign),
@@ -681,11 +701,12 @@ class Mission:
         ust, ost = self._states()
         for a, s in zip(self.uavs, ust):
             r = a.setpoints
-            rows.append([t, a.spec.id, "uav", *(f"{v:.3f}" for v in s.position_m), f"{s.speed_xy_mps:.3f}",
-                         f"{math.degrees(s.heading_rad):.3f}", f"{r[0]:.3f}", f"{_wrap_deg(r[1]):.3f}", f"{r[2]:.3f}",
-                         f"{s.airspeed_mps:.3f}", f"{math.degrees(s.roll_rad):.3f}"])
+            rows.append([t, a.spec.id, "uav", *[f"{v:.3f}" for v in (
+                s.x_m, s.y_m, s.z_m, s.speed_xy_mps, math.degrees(s.heading_rad), r[0], _wrap_deg(r[1]), r[2],
+                s.airspeed_mps, math.degrees(s.roll_rad))]])
         for o, (pos, spd, hd) in zip(self.objects, ost):
-            rows.append([t, o.id, o.kind, *(f"{v:.3f}" for v in pos), f"{spd:.3f}", f"{_wrap_deg(hd):.3f}",
+            x, y, z = pos.tolist()
+            rows.append([t, o.id, o.kind, f"{x:.3f}", f"{y:.3f}", f"{z:.3f}", f"{spd:.3f}", f"{_wrap_deg(hd):.3f}",
                          "", "", "", "", ""])
         return rows
 

@@ -56,6 +56,7 @@ class TruthObject:
         #: Displacement by the wind so far [m] and the wind now [m/s] (model objects that drift).
         self.drift_m = np.zeros(3)
         self._wind_mps = np.zeros(3)
+        self._drifting = False  # a wind or a displacement so far (else the model's own state is the state)
         self.Q = spec.shape.shape()
         self.radii = spec.shape.radii
         self.body = Body.of(self.Q)
@@ -87,6 +88,7 @@ class TruthObject:
             w = np.array([wind_mps[0], wind_mps[1], 0.0])
             self.drift_m = self.drift_m + w * duration_s
             self._wind_mps = w
+            self._drifting = bool(w.any() or self.drift_m.any())
 
     def state(self) -> tuple[np.ndarray, float, float]:
         """Position [m], horizontal speed over ground [m/s], course [rad]."""
@@ -94,7 +96,7 @@ class TruthObject:
             s = self.vehicle.state()
             return s.position_m, s.speed_xy_mps, s.heading_rad
         s = self.model.state() if self.model is not None else self.fleet.state(self.slot)
-        if not self._wind_mps.any() and not self.drift_m.any():
+        if not self._drifting:
             return s.position_m, s.speed_mps, s.heading_rad
         vx = s.speed_mps * math.cos(s.heading_rad) + self._wind_mps[0]
         vy = s.speed_mps * math.sin(s.heading_rad) + self._wind_mps[1]
