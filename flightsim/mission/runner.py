@@ -24,6 +24,7 @@ Rows are written as the run goes; the summary is written however the run ends.
 
 from __future__ import annotations
 
+import functools
 import math
 import signal
 import threading
@@ -67,6 +68,23 @@ PREDICTION_COLUMNS = ("uav_id", "object_id") + PRED_COLUMNS
 #: receiver would grow as N^2 with the fleet): ``source`` measured it, ``received_by`` got it.
 MEASUREMENT_COLUMNS = ("t_s", "object_id", "x_m", "y_m", "z_m", "sigma_x_m", "sigma_y_m", "sigma_z_m", "source",
                        "received_by")
+
+
+@functools.cache
+def _versions_cached() -> tuple[tuple[str, str], ...]:
+    out = []
+    for pkg in ("flightsim", "jsbsim", "numpy", "scipy", "filterpy", "control", "numba"):
+        try:
+            out.append((pkg, metadata.version(pkg)))
+        except metadata.PackageNotFoundError:
+            out.append((pkg, "unknown"))
+    return tuple(out)
+
+
+def _versions() -> dict[str, str]:
+    """The installed versions of flightsim and what it runs on (read once per process: each lookup
+    scans the installed distributions)."""
+    return dict(_versions_cached())
 
 
 def _by_source(m: Measurement) -> tuple[str, float]:
@@ -828,12 +846,7 @@ class Mission:
         def pct(q):
             return round(float(np.percentile(all_ms, q)), 3) if all_ms.size else None
 
-        versions = {}
-        for pkg in ("flightsim", "jsbsim", "numpy", "scipy", "filterpy", "control", "numba"):
-            try:
-                versions[pkg] = metadata.version(pkg)
-            except metadata.PackageNotFoundError:
-                versions[pkg] = "unknown"
+        versions = _versions()
         return {
             "scenario": self.sc.name, "scenario_file": Path(self.sc.source).name, "seed": self.sc.seed,
             "status": status, "ts_s": self.sc.ts_s, "h_p": self.uavs[0].tcu.config.h_p if self.uavs else None,
