@@ -3,6 +3,8 @@
     python benchmarks/mutation.py --sample 200 --seed 1      # a seeded sample (what the score is)
     python benchmarks/mutation.py --list                     # count the mutants per file, run nothing
     python benchmarks/mutation.py --only flightsim/geometry/ellipsoid.py --sample 30
+    # the same sample again, the survivors only, against the working tree's new tests:
+    python benchmarks/mutation.py --sample 150 --seed 1 --rev REV --overlay-tests --resume run.json --json run2.json
 
 What is mutated: every function and method of the files in :data:`TARGETS` (estimation,
 planning, geometry, mission, identification, the NED/geodetic state conversion of
@@ -31,6 +33,9 @@ those tests fail (or time out: ``--timeout-factor`` times their unmutated time),
 Sampling: ``--sample N --seed S`` draws N mutants without replacement, uniformly over
 all mutants of the selected files, with ``numpy.random.default_rng(S)``; the list of
 sampled mutants (file, line, the diff) is printed first, so a run says what it sampled.
+
+Tests the unmutated tree already fails (someone's work in progress at ``--rev``) are found by a
+first run of each test set and deselected for it (named in the output).
 
 Equivalent mutants (no program behaviour can tell them from the original) are listed with
 their reasons in ``benchmarks/data/mutation_equivalents.toml``, identified by file,
