@@ -87,6 +87,9 @@ def shift_plan(peer: PeerPlan, t_s: float, ts_s: float, h_p: int
     return pos, cov, hd
 
 
+_F64 = np.dtype(np.float64)
+
+
 def shift_plans(peers, t_s: float, ts_s: float, h_p: int
                 ) -> tuple[list[int], np.ndarray, np.ndarray, np.ndarray]:
     """:func:`shift_plan` of many plans at once (stacked arrays, the same numbers).
@@ -99,19 +102,19 @@ def shift_plans(peers, t_s: float, ts_s: float, h_p: int
     for i, peer in enumerate(peers):
         lag = round((t_s - peer.t_s) / ts_s)
         P = peer.positions_m
-        if type(P) is not np.ndarray or P.dtype != np.float64 or P.ndim != 2 or P.shape[1] != 3:  # broadcast's: as is
+        if type(P) is not np.ndarray or P.dtype is not _F64 or P.ndim != 2 or P.shape[1] != 3:  # broadcast's: as is
             P = np.asarray(P, dtype=float).reshape(-1, 3)
         h = P.shape[0]
         if lag < 0 or lag >= h or h == 0:
             continue
         C = peer.cov_m2
-        if type(C) is not np.ndarray or C.dtype != np.float64 or C.shape[1:] != (3, 3):
+        if type(C) is not np.ndarray or C.dtype is not _F64 or C.shape[1:] != (3, 3):
             C = np.asarray(C, dtype=float).reshape(-1, 3, 3)
         if C.shape[0] != h:
             raise ValueError(f"peer {peer.uav_id!r}: {C.shape[0]} variances for {h} positions")
         H = peer.heading_rad
         if H is not None:
-            if type(H) is not np.ndarray or H.dtype != np.float64 or H.ndim != 1:
+            if type(H) is not np.ndarray or H.dtype is not _F64 or H.ndim != 1:
                 H = np.asarray(H, dtype=float).reshape(-1)
             if H.shape[0] != h:
                 raise ValueError(f"peer {peer.uav_id!r}: {H.shape[0]} headings for {h} positions")

@@ -494,16 +494,24 @@ class TCU:
         if maybe.size == 0:
             return [], []
         shapes = self._bounds
-        Q_peer = np.empty((maybe.size, c.h_p, 3, 3))
-        for j, k in enumerate(maybe):
-            sf = peers[k].safety
-            if sf.is_sphere:
-                hit = shapes.get((id(sf), "shape"))
-                if hit is None or hit[0] is not sf:
-                    hit = shapes[id(sf), "shape"] = (sf, sf.shape())
-                Q_peer[j] = hit[1]
-            else:
-                Q_peer[j] = [sf.shape(yaw_offset_rad=h) for h in hd[k]]
+        safeties = [peers[k].safety for k in maybe]
+        sf = safeties[0]
+        if sf.is_sphere and all(o is sf for o in safeties):  # the usual fleet: one safety sphere
+            hit = shapes.get((id(sf), "shape"))
+            if hit is None or hit[0] is not sf:
+                hit = shapes[id(sf), "shape"] = (sf, sf.shape())
+            Q_peer = np.broadcast_to(hit[1], (maybe.size, c.h_p, 3, 3))
+        else:
+            Q_peer = np.empty((maybe.size, c.h_p, 3, 3))
+            for j, k in enumerate(maybe):
+                sf = safeties[j]
+                if sf.is_sphere:
+                    hit = shapes.get((id(sf), "shape"))
+                    if hit is None or hit[0] is not sf:
+                        hit = shapes[id(sf), "shape"] = (sf, sf.shape())
+                    Q_peer[j] = hit[1]
+                else:
+                    Q_peer[j] = [sf.shape(yaw_offset_rad=h) for h in hd[k]]
         pos, cov, rel = pos[maybe], cov[maybe], rel[maybe]
         E = swept(enlarged(Q_peer, Q_safe, nominal_m - pos), rel)
         M = cov + E
