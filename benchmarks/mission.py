@@ -6,7 +6,9 @@
 * bare: the same airframe without the autopilot, one plain ``FGFDMExec`` per UAV,
   ``run()`` called for the same simulated time at the same rate (as in ``flight.py``).
 
-Prints both wall times and ``mission ratio R`` (target R <= 2.0).
+Prints both wall times, where the mission's time goes (one more run with the TCUs, the mission
+manager's target tracks and the JSBSim stepping timed apart, in CPU seconds: what JSBSim and the
+planner cost is not the mission loop's own) and last ``mission ratio R`` (target R <= 2.0).
 
     python benchmarks/mission.py [--repeat 3]
 """
@@ -14,6 +16,7 @@ Prints both wall times and ``mission ratio R`` (target R <= 2.0).
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 import tempfile
 import time
@@ -24,9 +27,44 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from flight import bare_fdms
 
+from flightsim.flight.vehicle import Vehicle
 from flightsim.mission.runner import Mission
 from flightsim.mission.scenario import load_scenario
+from flightsim.planning.tcu import TCU
 from flightsim.resources import data_root
+
+
+def breakdown(sc) -> tuple[float, dict[str, float]]:
+    """One more run, CPU seconds in total and in TCU.step, Mission._manage and Vehicle.advance."""
+    acc: dict[str, float] = {}
+    saved = []
+
+    def timed(cls, name, label):
+        f = getattr(cls, name)
+        saved.append((cls, name, f))
+
+        @functools.wraps(f)
+        def g(*a, **k):
+            t0 = time.process_time()
+            try:
+                return f(*a, **k)
+            finally:
+                acc[label] = acc.get(label, 0.0) + time.process_time() - t0
+        setattr(cls, name, g)
+
+    timed(TCU, "step", "TCU.step (planning, its tracks)")
+    timed(Mission, "_manage", "mission manager (target tracks)")
+    timed(Vehicle, "advance", "JSBSim stepping (Vehicle.advance)")
+    try:
+        m = Mission(sc)
+        with tempfile.TemporaryDirectory() as d:
+            t0 = time.process_time()
+            m.run(d, progress=False)
+            total = time.process_time() - t0
+    finally:
+        for cls, name, f in saved:
+            setattr(cls, name, f)
+    return total, acc
 
 
 def main() -> None:
@@ -55,6 +93,12 @@ def main() -> None:
           f"{len(sc.uavs)} UAVs, best of {args.repeat}")
     print(f"whole mission     {mb * 1e3:8.1f} ms")
     print(f"bare run() calls  {bb * 1e3:8.1f} ms")
+    total, acc = breakdown(sc)
+    print(f"where it goes (CPU, one more run: {total * 1e3:.1f} ms)")
+    for k, v in acc.items():
+        print(f"  {k:36s} {v * 1e3:8.1f} ms  {100 * v / total:4.0f} %")
+    rest = total - sum(acc.values())
+    print(f"  {'the mission loop itself':36s} {rest * 1e3:8.1f} ms  {100 * rest / total:4.0f} %")
     print(f"mission ratio {mb / bb:.2f}")
 
 
