@@ -58,6 +58,10 @@ _STATE_PROPS = (
     "velocities/vt-fps", "attitude/phi-rad", "attitude/theta-rad", "attitude/psi-rad",
     "fcs/throttle-cmd-norm", "forces/fbz-gear-lbs", "aero/beta-rad",
 )
+#: What :meth:`Vehicle.state` reads, in its order.
+_STATE_READ = ("simulation/sim-time-sec", "position/lat-geod-rad", "position/long-gc-rad", "position/h-sl-ft",
+               "velocities/v-north-fps", "velocities/v-east-fps", "velocities/v-down-fps", "velocities/vt-fps",
+               "attitude/phi-rad", "attitude/theta-rad", "attitude/psi-rad", "fcs/throttle-cmd-norm")
 _CONTROL_PROPS = ("fcs/throttle-cmd-norm", "fcs/elevator-cmd-norm", "fcs/aileron-cmd-norm", "fcs/rudder-cmd-norm")
 _AP_PROPS = (
     "ap/engaged", "ap/setpoint/vt-fps", "ap/setpoint/course-rad", "ap/setpoint/h-sl-ft",
@@ -233,8 +237,8 @@ class Vehicle:
             raise AircraftError(str(src.xml_path), missing[0], "property not in JSBSim's catalog after loading "
                                 f"({len(missing)} missing)")
         self._node = {p: pm.get_node(p) for p in _STATE_PROPS}
-        #: The state properties' readers, in the order of _STATE_PROPS (state() unpacks them).
-        self._getters = tuple(self._node[p].get_double_value for p in _STATE_PROPS)
+        #: The readers of what state() returns, in the order it unpacks them.
+        self._getters = tuple(self._node[p].get_double_value for p in _STATE_READ)
         self._has_engines = fdm.get_propulsion().get_num_engines() > 0
         if self.weather is not None:
             missing = [p for p in _WIND_PROPS if not pm.hasNode(p)]
@@ -522,8 +526,7 @@ class Vehicle:
 
     def state(self) -> VehicleState:
         """The current state (see :class:`VehicleState`)."""
-        t, lat, lon, h, _agl, vn_f, ve_f, vd_f, vt, phi, theta, psi, thr, _gear, _beta = [
-            g() for g in self._getters]
+        t, lat, lon, h, vn_f, ve_f, vd_f, vt, phi, theta, psi, thr = [g() for g in self._getters]
         x, y = geodetic_to_ned(lat, lon)
         vn, ve = vn_f * M_PER_FT, ve_f * M_PER_FT
         return VehicleState(t, x, y, -h * M_PER_FT, vn, ve, vd_f * M_PER_FT, math.hypot(vn, ve), math.atan2(ve, vn),
