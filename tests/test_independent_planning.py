@@ -202,9 +202,8 @@ def test_observers_start_from_the_first_residual():
     np.testing.assert_allclose(np.diag(w.P0), [4.0, 4.0, 9.0 + 1e-12, 25.0, 25.0])
 
 
-@pytest.mark.xfail(strict=True, reason="bug: PlanningProblem._cache is an init field (planning/problem.py, "
-                   "`_cache: dict = field(default_factory=dict, ...)`), so dataclasses.replace() hands the copy "
-                   "the original's cache and the copy is solved with the original's precomputed constants")
+# Found by these tests: the constants' cache was an __init__ field, so dataclasses.replace() shared it
+# (fixed in planning/problem.py, 8a57e43).
 def test_a_replaced_problem_is_solved_with_its_own_constants():
     import dataclasses
 
