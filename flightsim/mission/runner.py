@@ -4,20 +4,24 @@ Every TCU period ``ts_s``:
 
 1. **sensing** (section 4.1, Fig. 4): an obstacle is detected by a UAV whose sensor
    ellipsoid (centred on it, turned with its heading) intersects the obstacle's
-   ellipsoid, and is then measured with Gaussian noise;
+   ellipsoid, and is then measured with Gaussian noise (plus the sensor's bias, if any);
 2. **communication** (Fig. 5): two UAVs are linked when each one's communication
-   ellipsoid contains the other's centre; with cooperation on, the UAVs of a connected
-   group share every obstacle measurement any of them has this sample (their own and
-   what they receive), so knowledge of an obstacle is lost only when it has left every
-   sensor range of the group;
-3. the mission manager gives every TCU the target's measured position and shape
-   (section 4.2); each TCU plans, and its setpoints go to its autopilot.
+   ellipsoid contains the other's centre; with cooperation on, every UAV sends one packet
+   per link (its measurements, what it relays, its last plan) through the
+   :class:`~flightsim.mission.comm.Network` (loss and latency per ``[comm]``), so a
+   connected group shares every obstacle measurement and knowledge of an obstacle is lost
+   only when it has left every sensor range of the group;
+3. the mission manager (:mod:`flightsim.mission.manager`, section 3) measures every target,
+   tracks it, and gives each TCU the target it must chase, or a loiter path once its work is
+   done; each TCU plans (avoiding the obstacles it knows and the plans of its linked peers),
+   and its setpoints go to its autopilot. Its own predicted path goes to the plan log.
 
-Between samples JSBSim integrates every UAV at the FDM rate and the truth objects move.
-Interception (a UAV's safety ellipsoid meets the target) and collision (it meets an
-obstacle) are checked at every FDM step whenever the two could be in contact within the
-next log interval; far apart, the interval is integrated in one call, which cannot miss
-a contact because the gap cannot close that fast.
+Between samples JSBSim integrates every UAV at the FDM rate (in the scenario's weather) and
+the truth objects move (drifting with the wind when asked). Interception (a UAV's safety
+ellipsoid meets a target), collision (it meets an obstacle) and UAV-UAV contact are checked
+at every FDM step whenever the two could be in contact within the next log interval; far
+apart, the interval is integrated in one call, which cannot miss a contact because the gap
+cannot close that fast.
 
 Rows are written as the run goes; the summary is written however the run ends.
 """
