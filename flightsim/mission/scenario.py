@@ -117,7 +117,7 @@ class MissionSpec:
     loiter_radius_m: float | None = None  # standoff circle after a UAV's work (None: from its bank limit)
     loiter_point_m: np.ndarray | None = None  # fixed loiter centre (None: the UAV's last target)
     avoid_uavs: bool = True  # linked UAVs exchange plans and avoid each other (eq. 27)
-    uav_priority: str = "mutual"  # "mutual": every linked UAV avoids every other; "order": only those listed before it
+    uav_priority: str = "order"  # "order": a UAV avoids the plans of those listed before it; "mutual": all
 
 
 @dataclass(frozen=True, slots=True)
@@ -447,7 +447,7 @@ def _mission(t: Table, targets: tuple) -> MissionSpec:
               if t.has("loiter_radius_m") else None)
     point = _position(t, "loiter_point_m") if t.has("loiter_point_m") else None
     out = MissionSpec(policy, order, radius, point, t.boolean("avoid_uavs", True),
-                      _choice(t, "uav_priority", UAV_PRIORITIES, "mutual"))
+                      _choice(t, "uav_priority", UAV_PRIORITIES, "order"))
     t.done()
     return out
 
