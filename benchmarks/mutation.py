@@ -49,9 +49,9 @@ from __future__ import annotations
 import argparse
 import hashlib
 import importlib.metadata
-import pickle
 import json
 import os
+import pickle
 import shutil
 import subprocess
 import sys
@@ -276,7 +276,8 @@ def run_tests(tree: Path, tests: list[str], timeout_s: float, deselect: tuple[st
            "-o", "addopts=", "-rf", *present, *(f"--deselect={d}" for d in deselect)]
     t0 = time.monotonic()
     try:
-        r = subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True, timeout=timeout_s)
+        r = subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True, timeout=timeout_s,
+                           check=False)
     except subprocess.TimeoutExpired:
         return "timeout", time.monotonic() - t0, ""
     dt = time.monotonic() - t0

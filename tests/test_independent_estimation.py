@@ -235,7 +235,7 @@ def test_the_gate_threshold_is_the_chi_square_quantile_with_3_or_4_degrees_of_fr
     g3, g4 = chi2.ppf(p_gate, 3), chi2.ppf(p_gate, 4)
     for course in (False, True):
         for target in ((g3 * 0.97, g3 * 1.03) if not course else (g4 * 0.97, g4 * 1.03, 0.5 * (g3 + g4))):
-            ekf, x0 = steady_ekf(m)
+            ekf, _x0 = steady_ekf(m)
             H = m.C if not course else np.vstack([m.C, np.eye(m.n)[m.i_theta]])
             R = np.eye(3) * SIG**2 if not course else np.diag([SIG**2] * 3 + [0.05**2])
             S = H @ ekf.P_prior @ H.T + R
@@ -500,15 +500,15 @@ def test_imm_config_refuses_what_is_not_a_markov_chain():
     ok = IMMConfig()
     assert np.allclose(np.sum(ok.transition, axis=1), 1.0) and math.isclose(sum(ok.initial_probabilities), 1.0)
     IMMConfig(transition=((0.9, 0.1), (0.5, 0.5)), initial_probabilities=(1.0, 0.0))
-    bad = [dict(transition=((0.9, 0.2), (0.5, 0.5))),            # a row summing to 1.1
-           dict(transition=((1.1, -0.1), (0.5, 0.5))),           # a negative probability summing to 1
-           dict(initial_probabilities=(0.6, 0.6)),
-           dict(initial_probabilities=(1.2, -0.2)),
-           dict(initial_probabilities=(1.0,)),
-           dict(transition=((1.0,),)),
-           dict(manoeuvre_interval_s=0.0),
-           dict(jump_heading_rad=-0.1),
-           dict(entry_steps=-1)]
+    bad = [{"transition": ((0.9, 0.2), (0.5, 0.5))},            # a row summing to 1.1
+           {"transition": ((1.1, -0.1), (0.5, 0.5))},           # a negative probability summing to 1
+           {"initial_probabilities": (0.6, 0.6)},
+           {"initial_probabilities": (1.2, -0.2)},
+           {"initial_probabilities": (1.0,)},
+           {"transition": ((1.0,),)},
+           {"manoeuvre_interval_s": 0.0},
+           {"jump_heading_rad": -0.1},
+           {"entry_steps": -1}]
     for kw in bad:
         with pytest.raises(ValueError, match="IMMConfig"):
             IMMConfig(**kw)

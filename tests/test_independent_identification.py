@@ -104,11 +104,11 @@ def test_noise_free_data_is_fitted_exactly(b, a, d):
 
 # --- model files ---------------------------------------------------------------------------------------
 
-import json  # noqa: E402
-from pathlib import Path  # noqa: E402
+import json
+from pathlib import Path
 
-from flightsim.errors import InputError  # noqa: E402
-from flightsim.identification.model import load_model, save_model  # noqa: E402
+from flightsim.errors import InputError
+from flightsim.identification.model import load_model, save_model
 
 ROOT = Path(__file__).resolve().parents[1]
 

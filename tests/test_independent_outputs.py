@@ -97,8 +97,8 @@ def test_steptest_row_is_the_state_in_column_order():
             "r_speed_mps": 21.0, "r_heading_deg": -170.0, "r_z_m": -350.0, "airspeed_mps": 6.5, "roll_deg": -7.0,
             "pitch_deg": 2.0, "throttle_norm": 0.625}
     assert list(got) == list(want) and len(row(s, sp)) == len(COLUMNS)
-    for k in want:
-        assert got[k] == pytest.approx(want[k], abs=2e-6), k
+    for k, v in want.items():
+        assert got[k] == pytest.approx(v, abs=2e-6), k
 
 
 # --- a short run ------------------------------------------------------------------------------------------
@@ -190,7 +190,7 @@ def test_exports_put_lon_lat_alt_where_the_local_tangent_plane_says(run, tmp_pat
     origin = (46.7817, -71.2747, 15.0)
     write_kml(out, tmp_path / "r.kml", origin)
     kml = (tmp_path / "r.kml").read_text()
-    blocks = re.findall(r"<name>(\S+) \((\w+)\)</name>.*?<coordinates>(.*?)</coordinates>", kml, re.S)
+    blocks = re.findall(r"<name>(\S+) \((\w+)\)</name>.*?<coordinates>(.*?)</coordinates>", kml, re.DOTALL)
     assert {b[0] for b in blocks} == set(traj.id)
     for oid, kind, coords in blocks:
         g = traj[traj.id == oid]
@@ -231,7 +231,7 @@ def test_geodetic_points_worked_by_hand():
     assert lat == pytest.approx(math.degrees(1000.0 / (6335439.327 + 100.0)), abs=1e-9)
     assert lon == pytest.approx(0.0, abs=1e-12)
     assert alt == pytest.approx(100.0, abs=0.2)  # 100 m up, less the curvature drop 1000^2 / 2R = 0.08 m
-    M, N = radii(60.0)
+    _M, N = radii(60.0)
     lat, lon, alt = geodetic(0.0, 1000.0, 0.0, (60.0, 10.0, 50.0))
     assert lon == pytest.approx(10.0 + math.degrees(1000.0 / ((N + 50.0) * 0.5)), abs=1e-9)
     assert lat == pytest.approx(60.0, abs=1e-5)

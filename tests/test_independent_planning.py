@@ -61,7 +61,7 @@ def support(Q, u):
     ([900.0, 0.0, -400.0], [0.0, 22.0, 0.0], 10.0),    # abeam to the north: about the short one
 ])
 def test_the_enlargement_is_exact_contact_toward_the_uav_with_the_safety_ellipsoid_turned(where, velocity, axis):
-    term, pred, problem, nominal = obstacle_terms(SAFETY, where, velocity)
+    term, pred, _problem, nominal = obstacle_terms(SAFETY, where, velocity)
     E = enlargement(term, pred)
     Qs = SAFETY.shape(math.pi / 2)  # turned to the heading: long east-west
     Qo = np.eye(3) * 300.0**2
@@ -124,7 +124,7 @@ def test_a_given_target_path_is_tracked_as_given_and_a_bad_one_refused():
     tcu = TCU(UAV, CLASSES, [0.0, 0.0, -400.0], 22.0, 0.0)
     h = tcu.config.h_p
     path = np.column_stack([np.linspace(500, 900, h), np.full(h, 100.0), np.full(h, -400.0)])
-    problem, preds, target_m, _ = tcu.problem(0.0, [0.0, 0.0, -400.0], None, [], target_path_m=path)
+    problem, _preds, target_m, _ = tcu.problem(0.0, [0.0, 0.0, -400.0], None, [], target_path_m=path)
     np.testing.assert_array_equal(target_m, path)
     np.testing.assert_array_equal(problem.target_m, path)
     for bad in (path[:-1], np.where(np.arange(h)[:, None] == 3, np.nan, path)):

@@ -1,9 +1,8 @@
 """Scenario files: every setting read into its place, and each refusal naming the file, the field and
 the problem (checked against what the file says, not against another reader)."""
 
-from pathlib import Path
-
 import math
+from pathlib import Path
 
 import pytest
 
@@ -125,24 +124,24 @@ start = "three"
 
 
 @pytest.mark.parametrize("kw, field, words", [
-    (dict(extra='[mission]\npolicy = "assign"\norder = ["t1", "t2"]\n'), "order", 'for policy = "visit-all"'),
-    (dict(extra='[mission]\norder = ["t1"]\n'), "order", "must list every target once: t1, t2"),
-    (dict(extra='[mission]\norder = ["t1", "t3"]\n'), "order[1]", "unknown target 't3'"),
-    (dict(extra='[mission]\norder = "t1"\n'), "order", "expected a list of target ids"),
-    (dict(uav_extra='targets = ["t9"]'), "uav[0].targets[0]", "unknown target 't9'"),
-    (dict(uav_extra='targets = ["t1"]', extra='[mission]\npolicy = "assign"\n'), "uav[0].targets",
+    ({"extra": '[mission]\npolicy = "assign"\norder = ["t1", "t2"]\n'}, "order", 'for policy = "visit-all"'),
+    ({"extra": '[mission]\norder = ["t1"]\n'}, "order", "must list every target once: t1, t2"),
+    ({"extra": '[mission]\norder = ["t1", "t3"]\n'}, "order[1]", "unknown target 't3'"),
+    ({"extra": '[mission]\norder = "t1"\n'}, "order", "expected a list of target ids"),
+    ({"uav_extra": 'targets = ["t9"]'}, "uav[0].targets[0]", "unknown target 't9'"),
+    ({"uav_extra": 'targets = ["t1"]', "extra": '[mission]\npolicy = "assign"\n'}, "uav[0].targets",
      "for [mission] policy"),
-    (dict(uav_extra="targets = []"), "targets", "expected a non-empty list of target ids"),
-    (dict(t2="uav1"), "target[1].id", "duplicate id 'uav1'"),
+    ({"uav_extra": "targets = []"}, "targets", "expected a non-empty list of target ids"),
+    ({"t2": "uav1"}, "target[1].id", "duplicate id 'uav1'"),
     (dict(**{"log_dt_s = 0.5": "log_dt_s = 0.3"}), "log_dt_s", "must divide ts_s (2 s)"),
     (dict(**{"position_m = [0.0, 0.0, -400.0]": "position_m = [0.0, -400.0]"}), "position_m",
      "expected 3 numbers, got 2"),
     (dict(**{"alt_m = 120.0": "alt_m = 20000.0"}), "alt_m", ""),
-    (dict(extra="[comm]\nloss = 1.0\n"), "loss", "must be < 1"),
-    (dict(extra="[planner]\nh_q = 3\n"), "h_q", ""),
-    (dict(extra="[comm]\nlatency = 3\n"), "latency", ""),
-    (dict(truth=f"{ROOT}/identification/no-such-truth.json"), "truth", ""),
-    (dict(truth="jsbsim:no-such-aircraft"), "target[0].truth", "no-such-aircraft"),
+    ({"extra": "[comm]\nloss = 1.0\n"}, "loss", "must be < 1"),
+    ({"extra": "[planner]\nh_q = 3\n"}, "h_q", ""),
+    ({"extra": "[comm]\nlatency = 3\n"}, "latency", ""),
+    ({"truth": f"{ROOT}/identification/no-such-truth.json"}, "truth", ""),
+    ({"truth": "jsbsim:no-such-aircraft"}, "target[0].truth", "no-such-aircraft"),
 ])
 def test_a_bad_scenario_names_the_file_the_field_and_the_problem(tmp_path, kw, field, words):
     p = scenario(tmp_path, **kw)

@@ -647,7 +647,7 @@ class Mission:
     def _near(self, horizon_s: float) -> tuple[np.ndarray, np.ndarray]:
         """(N, M) UAV-object and (N, N) UAV-UAV pairs whose ellipsoids could meet within ``horizon_s``."""
         ust, ost = self._states()
-        _, _, dist = self._arrays()
+        self._arrays()  # the instant's positions, cached for _gap
         v_u = np.array([math.sqrt(s.vn_mps**2 + s.ve_mps**2 + s.vd_mps**2) for s in ust])
         v_o = np.array([st[1] for st in ost])
         gap = self._gap()

@@ -9,7 +9,6 @@ every plan it receives to its collision criterion (eq. 27) as a moving obstacle
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
