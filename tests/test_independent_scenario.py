@@ -86,7 +86,7 @@ order = ["t2", "t1"]
 loiter_radius_m = 150.0
 loiter_point_m = [100.0, 200.0, -350.0]
 avoid_uavs = false
-uav_priority = "order"
+uav_priority = "mutual"
 
 [comm]
 loss = 0.25
@@ -108,7 +108,7 @@ start = "three"
     assert tuple(u.sensor.semi_axes_m) == (600.0, 550.0, 500.0)
     assert tuple(u.comm.semi_axes_m) == (1600.0, 1500.0, 1400.0)
     m = sc.mission
-    assert (m.policy, m.order, m.avoid_uavs, m.uav_priority) == ("visit-all", ("t2", "t1"), False, "order")
+    assert (m.policy, m.order, m.avoid_uavs, m.uav_priority) == ("visit-all", ("t2", "t1"), False, "mutual")
     assert m.loiter_radius_m == 150.0 and tuple(m.loiter_point_m) == (100.0, 200.0, -350.0)
     assert (sc.comm.loss, sc.comm.latency_samples) == (0.25, 2)
     assert sc.estimation.track_options() == {"estimator": "detector", "start": "three"}
@@ -116,7 +116,7 @@ start = "three"
     # and the defaults when the tables are absent
     d = load_scenario(scenario(tmp_path))
     assert (d.mission.policy, d.mission.order, d.mission.avoid_uavs, d.mission.uav_priority) == (
-        "visit-all", (), True, "mutual")
+        "visit-all", (), True, "order")
     assert d.uavs[0].targets is None and (d.comm.loss, d.comm.latency_samples) == (0.0, 0)
     assert d.estimation.track_options() == {}
     sa = load_scenario(scenario(tmp_path, extra='[mission]\npolicy = "assign"\n'))
