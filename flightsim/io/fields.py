@@ -202,6 +202,27 @@ class Table:
             out.append(float(v))
         return out
 
+    def strings(self, key: str, *, required: bool = True, min_len: int = 1, unique: bool = True,
+                choices: list[str] | None = None, what: str = "object") -> list[str]:
+        """A list of at least ``min_len`` ids (strings) of ``what``; with ``unique``, none twice; with ``choices``,
+        each one of them."""
+        value = self._get(key, None, required)
+        if value is None:
+            return []
+        if not isinstance(value, list):
+            raise self.error(key, f"expected a list of {what} ids, got {_short(value)}")
+        if len(value) < min_len:
+            size = "non-empty list" if min_len == 1 else f"list of at least {min_len}"
+            raise self.error(key, f"expected a {size} of {what} ids, got {_short(value)}")
+        for i, v in enumerate(value):
+            if not isinstance(v, str):
+                raise self.error(f"{key}[{i}]", f"expected a string, got {_short(v)}")
+            if choices is not None and v not in choices:
+                raise self.error(f"{key}[{i}]", f"unknown {what} {v!r} ({what}s: {', '.join(choices)})")
+            if unique and v in value[:i]:
+                raise self.error(f"{key}[{i}]", f"{v!r} is listed twice")
+        return list(value)
+
     def mapping(self, key: str, *, required: bool = False) -> dict[str, Any] | None:
         """A sub-table taken as it is (free-form metadata, not checked further)."""
         value = self._get(key, None, required)

@@ -361,11 +361,8 @@ def _uav(t: Table, base: Path, ts_s: float) -> UAVSpec:
         raise t.error("position_m", f"z = {pos[2]:g} m outside the airframe's [{env.z_min_m:g}, {env.z_max_m:g}] m")
     bias = _vec3(t, "sensor_bias_m", default=[0.0, 0.0, 0.0], lo=-MAX_BIAS_M, hi=MAX_BIAS_M)
     own_targets = None
-    if t.has("targets"):
-        raw = t._get("targets", None, True)
-        if not isinstance(raw, list) or not raw or not all(isinstance(v, str) for v in raw):
-            raise t.error("targets", "expected a non-empty list of target ids")
-        own_targets = tuple(raw)
+    if t.has("targets"):  # checked against the targets once they are read (load_scenario)
+        own_targets = tuple(t.strings("targets", what="target"))
     mismatch = None
     if t.has("mismatch"):
         from flightsim.flight.weather import mismatch_from_table
@@ -432,17 +429,11 @@ def _mission(t: Table, targets: tuple) -> MissionSpec:
     ids = [o.id for o in targets]
     order: tuple[str, ...] = ()
     if t.has("order"):
-        raw = t._get("order", None, True)
-        if not isinstance(raw, list) or not all(isinstance(v, str) for v in raw):
-            raise t.error("order", "expected a list of target ids")
-        for i, v in enumerate(raw):
-            if v not in ids:
-                raise t.error(f"order[{i}]", f"unknown target {v!r} (targets: {', '.join(ids)})")
-        if len(set(raw)) != len(raw) or set(raw) != set(ids):
+        order = tuple(t.strings("order", choices=ids, what="target"))
+        if set(order) != set(ids):
             raise t.error("order", f"must list every target once: {', '.join(ids)}")
         if policy != "visit-all":
             raise t.error("order", "an order is for policy = \"visit-all\"")
-        order = tuple(raw)
     radius = (t.number("loiter_radius_m", required=True, min=1.0, max=RADII_RANGE_M["comm"][1])
               if t.has("loiter_radius_m") else None)
     point = _position(t, "loiter_point_m") if t.has("loiter_point_m") else None
@@ -464,13 +455,7 @@ def _comm(t: Table) -> CommConfig:
 def _estimation(t: Table, uav_ids: list[str]) -> EstimationSpec:
     refs: tuple[str, ...] = ()
     if t.has("reference_sensors"):
-        raw = t._get("reference_sensors", None, True)
-        if not isinstance(raw, list) or not all(isinstance(v, str) for v in raw):
-            raise t.error("reference_sensors", "expected a list of UAV ids")
-        for i, v in enumerate(raw):
-            if v not in uav_ids:
-                raise t.error(f"reference_sensors[{i}]", f"unknown UAV {v!r} (UAVs: {', '.join(uav_ids)})")
-        refs = tuple(raw)
+        refs = tuple(t.strings("reference_sensors", choices=uav_ids, what="UAV"))
     out = EstimationSpec(_choice(t, "estimator", ESTIMATORS, None), _choice(t, "start", STARTS, None),
                          t.boolean("estimate_bias", False), refs)
     if refs and not out.estimate_bias:
