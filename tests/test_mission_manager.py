@@ -83,6 +83,8 @@ def test_assign_matches_by_time_queues_extra_targets_and_reassigns():
     m.step(2.0, uavs, targets)  # nothing new: no change
     assert m.assigned == {"u0": "t1", "u1": "t0"}
     m.record("u0", "t1", 30.0)  # the queued target goes to the UAV that is free
+    assert not m.record("u1", "t1", 31.0)  # under assign a target is intercepted once
+    assert m.intercepted_by["t1"] == [("u0", 30.0)] and m.interceptions["u1"] == []
     m.step(4.0, uavs, targets)
     assert m.assigned == {"u0": "t2", "u1": "t0"}
     m.fail("u1")

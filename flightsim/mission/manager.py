@@ -152,8 +152,11 @@ class MissionManager:
     # --- events ------------------------------------------------------------------
 
     def record(self, uav_id: str, target_id: str, t_s: float) -> bool:
-        """A UAV's safety ellipsoid met a target; True when it counts (the first time for this pair)."""
+        """A UAV's safety ellipsoid met a target; True when it counts: the first time for this pair, and
+        under ``assign`` only the target's first interception (a later touch by another UAV is not one)."""
         if any(t == target_id for t, _ in self.interceptions[uav_id]):
+            return False
+        if self.policy == "assign" and self.intercepted_by[target_id]:
             return False
         self.interceptions[uav_id].append((target_id, t_s))
         self.intercepted_by[target_id].append((uav_id, t_s))
