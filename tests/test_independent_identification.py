@@ -102,6 +102,28 @@ def test_noise_free_data_is_fitted_exactly(b, a, d):
     assert oe.fit_percent(ys, [f.simulate(u) for u in us]) > 99.99
 
 
+
+def test_each_start_of_a_fit_has_the_documented_evaluation_budget(monkeypatch):
+    """100 (2 n + 1) residual evaluations per start bound `flightsim identify`'s time: a fit of the wrong
+    order can use them all (700 were measured for n = 3), so a larger budget is a slower tool, a smaller
+    one an unconverged fit."""
+    asked = []
+    real = oe.least_squares
+
+    def spy(*args, **kw):
+        asked.append(kw.get("max_nfev"))
+        return real(*args, **kw)
+
+    monkeypatch.setattr(oe, "least_squares", spy)
+    rng = np.random.default_rng(5)
+    us = [2.0 + np.repeat(rng.normal(0, 1, 12), 8) for _ in range(2)]
+    b, a, d = CASES[0]
+    ys = [oe.simulate(b, a, d, u) for u in us]
+    for n in (1, 2, 3):
+        asked.clear()
+        oe.fit_oe(us, ys, n, d)
+        assert asked and set(asked) == {100 * (2 * n + 1)}
+
 # --- model files ---------------------------------------------------------------------------------------
 
 import json
