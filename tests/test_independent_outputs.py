@@ -375,60 +375,14 @@ def test_summary_agrees_with_the_logs_of_its_run(run):
 
 # --- contact events against the trajectories ---------------------------------------------------------
 
-SMALL = """
-name = "contact"
-seed = 3
-duration_s = {duration}
-ts_s = 2.0
-fdm_rate_hz = 120
-cooperation = true
-{planner}
-[measurement]
-sigma_m = [1.0, 1.0, 1.0]
-
-[[uav]]
-id = "uav1"
-aircraft = "uav"
-model = "{root}/identification/uav.json"
-position_m = [0.0, 0.0, -400.0]
-heading_deg = 0.0
-speed_mps = 22.0
-safety_radii_m = [10.0, 10.0, 10.0]
-sensor_radii_m = [550.0, 550.0, 550.0]
-comm_radii_m = [1500.0, 1500.0, 1500.0]
-
-[[target]]
-id = "target"
-model = "{root}/identification/target.json"
-truth = "{root}/identification/target-truth.json"
-position_m = [{target_x}, 0.0, -400.0]
-radii_m = [25.0, 25.0, 25.0]
-[[target.setpoint]]
-t_s = 0.0
-speed_mps = 1.0
-heading_deg = 180.0
-z_m = -400.0
-{obstacle}
-"""
-
-ROCK = """
-[[obstacle]]
-id = "rock"
-model = "{root}/identification/obstacle.json"
-truth = "{root}/identification/obstacle-truth.json"
-position_m = [{x}, 0.0, -400.0]
-radii_m = [3.0, 3.0, 3.0]
-[[obstacle.setpoint]]
-t_s = 0.0
-speed_mps = 0.5
-heading_deg = 90.0
-z_m = -400.0
-"""
+# The one-UAV scenario of tests/test_mission.py (its model paths resolve in the packaged data).
+from test_mission import BASE as SMALL
+from test_mission import OBSTACLE as ROCK
 
 
 def _fly_small(tmp_path, **kw):
     p = tmp_path / "s.toml"
-    p.write_text(SMALL.format(root=ROOT, **kw))
+    p.write_text(SMALL.format(**kw))
     out = tmp_path / "run"
     summary = Mission(load_scenario(p)).run(out, progress=False)
     return summary, pd.read_csv(out / "events.csv", keep_default_na=False), pd.read_csv(out / "trajectories.csv")
@@ -443,7 +397,7 @@ def _gap_at(traj, a, b, t):
 
 def test_a_collision_event_is_where_the_trajectories_touch(tmp_path):
     # no avoidance (k1 = 0) and a 3 m rock on the straight path: the 10 m safety sphere hits it
-    summary, ev, traj = _fly_small(tmp_path, duration=24.0, target_x=900.0, obstacle=ROCK.format(root=ROOT, x=304.0),
+    summary, ev, traj = _fly_small(tmp_path, duration=24.0, target_x=900.0, obstacle=ROCK.format(x=304.0),
                                    planner="[planner]\nk1 = 0.0\n")
     hits = ev[ev.event == "collision"]
     assert summary["collisions"] == len(hits) == 1
