@@ -280,7 +280,6 @@ class Mission:
         self._r_uav = np.array([u.safety.radii[1] for u in sc.uavs])
         self._r_obj = np.array([o.body.r_out for o in self.objects])
         self._obstacle = np.array([o.kind == "obstacle" for o in self.objects], dtype=bool)
-        self._target_cols = ~self._obstacle
         self._sphere_pair = (np.array([u.safety.is_sphere for u in sc.uavs])[:, None]
                              & np.array([o.body.sphere is not None for o in self.objects])[None, :])
         self._both_spheres = self._sphere_pair.copy()
