@@ -70,12 +70,15 @@ def test_gust_shape_is_one_minus_cosine_over_its_length_then_back():
 # --- flying in a steady wind -----------------------------------------------------------
 
 @pytest.mark.parametrize("name,speed", [("uav", 22.0), ("c172p", 50.0)])
-def test_steady_wind_ground_velocity_is_air_velocity_plus_wind_on_the_held_course(name, speed):
+def test_steady_wind_ground_speed_and_course_are_held_and_the_air_is_what_the_triangle_needs(name, speed):
     v = Vehicle(name, [0.0, 0.0, -400.0], 0.0, speed, seed=1, weather=WEST_5)
-    crab = math.degrees(math.asin(5.0 / speed))
+    # north at `speed` over the ground in a 5 m/s wind from the west: air velocity [speed, -5]
+    air_speed = math.hypot(speed, 5.0)
+    crab = math.degrees(math.atan2(5.0, speed))
     s0 = v.state()
-    # trimmed in the wind: airspeed and ground course as asked, the nose crabbed into the wind
-    assert s0.airspeed_mps == pytest.approx(speed, abs=1e-3)
+    # trimmed in the wind: ground speed and ground course as asked, the nose crabbed into the wind
+    assert s0.speed_xy_mps == pytest.approx(speed, abs=1e-3)
+    assert s0.airspeed_mps == pytest.approx(air_speed, abs=1e-3)
     assert abs(math.degrees(s0.heading_rad)) < 0.01
     assert wrap_deg(math.degrees(s0.yaw_rad)) == pytest.approx(-crab, abs=0.2)
     states = fly(v, Setpoints(speed, 0.0, -400.0), 30.0, sample_s=0.5)
@@ -85,21 +88,32 @@ def test_steady_wind_ground_velocity_is_air_velocity_plus_wind_on_the_held_cours
         air = np.array([s.vn_mps, s.ve_mps, s.vd_mps]) - wind  # ground = air + wind
         assert np.linalg.norm(air) == pytest.approx(s.airspeed_mps, abs=1e-6)
         assert abs(math.degrees(s.heading_rad)) < 0.3  # course held, not heading
-        assert s.airspeed_mps == pytest.approx(speed, abs=0.25)
+        assert s.speed_xy_mps == pytest.approx(speed, abs=0.25)  # ground speed held, not airspeed
         assert wrap_deg(math.degrees(s.yaw_rad)) == pytest.approx(-crab, abs=0.5)
     end = states[-1]
     assert abs(end.y_m) < 1.0  # no drift off the track...
-    assert end.x_m == pytest.approx(30.0 * math.sqrt(speed ** 2 - 25.0), rel=0.01)  # ...at the wind-triangle speed
+    assert end.x_m == pytest.approx(30.0 * speed, rel=0.01)  # ...at the ground speed the plan asked for
 
 
-def test_course_and_airspeed_held_in_tail_and_cross_wind():
+def test_ground_speed_held_in_head_and_cross_wind_airspeed_floored_at_the_envelope_in_a_tail_wind():
+    """The autopilot holds the ground speed while the airspeed that needs lies in the envelope
+    ([19, 32] m/s for the UAV); a 5 m/s tail wind at 22 m/s would need 17 m/s, so the
+    airspeed is held at 19 m/s and the ground speed is 24 m/s."""
     v = Vehicle("uav", [0.0, 0.0, -400.0], 0.0, 22.0, seed=1, weather=WEST_5)
-    for course_deg, ground_mps in ((90.0, 27.0), (180.0, math.sqrt(22.0 ** 2 - 25.0)), (270.0, 17.0)):
+    for course_deg, ground_mps, air_mps in ((90.0, 24.0, 19.0), (180.0, 22.0, math.hypot(22.0, 5.0)),
+                                            (270.0, 22.0, 27.0)):
         states = fly(v, Setpoints(22.0, math.radians(course_deg), -400.0), 40.0)
         late = states[-50:]
         assert max(abs(wrap_deg(math.degrees(s.heading_rad) - course_deg)) for s in late) < 1.0
-        assert np.mean([s.airspeed_mps for s in late]) == pytest.approx(22.0, abs=0.1)
+        assert np.mean([s.airspeed_mps for s in late]) == pytest.approx(air_mps, abs=0.15)
         assert np.mean([s.speed_xy_mps for s in late]) == pytest.approx(ground_mps, abs=0.15)
+
+
+def test_a_tail_wind_start_is_trimmed_at_the_lowest_airspeed_of_the_envelope():
+    v = Vehicle("uav", [0.0, 0.0, -400.0], math.radians(90.0), 22.0, seed=1, weather=WEST_5)
+    s0 = v.state()
+    assert s0.airspeed_mps == pytest.approx(19.0, abs=1e-3)
+    assert s0.speed_xy_mps == pytest.approx(24.0, abs=1e-3)
 
 
 @pytest.mark.parametrize("wind_from_deg,start_deg,step_deg", [(0.0, 0.0, 30.0), (90.0, 90.0, 30.0),
@@ -265,9 +279,13 @@ def test_mismatch_needs_an_airframe_that_exposes_it():
         Vehicle("c172p", [0.0, 0.0, -400.0], 0.0, 50.0, seed=1, mismatch=Mismatch(drag_scale=1.3))
 
 
-def test_wind_stronger_than_the_airspeed_across_the_course_is_refused():
+def test_wind_stronger_than_the_top_airspeed_across_the_course_is_refused():
+    # 25 m/s across is flown (crabbed at the 32 m/s top airspeed, 20.0 m/s over the ground); 35 m/s cannot be
+    v = Vehicle("uav", [0.0, 0.0, -400.0], 0.0, 22.0, seed=1, weather=Weather(wind_speed_mps=25.0, wind_from_deg=90.0))
+    assert v.state().airspeed_mps == pytest.approx(32.0, abs=1e-3)
+    assert v.state().speed_xy_mps == pytest.approx(math.sqrt(32.0 ** 2 - 25.0 ** 2), abs=1e-3)
     with pytest.raises(AircraftError, match="cross wind"):
-        Vehicle("uav", [0.0, 0.0, -400.0], 0.0, 22.0, seed=1, weather=Weather(wind_speed_mps=25.0, wind_from_deg=90.0))
+        Vehicle("uav", [0.0, 0.0, -400.0], 0.0, 22.0, seed=1, weather=Weather(wind_speed_mps=35.0, wind_from_deg=90.0))
 
 
 # --- input -----------------------------------------------------------------------------------

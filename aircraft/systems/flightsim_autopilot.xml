@@ -5,7 +5,8 @@
   horizontal course over ground r_theta and altitude r_z - by successive loop
   closure (Beard and McLain 2012, ch. 6):
 
-    speed     throttle = trim + PI(v_sp - v_t)
+    speed     throttle = trim + PI(v_sp - v_t)                      (calm air)
+                       = trim + PI(clip(v_sp - v_g, v_min - v_t, v_max - v_t))  (in weather)
     altitude  hdot_cmd = clip(k_h (h_sp - h), -sink, climb)
               theta_cmd = trim + PI(hdot_cmd - hdot) + turn feed-forward, clipped
               elevator  = trim - PI(theta_cmd - theta) + k_q q
@@ -36,6 +37,9 @@
   <property value="0"> ap/setpoint/course-rad </property>
   <property value="0"> ap/setpoint/h-sl-ft </property>
   <property value="0"> ap/wind-turn </property>  <!-- 1: turn coordination on the ground course (in wind) -->
+  <property value="0"> ap/ground-speed </property>  <!-- 1: hold the horizontal ground speed (in wind) -->
+  <property value="0"> ap/limit/airspeed-min-fps </property>
+  <property value="0"> ap/limit/airspeed-max-fps </property>
 
   <property value="0"> ap/trim/throttle </property>
   <property value="0"> ap/trim/elevator </property>
@@ -69,9 +73,30 @@
   <!-- A PI is held at a limit when the error would push it further, and zeroed
        while disengaged. -->
   <channel name="Speed" execrate="4">
+    <!-- The plan is made in the ground frame (eq. 11 moves the object by its ground
+         velocity), so in a wind the loop holds what the plan predicts: the horizontal
+         ground speed, as the course loop holds the ground course. A wind or the slow
+         part of a gust along the track is then rejected by the loop instead of being
+         left to the TCU's disturbance observer (issue 11: with the airspeed held, moderate
+         turbulence moves the UAV 30-40 m along its track in 20 s, most of the plan's
+         error). The error is clipped so that the airspeed the loop asks for stays within
+         the airframe's envelope (a tailwind never slows it towards the stall, a headwind
+         never drives it past its top speed); there the airspeed is held and the rest is
+         the observer's. Unset (calm air), this is exactly the airspeed hold, and in calm
+         level flight the two are the same loop, so the identified G(z) holds for both. -->
     <fcs_function name="ap/speed-error-fps">
       <function>
-        <difference> <property> ap/setpoint/vt-fps </property> <property> velocities/vt-fps </property> </difference>
+        <ifthen>
+          <gt> <property> ap/ground-speed </property> <value> 0.5 </value> </gt>
+          <max>
+            <difference> <property> ap/limit/airspeed-min-fps </property> <property> velocities/vt-fps </property> </difference>
+            <min>
+              <difference> <property> ap/limit/airspeed-max-fps </property> <property> velocities/vt-fps </property> </difference>
+              <difference> <property> ap/setpoint/vt-fps </property> <property> velocities/vg-fps </property> </difference>
+            </min>
+          </max>
+          <difference> <property> ap/setpoint/vt-fps </property> <property> velocities/vt-fps </property> </difference>
+        </ifthen>
       </function>
     </fcs_function>
     <fcs_function name="ap/speed-hold">

@@ -24,9 +24,11 @@ class Setpoints:
     Attributes
     ----------
     speed_mps : float
-        Horizontal speed setpoint r_s, m/s (held as true airspeed; equal in calm
-        level flight; in a wind the ground speed is the airspeed plus the wind along
-        the track).
+        Horizontal speed setpoint r_s, m/s. Held as true airspeed in calm air (equal
+        in level flight), and as horizontal ground speed in weather, with the airspeed
+        kept within the airframe's envelope (where it cannot be, e.g. a tailwind
+        stronger than the margin above the lowest airspeed, the ground speed is the
+        envelope's airspeed plus the wind along the track).
     heading_rad : float
         Horizontal heading (course over ground) setpoint r_theta, rad from north,
         clockwise (NED). Held as the direction of the horizontal ground velocity,
@@ -99,6 +101,8 @@ class AutopilotGains:
         return {
             "ap/gain/speed-kp": self.speed_kp_per_mps * M_PER_FT,
             "ap/gain/speed-ki": self.speed_ki_per_m * M_PER_FT,
+            "ap/limit/airspeed-min-fps": self.envelope.speed_min_mps * FT_PER_M,
+            "ap/limit/airspeed-max-fps": self.envelope.speed_max_mps * FT_PER_M,
             "ap/gain/altitude-kp": self.altitude_kp_per_s,
             "ap/limit/climb-fps": self.climb_max_mps * FT_PER_M,
             "ap/limit/sink-fps": self.sink_max_mps * FT_PER_M,

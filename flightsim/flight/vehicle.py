@@ -66,7 +66,7 @@ _CONTROL_PROPS = ("fcs/throttle-cmd-norm", "fcs/elevator-cmd-norm", "fcs/aileron
 _AP_PROPS = (
     "ap/engaged", "ap/setpoint/vt-fps", "ap/setpoint/course-rad", "ap/setpoint/h-sl-ft",
     "ap/trim/throttle", "ap/trim/elevator", "ap/trim/aileron", "ap/trim/rudder", "ap/trim/theta-rad",
-    "ap/bank-cmd-rad", "ap/wind-turn",
+    "ap/bank-cmd-rad", "ap/wind-turn", "ap/ground-speed", "ap/limit/airspeed-min-fps", "ap/limit/airspeed-max-fps",
 )
 _IC_PROPS = (
     "ic/lat-geod-rad", "ic/long-gc-rad", "ic/h-sl-ft", "ic/psi-true-rad", "ic/vt-fps",
@@ -255,9 +255,12 @@ class Vehicle:
     def reset(self, seed: int) -> None:
         """Put the vehicle back at its initial condition, trimmed, integrators zeroed.
 
-        In weather: trimmed in the steady wind at its start altitude (airspeed and
-        ground course as given, crabbed), the gusts rescheduled from t = 0, and the
-        turbulence generator seeded afresh from ``turbulence_seed`` (or ``seed``).
+        In weather: trimmed in the steady wind at its start altitude (ground speed and
+        ground course as given, crabbed; the airspeed that needs, kept within the
+        airframe's envelope: see :meth:`_air_speed_for`), the gusts rescheduled from
+        t = 0, and the turbulence generator seeded afresh from ``turbulence_seed`` (or
+        ``seed``). The autopilot then holds the horizontal ground speed
+        (``ap/ground-speed``, ``flightsim_autopilot.xml``).
 
         Parameters
         ----------
@@ -280,8 +283,9 @@ class Vehicle:
         fdm["ic/psi-true-rad"] = heading
         fdm["ic/vt-fps"] = speed * FT_PER_M
         fdm["ic/gamma-rad"] = 0.0
+        air_speed = self._air_speed_for(speed, heading, wind_ne) if in_wind else speed
         if in_wind:
-            self._set_ic_in_wind(0.0, 0.0, speed, heading, wind_ne)
+            self._set_ic_in_wind(0.0, 0.0, air_speed, heading, wind_ne)
         fdm["ap/engaged"] = 0.0  # zeroes the autopilot integrators while trimming
         fdm.reset_to_initial_conditions(0)
         if self._has_engines:
@@ -292,9 +296,10 @@ class Vehicle:
             fdm[name] = value
         if w is not None:
             fdm["ap/wind-turn"] = 1.0  # bank for the ground course's turn rate (flightsim_autopilot.xml)
+            fdm["ap/ground-speed"] = 1.0  # hold the ground speed the plan predicts, airspeed within the envelope
         if self.mismatch is not None:
             self._apply_mismatch()
-        self._trim(speed, (heading, wind_ne) if in_wind else None)
+        self._trim(air_speed, (heading, wind_ne) if in_wind else None)
         for axis in ("throttle", "elevator", "aileron", "rudder"):
             fdm[f"ap/trim/{axis}"] = fdm[f"fcs/{axis}-cmd-norm"]
         fdm["ap/trim/theta-rad"] = fdm["attitude/theta-rad"]
@@ -313,6 +318,18 @@ class Vehicle:
         for d in ("north", "east", "down"):
             fdm[f"atmosphere/wind-{d}-fps"] = 0.0
             fdm[f"atmosphere/gust-{d}-fps"] = 0.0
+
+    def _air_speed_for(self, ground_speed_mps: float, course_rad: float, wind_ne_mps: tuple[float, float]) -> float:
+        """Airspeed [m/s] that flies ``ground_speed_mps`` along ``course_rad`` in the wind, within the envelope.
+
+        Wind triangle: the air velocity is ``g u - w``. Outside the envelope the airspeed is
+        clipped to it, as the autopilot's ground-speed hold clips it in flight, and the
+        ground speed is then what that airspeed gives (:meth:`_set_ic_in_wind`).
+        """
+        env = self.gains.envelope
+        wn, we = wind_ne_mps
+        a = math.hypot(ground_speed_mps * math.cos(course_rad) - wn, ground_speed_mps * math.sin(course_rad) - we)
+        return min(max(a, env.speed_min_mps), env.speed_max_mps)
 
     def _set_ic_in_wind(self, alpha_rad: float, beta_rad: float, speed_mps: float, course_rad: float,
                         wind_ne_mps: tuple[float, float]) -> None:
