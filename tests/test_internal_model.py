@@ -194,6 +194,32 @@ def test_mixture_weights_the_hypothesis_that_predicts_best():
     assert w["ramp"] > max(w["offset"], w["wind"])
 
 
+def test_mixture_starts_from_its_first_hypothesis_and_hands_over_only_to_a_clearly_better_one():
+    def run(residual, prior, n=80):
+        mix = MixtureObserver({"offset": DisturbanceObserver(TS, model="offset"),
+                               "ramp": DisturbanceObserver(TS, model="ramp")}, TS, 10, challenger_prior=prior)
+        first = dict(mix.weights)
+        rng = np.random.default_rng(3)
+        for k in range(n):
+            mix.step(residual(k) + rng.normal(0, 2.0, 3), (0.0, 0.0))
+        return first, mix.weights
+    first, _ = run(lambda k: np.zeros(3), 0.05, n=0)
+    assert first == pytest.approx({"offset": 1 / 1.05, "ramp": 0.05 / 1.05})
+    first, _ = run(lambda k: np.zeros(3), 1.0, n=0)
+    assert first == pytest.approx({"offset": 0.5, "ramp": 0.5})
+    # a constant: the ramp's drift is noise, and the prior keeps it out of the blend
+    _, w = run(lambda k: np.array([8.0, -3.0, 1.0]), 0.05)
+    _, w_flat = run(lambda k: np.array([8.0, -3.0, 1.0]), 1.0)
+    assert w["ramp"] < 0.05 and w["ramp"] < w_flat["ramp"]
+    # a drift the offset cannot follow: the ramp takes over in spite of its prior
+    _, w = run(lambda k: np.array([0.0, 1.5 * TS * k, 0.0]), 0.05)
+    assert w["ramp"] > 0.9
+    with pytest.raises(ValueError, match="challenger_prior"):
+        MixtureObserver({"offset": DisturbanceObserver(TS, model="offset")}, TS, 10, challenger_prior=0.0)
+    with pytest.raises(ValueError, match="mixture_challenger_prior"):
+        TCUConfig(mixture_challenger_prior=1.5)
+
+
 # --- eq. 32: heading increments the airframe can fly -------------------------------------
 
 def test_bank_limit_bounds_the_heading_increment():

@@ -98,6 +98,10 @@ class TCUConfig:
         The disturbance model of eq. 24 (:mod:`flightsim.planning.uav_model`); ``"mixture"``
         weights the models of ``mixture_of`` by their recent prediction errors
         (:class:`~flightsim.planning.uav_model.MixtureObserver`).
+    mixture_of : tuple of str
+        The mixture's hypotheses, the first the nominal one (the paper's offset).
+    mixture_challenger_prior : float
+        Prior weight of the mixture's other hypotheses against the first, in (0, 1].
     offset_noise_m, wind_noise_mps : float
         Random walks per sample of the offset (``"offset"``, ``"wind"``) and of the
         along-track coefficients (``"wind"``).
@@ -128,6 +132,7 @@ class TCUConfig:
     bank_limit_rad: float | None = None
     disturbance: str = "mixture"
     mixture_of: tuple[str, ...] = ("offset", "ramp", "wind", "gust")
+    mixture_challenger_prior: float = 0.05
     offset_noise_m: float = 1.0
     wind_noise_mps: float = 0.05
     track_options: dict = field(default_factory=dict)
@@ -142,6 +147,8 @@ class TCUConfig:
         bad = [m for m in self.mixture_of if m not in DISTURBANCES or m == "mixture"]
         if bad or not self.mixture_of:
             raise ValueError(f"mixture_of must name models of {DISTURBANCES[1:]}, not {self.mixture_of!r}")
+        if not 0.0 < self.mixture_challenger_prior <= 1.0:
+            raise ValueError(f"mixture_challenger_prior must be in (0, 1], not {self.mixture_challenger_prior!r}")
         if self.bank_limit_rad is not None and not 0.0 < self.bank_limit_rad < math.pi / 2:
             raise ValueError(f"bank_limit_rad must be in (0, pi/2), not {self.bank_limit_rad!r}")
 
@@ -307,7 +314,7 @@ class TCU:
                                 trapezoid=self.internal.trapezoid)
         if kind == "mixture":
             return MixtureObserver({k: self._observer(k) for k in c.mixture_of}, self.ts_s, c.h_p,
-                                   self.internal.trapezoid)
+                                   self.internal.trapezoid, challenger_prior=c.mixture_challenger_prior)
         return DisturbanceObserver(self.ts_s, c.disturbance_rate_noise_mps, c.position_noise_m, model=kind,
                                    offset_noise_m=c.offset_noise_m)
 

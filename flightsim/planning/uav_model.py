@@ -39,11 +39,14 @@ Every estimate is a :class:`DisturbanceEstimate`: an additive part (offset and r
 mixture) and the along-track coefficients ``wind_mps = [b, w_n, w_e]`` (zero but for
 ``wind`` and ``mixture``).
 
-Measured on paper case 2 (replay error at tau = 10, closed loop, seeds 7 and 8; see
+Measured on paper case 2 (replay error at tau = 10, closed loop; see
 :class:`MixtureObserver` and ``benchmarks/planner.py --disturbances``): the trapezoidal
-update is about three times more accurate than eq. 11 for the same setpoints; in calm
-air ``offset`` predicts best, in a 5 m/s wind ``wind``, in moderate turbulence ``gust``;
-``mixture`` is within a few metres of the best in each, the default.
+update is about three times more accurate than eq. 11 for the same setpoints. The
+autopilot holds the ground speed and course in weather, so a steady wind and the slow part
+of turbulence are rejected by its loops: ``offset`` then predicts best in calm air, a 5 m/s
+wind and moderate turbulence, and ``wind`` only where the airspeed floor keeps the ground
+speed off the plan (a strong tail wind). ``mixture`` starts from ``offset`` and hands the
+weight to a challenger only once it predicts clearly better: the default.
 """
 
 from __future__ import annotations
@@ -351,9 +354,25 @@ class MixtureObserver:
     Each sample every hypothesis's predictions of the residual made over the last ``h_p``
     samples (its replays: its estimate then, driven along the internal model's headings
     since) are compared with the residual now; ``J_i`` is the forgetting mean of their
-    squared errors over all steps ahead. The weights are ``pi_i ~ J_i^-power`` (all equal
-    until every hypothesis has been scored), and the estimate is the weighted sum of the
-    hypotheses' (every part of it is linear: offset, rate and along-track coefficients).
+    squared errors over all steps ahead. The weights are ``pi_i ~ prior_i J_i^-power``
+    (the priors alone until every hypothesis has been scored), and the estimate is the
+    weighted sum of the hypotheses' (every part of it is linear: offset, rate and
+    along-track coefficients).
+
+    ``J^-power`` is the likelihood of the recent errors with their variance unknown; the
+    prior is the penalty of a richer hypothesis (ramp, wind, gust: more states than the
+    paper's offset, each extrapolating something the data may not hold): the first of
+    ``observers`` has prior 1, every other ``challenger_prior``, so a challenger takes the
+    weight only once it predicts clearly better, ``(J_first / J_i)^power > 1 /
+    challenger_prior`` (1.7x smaller ``J`` at the defaults). Since the autopilot holds the
+    ground speed in weather (``flightsim_autopilot.xml``), the offset is the best single
+    hypothesis in calm air, a 5 m/s wind and moderate turbulence, and with equal priors the
+    blend lost 0.4-2 m to it at tau = 10; the wind hypothesis is best only where the
+    airspeed floor keeps the ground speed off the plan (a tail wind stronger than the margin
+    above the airframe's lowest airspeed: 20 m against the offset's 45 m in an 8 m/s tail
+    wind). With ``challenger_prior = 0.05`` the mixture is within 0.2 m of the offset in the
+    first three and takes the wind's gain in the last (``benchmarks/planner.py
+    --disturbances``).
 
     Parameters
     ----------
@@ -366,17 +385,20 @@ class MixtureObserver:
     memory : float
         Forgetting factor per sample of ``J``.
     power : float
-        The weights' exponent: higher picks the best hypothesis more sharply (better where one
-        model is right, in calm air or a steady wind), lower blends more (better in
-        turbulence, where none is); 3 was the best compromise over paper case 2 in calm air,
-        a 5 m/s wind and moderate turbulence (``benchmarks/planner.py --disturbances``).
+        The weights' exponent: higher picks the best hypothesis more sharply, lower blends more.
+    challenger_prior : float
+        Prior weight of every hypothesis but the first, in (0, 1].
     """
 
     def __init__(self, observers: dict, ts_s: float, h_p: int, trapezoid: bool = True, memory: float = 0.95,
-                 power: float = 3.0) -> None:
+                 power: float = 3.0, challenger_prior: float = 0.05) -> None:
+        if not 0.0 < challenger_prior <= 1.0:
+            raise ValueError(f"challenger_prior must be in (0, 1], not {challenger_prior!r}")
         self.observers = dict(observers)
         self.ts_s, self.h_p, self.trapezoid = ts_s, h_p, trapezoid
         self.memory, self.power = memory, power
+        first = next(iter(self.observers))
+        self.prior = {k: (1.0 if k == first else challenger_prior) for k in self.observers}
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:  # deterministic: seed kept for the component API
@@ -385,7 +407,8 @@ class MixtureObserver:
         self._pending = {k: [] for k in self.observers}  # [estimate, steps, along-track (2,), has wind]
         self._J = {k: 0.0 for k in self.observers}
         self._W = 0.0
-        self.weights = {k: 1.0 / len(self.observers) for k in self.observers}
+        tot = sum(self.prior.values())
+        self.weights = {k: v / tot for k, v in self.prior.items()}
 
     def step(self, residual_m: np.ndarray, headings_rad=None) -> DisturbanceEstimate:
         r = np.asarray(residual_m, dtype=float)
@@ -415,7 +438,7 @@ class MixtureObserver:
             ests[k] = ob.step(r, headings_rad)
             self._pending[k].append([ests[k], 0, np.zeros(2), ests[k].has_wind])
         if self._W > 0.0:
-            inv = {k: (self._J[k] / self._W + 1e-9) ** -self.power for k in self._J}
+            inv = {k: self.prior[k] * (self._J[k] / self._W + 1e-9) ** -self.power for k in self._J}
             tot = sum(inv.values())
             self.weights = {k: v / tot for k, v in inv.items()}
         w = self.weights
