@@ -118,6 +118,17 @@ def test_the_base_scenario_and_the_paper_cases_validate(tmp_path):
         load_scenario(ROOT / f"scenarios/paper-case-{c}.toml")
 
 
+def test_a_mismatch_on_an_airframe_that_cannot_fly_it_is_refused_at_load(tmp_path):
+    """Only the project's own UAV exposes mismatch/* properties: a c172p with a mismatch is a
+    one-line error at validation, not when its vehicle is built."""
+    text = scenario_text().replace('speed_mps = 22.0\n', 'speed_mps = 22.0\nmismatch = { drag_scale = 1.3 }\n', 1)
+    load_scenario(write(tmp_path, text))
+    c172 = (text.replace('aircraft = "uav"', 'aircraft = "c172p"', 1)
+            .replace("identification/uav.json", "identification/c172p.json", 1)
+            .replace("speed_mps = 22.0\nmismatch", "speed_mps = 45.0\nmismatch", 1))
+    refused(write(tmp_path, c172, "c.toml"), "uav[0].mismatch", "'c172p'", "mismatch/mass-scale")
+
+
 # --- overlaps at t = 0 ------------------------------------------------------------
 
 def test_a_uav_starting_inside_an_obstacle(tmp_path):

@@ -75,6 +75,24 @@ class AircraftSource:
         return h.hexdigest()
 
 
+#: Properties an airframe must declare to be flown with a :class:`~flightsim.flight.weather.Mismatch`
+#: (``aircraft/uav/uav.xml`` declares them in its "uav mismatch" system).
+MISMATCH_PROPERTIES = ("mismatch/mass-scale", "mismatch/drag-scale", "mismatch/thrust-scale")
+
+
+def exposes_mismatch(source: AircraftSource) -> bool:
+    """Whether the aircraft's XML declares every property of :data:`MISMATCH_PROPERTIES`.
+
+    A text check, so that a scenario is refused at validation, before anything runs; the
+    vehicle checks JSBSim's property catalog again when it is built.
+    """
+    try:
+        text = source.xml_path.read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        return False
+    return all(re.search(rf">\s*{re.escape(p)}\s*<", text) for p in MISMATCH_PROPERTIES)
+
+
 def search_dirs() -> list[Path]:
     """Project aircraft folders, those of ``$FLIGHTSIM_AIRCRAFT_PATH`` first."""
     extra = [Path(p) for p in os.environ.get(SEARCH_ENV, "").split(os.pathsep) if p]

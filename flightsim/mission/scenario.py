@@ -367,6 +367,10 @@ def _uav(t: Table, base: Path, ts_s: float) -> UAVSpec:
     if t.has("mismatch"):
         from flightsim.flight.weather import mismatch_from_table
         mismatch = mismatch_from_table(t.table("mismatch"))
+        src, _ = _airframe(t, "aircraft", name)
+        if not aircraft_mod.exposes_mismatch(src):
+            raise t.error("mismatch", f"aircraft {name!r} exposes no {aircraft_mod.MISMATCH_PROPERTIES[0]} "
+                          "(an airframe mismatch needs the mismatch/* properties of aircraft/uav/uav.xml)")
     out = UAVSpec(uid, name, model, pos, heading, speed, Ellipsoid(_radii(t, "safety_radii_m", "safety")),
                   Ellipsoid(_radii(t, "sensor_radii_m", "sensor")), Ellipsoid(_radii(t, "comm_radii_m", "comm")),
                   (env.speed_min_mps, env.speed_max_mps), (env.z_min_m, env.z_max_m), bank, bias, mismatch, own_targets)
