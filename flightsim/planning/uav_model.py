@@ -404,7 +404,13 @@ class MixtureObserver:
     def reset(self, seed: int | None = None) -> None:  # deterministic: seed kept for the component API
         for ob in self.observers.values():
             ob.reset()
-        self._pending = {k: [] for k in self.observers}  # [estimate, steps, along-track (2,), has wind]
+        #: Per hypothesis, the additive paths (h_p, 3) of its estimates of the last h_p samples,
+        #: oldest first; per such estimate its age in samples, and (wind) its coefficients and
+        #: the along-track displacement its replay has accumulated since.
+        self._paths = {k: [] for k in self.observers}
+        self._ages: list[int] = []
+        self._winds: dict[str, list | None] = {k: None for k in self.observers}  # None: no wind yet
+        self._along: dict[str, list | None] = {k: None for k in self.observers}
         self._J = {k: 0.0 for k in self.observers}
         self._W = 0.0
         tot = sum(self.prior.values())
@@ -412,31 +418,51 @@ class MixtureObserver:
 
     def step(self, residual_m: np.ndarray, headings_rad=None) -> DisturbanceEstimate:
         r = np.asarray(residual_m, dtype=float)
-        if headings_rad is not None:
+        h, ts = self.h_p, self.ts_s
+        if headings_rad is not None and self._ages:
             th0, th1 = headings_rad
             H = WindObserver.regressor
             U = 0.5 * (H(th0) + H(th1)) if self.trapezoid else H(th0)
             lam = self.memory
-            scored = False
-            for k, pend in self._pending.items():
+            ages = [a + 1 for a in self._ages]
+            rows = np.arange(len(ages))
+            cols = np.asarray(ages) - 1
+            for k in self.observers:
+                pred = np.asarray(self._paths[k])[rows, cols]  # each replay's additive part now
+                winds = self._winds[k]
+                if winds is not None:
+                    # U @ w one estimate at a time: the batched product rounds differently
+                    along = self._along[k] = [al + ts * (U @ w) for al, w in zip(self._along[k], winds)]
+                    pred[:, :2] += along
+                d = pred - r
+                sq = d * d
                 e2 = 0.0
-                for p in pend:
-                    est = p[0]
-                    p[1] += 1
-                    if p[3]:
-                        p[2] = p[2] + self.ts_s * (U @ est.wind_mps)
-                    pred = est.additive(p[1], self.ts_s)
-                    pred[:2] += p[2]
-                    e2 += float(np.sum((pred - r) ** 2))
-                    scored = True
+                for v in (sq[:, 0] + sq[:, 1] + sq[:, 2]).tolist():  # oldest first, as the sum was defined
+                    e2 += v
                 self._J[k] = lam * self._J[k] + e2
-                self._pending[k] = [p for p in pend if p[1] < self.h_p]
-            if scored:
-                self._W = lam * self._W + 1.0
-        ests = {}
+            self._W = lam * self._W + 1.0
+            keep = sum(1 for a in ages if a >= h)  # the oldest ones have reached the horizon
+            self._ages = ages[keep:]
+            for k in self.observers:
+                del self._paths[k][:keep]
+                if self._winds[k] is not None:
+                    del self._winds[k][:keep]
+                    del self._along[k][:keep]
+        ests, paths = {}, {}
         for k, ob in self.observers.items():
-            ests[k] = ob.step(r, headings_rad)
-            self._pending[k].append([ests[k], 0, np.zeros(2), ests[k].has_wind])
+            e = ests[k] = ob.step(r, headings_rad)
+            paths[k] = e.predict(h, ts)
+            self._paths[k].append(paths[k])
+            if e.has_wind:
+                if self._winds[k] is None:
+                    self._winds[k] = [np.zeros(3)] * len(self._ages)
+                    self._along[k] = [np.zeros(2)] * len(self._ages)
+                self._winds[k].append(e.wind_mps)
+                self._along[k].append(np.zeros(2))
+            elif self._winds[k] is not None:
+                self._winds[k].append(np.zeros(3))
+                self._along[k].append(np.zeros(2))
+        self._ages.append(0)
         if self._W > 0.0:
             inv = {k: self.prior[k] * (self._J[k] / self._W + 1e-9) ** -self.power for k in self._J}
             tot = sum(inv.values())
@@ -445,4 +471,4 @@ class MixtureObserver:
         return DisturbanceEstimate(sum(w[k] * e.offset_m for k, e in ests.items()),
                                    sum(w[k] * e.rate_mps for k, e in ests.items()),
                                    sum(w[k] * e.wind_mps for k, e in ests.items()),
-                                   path_m=sum(w[k] * e.predict(self.h_p, self.ts_s) for k, e in ests.items()))
+                                   path_m=sum(w[k] * paths[k] for k in ests))
