@@ -133,6 +133,21 @@ def test_course_answers_a_step_in_wind_as_in_calm_air(wind_from_deg, start_deg, 
     assert abs(windy[-1] - step_deg) < 0.5
 
 
+def test_in_turbulence_the_ground_speed_is_held_and_the_airspeed_takes_the_gusts():
+    """The plan moves the UAV by its ground velocity (eq. 11): in moderate turbulence the
+    autopilot holds the ground speed (std 0.11 m/s here) while the airspeed takes the gusts
+    (std 1.5 m/s), so in 120 s the UAV is where 22 m/s puts it, within 0.1 %."""
+    w = Weather(wind_speed_mps=2.0, wind_from_deg=315.0, turbulence=turbulence("milspec", severity="moderate"))
+    v = Vehicle("uav", [0.0, 0.0, -400.0], 0.0, 22.0, seed=1, weather=w, turbulence_seed=5)
+    states = fly(v, Setpoints(22.0, 0.0, -400.0), 120.0)
+    ground = np.array([s.speed_xy_mps for s in states])
+    air = np.array([s.airspeed_mps for s in states])
+    assert ground.std() < 0.25 and abs(ground.mean() - 22.0) < 0.05
+    assert air.std() > 4.0 * ground.std()
+    t = states[-1].t_s - states[0].t_s
+    assert (states[-1].x_m - states[0].x_m) / t == pytest.approx(22.0, rel=1e-3)
+
+
 def test_wind_follows_the_altitude_profile_as_the_vehicle_climbs():
     w = Weather(wind_profile=((-600.0, 8.0, 270.0), (-300.0, 2.0, 250.0)))
     v = Vehicle("uav", [0.0, 0.0, -400.0], 0.0, 22.0, seed=1, weather=w)
