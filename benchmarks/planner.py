@@ -40,11 +40,12 @@ C >= 0.99). CasADi is a benchmark-only dependency (``pip install casadi``)::
 
     python benchmarks/planner.py [--n 120] [--seed 7] [--loaded] [--missions [--all-missions]] [--slsqp]
     python benchmarks/planner.py --record          # re-capture the recorded set
-    python benchmarks/planner.py --disturbances [--seeds 7 8] [--models mixture wind ramp offset]
+    python benchmarks/planner.py --disturbances [--seeds 7 8] [--models mixture wind ramp offset gust]
 
 ``--disturbances`` flies paper case 2 in calm air, a 5 m/s wind and moderate turbulence
-(the shipped scenarios) with each disturbance model of eq. 24 and prints the replay plan
-error at tau = 1, 5, 10 (issue 11).
+(the shipped scenarios), an 8 m/s tail wind and turbulence in another wind (variants of them,
+:data:`WEATHERS`) with each disturbance model of eq. 24 and prints the replay plan error at
+tau = 1, 5, 10 (issue 11).
 """
 
 from __future__ import annotations
@@ -505,12 +506,23 @@ def mission_tails(loaded: bool, recorded_too: bool = False) -> None:
               f"mission {s['status']} {s.get('mission_time_s')} s, {s['collisions']} collisions", flush=True)
 
 
-#: Weathers and disturbance models of ``--disturbances`` (issue 11).
-WEATHERS = ("paper-case-2", "paper-case-2-wind", "paper-case-2-turbulence")
+#: Weathers of ``--disturbances`` (issue 11): label, shipped scenario, text replacements. The last
+#: two are not shipped: an 8 m/s wind from 200 deg, mostly behind the UAVs, which the ground-speed
+#: hold cannot follow at the airframe's lowest airspeed (the case for the wind hypothesis), and
+#: moderate turbulence in a 4 m/s wind from the south-east.
+WEATHERS = (
+    ("paper-case-2", "paper-case-2", {}),
+    ("paper-case-2-wind", "paper-case-2-wind", {}),
+    ("paper-case-2-turbulence", "paper-case-2-turbulence", {}),
+    ("tail-wind-8", "paper-case-2-wind", {"\nspeed_mps = 5.0\n": "\nspeed_mps = 8.0\n",
+                                          "from_deg = 270.0": "from_deg = 200.0"}),
+    ("turbulence-se-4", "paper-case-2-turbulence", {"\nspeed_mps = 2.0\n": "\nspeed_mps = 4.0\n",
+                                                    "from_deg = 315.0": "from_deg = 135.0"}),
+)
 
 
 def disturbance_study(seeds: list[int], models: list[str]) -> None:
-    """Paper case 2 in calm air, a 5 m/s wind and moderate turbulence, with each disturbance model
+    """Paper case 2 in calm air, a 5 m/s wind, moderate turbulence and two variants (:data:`WEATHERS`), with each disturbance model
     (``[planner] disturbance``): the replay plan error per tau (``summary.json`` ``plan_error_m``,
     RMS pooled over the UAVs and seeds) at tau = 1, 5, 10, mission time, collisions, fallbacks."""
     import re
@@ -520,8 +532,12 @@ def disturbance_study(seeds: list[int], models: list[str]) -> None:
     from flightsim.resources import data_root
 
     print("scenario                  model    replay RMS tau=1   5     10 [m]   mission [s]  collisions  fallbacks")
-    for name in WEATHERS:
-        base = (data_root() / f"scenarios/{name}.toml").read_text()
+    for name, shipped, edits in WEATHERS:
+        base = (data_root() / f"scenarios/{shipped}.toml").read_text()
+        for old, new in edits.items():
+            if old not in base:
+                raise SystemExit(f"{shipped}.toml: no {old!r} to replace for {name}")
+            base = base.replace(old, new, 1)
         for model in models:
             sq = {1: [], 5: [], 10: []}
             times, coll, fb = [], 0, 0
