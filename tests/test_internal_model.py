@@ -15,6 +15,7 @@ from flightsim.geometry.ellipsoid import Ellipsoid, minkowski_outer, touch_scale
 from flightsim.identification.model import load_model
 from flightsim.planning.tcu import TCU, ObjectReport, TCUConfig, enlarged
 from flightsim.planning.uav_model import (
+    DisturbanceEstimate,
     DisturbanceObserver,
     InternalModel,
     MixtureObserver,
@@ -181,8 +182,10 @@ def test_offset_observer_predicts_a_constant_and_ramp_a_drift():
 
 def test_mixture_weights_the_hypothesis_that_predicts_best():
     def run(residual):
+        # equal priors: the likelihood alone decides (the prior has a test of its own)
         mix = MixtureObserver({"offset": DisturbanceObserver(TS, model="offset"),
-                               "ramp": DisturbanceObserver(TS, model="ramp"), "wind": WindObserver(TS)}, TS, 10)
+                               "ramp": DisturbanceObserver(TS, model="ramp"), "wind": WindObserver(TS)}, TS, 10,
+                              challenger_prior=1.0)
         rng = np.random.default_rng(1)
         th = np.cumsum([0.1 * math.sin(0.1 * k) for k in range(80)])
         for k in range(80):
@@ -218,6 +221,70 @@ def test_mixture_starts_from_its_first_hypothesis_and_hands_over_only_to_a_clear
         MixtureObserver({"offset": DisturbanceObserver(TS, model="offset")}, TS, 10, challenger_prior=0.0)
     with pytest.raises(ValueError, match="mixture_challenger_prior"):
         TCUConfig(mixture_challenger_prior=1.5)
+
+
+class _ReferenceMixture(MixtureObserver):
+    """The mixture's scoring written the plain way, one replay at a time (the definition)."""
+
+    def reset(self, seed=None):
+        super().reset(seed)
+        self._pending = {k: [] for k in self.observers}
+
+    def step(self, residual_m, headings_rad=None):
+        r = np.asarray(residual_m, dtype=float)
+        if headings_rad is not None:
+            H = WindObserver.regressor
+            U = 0.5 * (H(headings_rad[0]) + H(headings_rad[1])) if self.trapezoid else H(headings_rad[0])
+            scored = False
+            for k, pend in self._pending.items():
+                e2 = 0.0
+                for p in pend:
+                    p[1] += 1
+                    if p[0].has_wind:
+                        p[2] = p[2] + self.ts_s * (U @ p[0].wind_mps)
+                    pred = p[0].additive(p[1], self.ts_s)
+                    pred[:2] += p[2]
+                    e2 += float(np.sum((pred - r) ** 2))
+                    scored = True
+                self._J[k] = self.memory * self._J[k] + e2
+                self._pending[k] = [p for p in pend if p[1] < self.h_p]
+            if scored:
+                self._W = self.memory * self._W + 1.0
+        ests = {k: ob.step(r, headings_rad) for k, ob in self.observers.items()}
+        for k, e in ests.items():
+            self._pending[k].append([e, 0, np.zeros(2)])
+        if self._W > 0.0:
+            inv = {k: self.prior[k] * (self._J[k] / self._W + 1e-9) ** -self.power for k in self._J}
+            tot = sum(inv.values())
+            self.weights = {k: v / tot for k, v in inv.items()}
+        w = self.weights
+        return DisturbanceEstimate(sum(w[k] * e.offset_m for k, e in ests.items()),
+                                   sum(w[k] * e.rate_mps for k, e in ests.items()),
+                                   sum(w[k] * e.wind_mps for k, e in ests.items()),
+                                   path_m=sum(w[k] * e.predict(self.h_p, self.ts_s) for k, e in ests.items()))
+
+
+@pytest.mark.parametrize("h_p,trapezoid,prior,wind_first", [(10, True, 0.05, False), (5, False, 1.0, True),
+                                                             (20, True, 0.3, False), (1, True, 0.05, True)])
+def test_mixture_scores_exactly_as_its_definition(h_p, trapezoid, prior, wind_first):
+    """The batched scoring of MixtureObserver.step gives, bit for bit, what scoring one
+    replay at a time gives: the weights, J and every part of the estimate."""
+    def hyps():
+        d = {"offset": DisturbanceObserver(TS, model="offset"), "ramp": DisturbanceObserver(TS, model="ramp"),
+             "gust": DisturbanceObserver(TS, model="gust"), "wind": WindObserver(TS, trapezoid=trapezoid)}
+        order = ["wind", "offset", "ramp", "gust"] if wind_first else ["offset", "ramp", "wind", "gust"]
+        return {k: d[k] for k in order}
+    fast = MixtureObserver(hyps(), TS, h_p, trapezoid, challenger_prior=prior)
+    ref = _ReferenceMixture(hyps(), TS, h_p, trapezoid, challenger_prior=prior)
+    rng = np.random.default_rng(h_p)
+    th = np.cumsum(rng.normal(0, 0.15, 60))
+    for k in range(60):
+        r = np.array([4.0 + 0.1 * k, 2.0 * math.sin(0.2 * k), 0.5]) + rng.normal(0, 2.0, 3)
+        heads = None if k in (0, 30) else (th[k - 1], th[k])
+        a, b = fast.step(r, heads), ref.step(r, heads)
+        for f in ("offset_m", "rate_mps", "wind_mps", "path_m"):
+            np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
+        assert fast.weights == ref.weights and fast._J == ref._J and fast._W == ref._W
 
 
 # --- eq. 32: heading increments the airframe can fly -------------------------------------

@@ -109,6 +109,20 @@ def test_ground_speed_held_in_head_and_cross_wind_airspeed_floored_at_the_envelo
         assert np.mean([s.speed_xy_mps for s in late]) == pytest.approx(ground_mps, abs=0.15)
 
 
+def test_into_a_head_wind_the_airspeed_is_capped_at_the_envelope_top_in_flight():
+    """30 m/s over the ground into a 5 m/s head wind needs 35 m/s of air: the hold stops at the
+    UAV's 32 m/s top airspeed (the PI neither winds up nor overshoots it) and flies 27 m/s."""
+    v = Vehicle("uav", [0.0, 0.0, -400.0], math.radians(270.0), 22.0, seed=1, weather=WEST_5)
+    states = fly(v, Setpoints(30.0, math.radians(270.0), -400.0), 60.0)
+    late = states[-100:]
+    assert max(s.airspeed_mps for s in states) < 32.2
+    assert np.mean([s.airspeed_mps for s in late]) == pytest.approx(32.0, abs=0.1)
+    assert np.mean([s.speed_xy_mps for s in late]) == pytest.approx(27.0, abs=0.1)
+    v.set_setpoints(Setpoints(22.0, math.radians(270.0), -400.0))  # back inside: the ground speed again
+    late = fly(v, Setpoints(22.0, math.radians(270.0), -400.0), 40.0)[-100:]
+    assert np.mean([s.speed_xy_mps for s in late]) == pytest.approx(22.0, abs=0.1)
+
+
 def test_a_tail_wind_start_is_trimmed_at_the_lowest_airspeed_of_the_envelope():
     v = Vehicle("uav", [0.0, 0.0, -400.0], math.radians(90.0), 22.0, seed=1, weather=WEST_5)
     s0 = v.state()

@@ -1,7 +1,8 @@
 <?xml version="1.0"?>
 <!--
   flightsim autopilot: holds the three setpoints of the motion model of
-  Prevost et al. (2008), Fig. 1 - horizontal speed r_s (held as true airspeed),
+  Prevost et al. (2008), Fig. 1 - horizontal speed r_s (held as true airspeed in calm
+  air, as horizontal ground speed in weather),
   horizontal course over ground r_theta and altitude r_z - by successive loop
   closure (Beard and McLain 2012, ch. 6):
 

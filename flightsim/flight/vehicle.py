@@ -7,10 +7,13 @@ back as a :class:`VehicleState` in SI units and the local NED frame.
 
 A vehicle may fly in weather (:mod:`flightsim.flight.weather`: steady wind with an
 altitude profile, 1-cosine gusts, JSBSim's Dryden turbulence on a generator of its own)
-and with an airframe mismatch (mass, drag and thrust factors). The autopilot holds true
-airspeed and the ground course (the direction of the horizontal ground velocity), so in
-a wind the aircraft crabs; it starts trimmed that way. Without weather and mismatch
-(or with calm weather and unit factors) it flies exactly, bit for bit, as in calm air.
+and with an airframe mismatch (mass, drag and thrust factors). The autopilot holds the
+ground course (the direction of the horizontal ground velocity), so in a wind the
+aircraft crabs, and it holds true airspeed in calm air and the horizontal ground speed in
+weather (its airspeed kept within the airframe's envelope): it starts trimmed that way.
+This holds for every vehicle, UAV or JSBSim-flown target or obstacle alike: each holds
+the ground motion its identified model predicts. Without weather and mismatch (or with
+calm weather and unit factors) it flies exactly, bit for bit, as in calm air.
 
 Local frame: x north, y east, z down, origin on the reference ellipsoid at
 latitude/longitude 0. Geodetic positions are mapped to it by the local
@@ -86,7 +89,7 @@ _WIND_PROPS = (
 # The altitude change after which a wind profile is looked up again [m].
 _PROFILE_STEP_M = 0.05
 # Airframe mismatch: properties the airframe's XML must expose (aircraft/uav/uav.xml does).
-_MISMATCH_PROPS = ("mismatch/mass-scale", "mismatch/drag-scale", "mismatch/thrust-scale",
+_MISMATCH_PROPS = (*aircraft_mod.MISMATCH_PROPERTIES,
                    "inertia/pointmass-weight-lbs", "inertia/empty-weight-lbs")
 
 
@@ -157,7 +160,8 @@ class Vehicle:
     heading_rad : float
         Initial heading (course), rad.
     speed_mps : float
-        Initial true airspeed, m/s; the vehicle starts trimmed in level flight.
+        Initial speed, m/s: true airspeed in calm air, horizontal ground speed in weather
+        (within what the envelope's airspeeds allow); the vehicle starts trimmed in level flight.
     seed : int
         Seed of the FDM's random generator (``simulation/randomseed``); the
         turbulence has a generator of its own (``turbulence_seed``).
@@ -169,8 +173,8 @@ class Vehicle:
     weather : Weather or None
         The air it flies in (:mod:`flightsim.flight.weather`). None or a calm
         weather: exactly the calm-air vehicle. In wind the vehicle starts trimmed at
-        airspeed ``speed_mps`` on the ground course ``heading_rad`` (crabbed into the
-        wind); the steady wind follows its altitude and the gusts are written at
+        ground speed ``speed_mps`` on the ground course ``heading_rad`` (crabbed into the
+        wind; the airspeed that needs, clipped to the envelope); the steady wind follows its altitude and the gusts are written at
         every FDM step (nothing for the caller to do but :meth:`advance`).
     turbulence_seed : int or None
         Seed of the vehicle's own turbulence generator (JSBSim's

@@ -99,7 +99,8 @@ class TCUConfig:
         weights the models of ``mixture_of`` by their recent prediction errors
         (:class:`~flightsim.planning.uav_model.MixtureObserver`).
     mixture_of : tuple of str
-        The mixture's hypotheses, the first the nominal one (the paper's offset).
+        The mixture's hypotheses. The first is the nominal one, the others its challengers
+        (by default the paper's offset first; any model may be put first).
     mixture_challenger_prior : float
         Prior weight of the mixture's other hypotheses against the first, in (0, 1].
     offset_noise_m, wind_noise_mps : float

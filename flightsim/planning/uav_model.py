@@ -17,9 +17,11 @@
   - ``"ramp"``: a doubly integrating model per axis, ``xi(k+1) = xi(k) + ts w(k)``,
     ``w(k+1) = w(k) + e`` (an alpha-beta filter); prediction
     ``xi(k+tau) = xi_hat + tau ts w_hat``;
-  - ``"wind"``: the autopilot holds airspeed and course over ground, so a wind ``w``
-    (and an error ``b`` of the model's speed) changes the ground speed along the track
-    and nothing across it: the ground velocity is ``(s + a(theta)) u(theta)`` with
+  - ``"wind"``: the autopilot holds the course over ground, so a wind ``w`` (and an
+    error ``b`` of the model's speed) can change the ground speed along the track and
+    nothing across it. (It holds the ground speed too, but only while the airspeed that
+    needs lies in the airframe's envelope: beyond it, a strong tail or head wind, the
+    airspeed is held and the wind acts along the track.) the ground velocity is ``(s + a(theta)) u(theta)`` with
     ``u = [cos theta, sin theta]`` and ``a(theta) = b + w_n cos theta + w_e sin theta``.
     A time-varying Kalman filter estimates ``[xi_x, xi_y, b, w_n, w_e]`` from the
     residuals, the headings of the internal model giving the regressor; ``z`` has the
@@ -359,12 +361,14 @@ class MixtureObserver:
     weighted sum of the hypotheses' (every part of it is linear: offset, rate and
     along-track coefficients).
 
-    ``J^-power`` is the likelihood of the recent errors with their variance unknown; the
-    prior is the penalty of a richer hypothesis (ramp, wind, gust: more states than the
-    paper's offset, each extrapolating something the data may not hold): the first of
-    ``observers`` has prior 1, every other ``challenger_prior``, so a challenger takes the
-    weight only once it predicts clearly better, ``(J_first / J_i)^power > 1 /
-    challenger_prior`` (1.7x smaller ``J`` at the defaults). Since the autopilot holds the
+    ``J^-power`` is the (profile) likelihood of the recent errors with their variance
+    unknown, about ``2 power`` of them independent. The weights are rebuilt from ``J``
+    every sample, so ``challenger_prior`` acts as a fixed complexity penalty, a hand-over
+    threshold, rather than a prior that evidence wears down: a richer hypothesis (ramp,
+    wind, gust: more states than the paper's offset, each extrapolating something the data
+    may not hold) takes the weight from the first of ``observers`` only once it predicts
+    clearly better, ``(J_first / J_i)^power > 1 / challenger_prior``: a 2.7x smaller
+    ``J`` (1.65x smaller RMS error) at the defaults. Since the autopilot holds the
     ground speed in weather (``flightsim_autopilot.xml``), the offset is the best single
     hypothesis in calm air, a 5 m/s wind and moderate turbulence, and with equal priors the
     blend lost 0.4-2 m to it at tau = 10; the wind hypothesis is best only where the
