@@ -127,6 +127,27 @@ def test_a_mismatch_on_an_airframe_that_cannot_fly_it_is_refused_at_load(tmp_pat
             .replace("identification/uav.json", "identification/c172p.json", 1)
             .replace("speed_mps = 22.0\nmismatch", "speed_mps = 45.0\nmismatch", 1))
     refused(write(tmp_path, c172, "c.toml"), "uav[0].mismatch", "'c172p'", "mismatch/mass-scale")
+    # unit factors are no mismatch: any airframe flies them (as the vehicle does)
+    load_scenario(write(tmp_path, c172.replace("drag_scale = 1.3", "drag_scale = 1.0"), "c1.toml"))
+
+
+def test_the_mismatch_check_reads_system_files_and_ignores_comments(tmp_path):
+    from flightsim.flight.aircraft import MISMATCH_PROPERTIES, AircraftSource, missing_mismatch_property
+    (tmp_path / "Systems").mkdir()
+    decl = "".join(f"<property value=\"1.0\"> {p} </property>" for p in MISMATCH_PROPERTIES)
+    xml = tmp_path / "a.xml"
+
+    def src():
+        return AircraftSource("a", tmp_path, tmp_path, tmp_path / "none", xml, tmp_path / "g.toml", "project")
+    xml.write_text(f"<fdm_config><system name='m'>{decl}</system></fdm_config>")
+    assert missing_mismatch_property(src()) is None
+    xml.write_text(f"<fdm_config><!-- <system name='m'>{decl}</system> --></fdm_config>")
+    assert missing_mismatch_property(src()) == MISMATCH_PROPERTIES[0]
+    (tmp_path / "Systems" / "mm.xml").write_text(f"<system name='m'>{decl}</system>")
+    xml.write_text('<fdm_config><system file="mm"/></fdm_config>')
+    assert missing_mismatch_property(src()) is None
+    (tmp_path / "Systems" / "mm.xml").write_text(f"<system name='m'>{decl.replace('thrust', 'lift')}</system>")
+    assert missing_mismatch_property(src()) == "mismatch/thrust-scale"
 
 
 # --- overlaps at t = 0 ------------------------------------------------------------

@@ -80,17 +80,30 @@ class AircraftSource:
 MISMATCH_PROPERTIES = ("mismatch/mass-scale", "mismatch/drag-scale", "mismatch/thrust-scale")
 
 
-def exposes_mismatch(source: AircraftSource) -> bool:
-    """Whether the aircraft's XML declares every property of :data:`MISMATCH_PROPERTIES`.
+def missing_mismatch_property(source: AircraftSource) -> str | None:
+    """The first property of :data:`MISMATCH_PROPERTIES` the aircraft does not declare; None if it declares all.
 
-    A text check, so that a scenario is refused at validation, before anything runs; the
+    A text check of the aircraft's XML and of the system files it names (XML comments
+    ignored), so that a scenario is refused at validation, before anything runs; the
     vehicle checks JSBSim's property catalog again when it is built.
     """
-    try:
-        text = source.xml_path.read_text(encoding="utf-8", errors="replace")
-    except OSError:
-        return False
-    return all(re.search(rf">\s*{re.escape(p)}\s*<", text) for p in MISMATCH_PROPERTIES)
+    def text_of(path: Path) -> str:
+        try:
+            return re.sub(r"<!--.*?-->", "", path.read_text(encoding="utf-8", errors="replace"), flags=re.DOTALL)
+        except OSError:
+            return ""
+    texts = [text_of(source.xml_path)]
+    for name in re.findall(r"<system\s+file\s*=\s*\"([^\"]+)\"", texts[0]):
+        stem = name if name.endswith(".xml") else f"{name}.xml"
+        for folder in (source.xml_path.parent / "Systems", source.xml_path.parent, source.systems_path):
+            if (folder / stem).is_file():
+                texts.append(text_of(folder / stem))
+                break
+    both = "\n".join(texts)
+    for prop in MISMATCH_PROPERTIES:
+        if not re.search(rf">\s*{re.escape(prop)}\s*<", both):
+            return prop
+    return None
 
 
 def search_dirs() -> list[Path]:

@@ -368,8 +368,9 @@ def _uav(t: Table, base: Path, ts_s: float) -> UAVSpec:
         from flightsim.flight.weather import mismatch_from_table
         mismatch = mismatch_from_table(t.table("mismatch"))
         src, _ = _airframe(t, "aircraft", name)
-        if not aircraft_mod.exposes_mismatch(src):
-            raise t.error("mismatch", f"aircraft {name!r} exposes no {aircraft_mod.MISMATCH_PROPERTIES[0]} "
+        missing = None if mismatch.nominal else aircraft_mod.missing_mismatch_property(src)
+        if missing is not None:
+            raise t.error("mismatch", f"aircraft {name!r} exposes no {missing} "
                           "(an airframe mismatch needs the mismatch/* properties of aircraft/uav/uav.xml)")
     out = UAVSpec(uid, name, model, pos, heading, speed, Ellipsoid(_radii(t, "safety_radii_m", "safety")),
                   Ellipsoid(_radii(t, "sensor_radii_m", "sensor")), Ellipsoid(_radii(t, "comm_radii_m", "comm")),
