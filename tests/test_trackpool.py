@@ -71,3 +71,17 @@ def test_a_fleet_flies_byte_identically_with_and_without_the_pool(tmp_path):
     assert pools[0].shared > pools[0].computed > 0  # there was something to share
     for f in ("trajectories.csv", "predictions.csv", "plans.csv", "events.csv", "measurements.csv"):
         assert filecmp.cmp(tmp_path / "pool" / f, tmp_path / "own" / f, shallow=False), f
+
+
+def test_the_managers_target_track_is_the_one_the_tcus_chase():
+    # paper case 2: both TCUs are given the manager's measurement of the target each sample, so
+    # their tracks of it are the manager's own, computed once in the pool (each the same numbers)
+    sc = load_scenario(data_root() / "scenarios" / "paper-case-2.toml")
+    m = Mission(sc)
+    steps = round(sc.ts_s * sc.fdm_rate_hz)
+    for _ in range(4):
+        m._sample()
+        m._advance(steps)
+    key = m._target_keys["target"]
+    assert all(a.tcu.tracks["target"] is m.track_pool.track(key) for a in m.uavs)
+    assert m.track_pool.shared >= 2 * 4

@@ -262,8 +262,11 @@ class Mission:
         self.manager = MissionManager(ms.policy, [u.id for u in sc.uavs], [o.id for o in self.targets], ms.order,
                                       ms.loiter_radius_m, ms.loiter_point_m,
                                       {u.id: u.targets for u in sc.uavs if u.targets is not None})
-        # The manager's own track of each target (section 3: it gives the TCUs the target's measurements).
-        self._target_tracks = {o.id: Track(self.classes[o.id], o.id) for o in self.targets}
+        # The manager's own track of each target (section 3: it gives the TCUs the target's measurements),
+        # held in the track pool: a TCU chasing the target is given the very measurement the manager
+        # tracks, so its track (default options, the same horizon) is the manager's, computed once.
+        #: target id -> its track's key in the pool (None before the first sample).
+        self._target_keys: dict[str, int | None] = {o.id: None for o in self.targets}
         self._target_views: dict[str, TargetView] = {}
         self.network = Network(sc.comm, sc.seed, sc.ts_s)
         self._rank = {u.id: k for k, u in enumerate(sc.uavs)}
@@ -464,14 +467,20 @@ class Mission:
         """The manager's target tracks and its choice of targets (events ``assign``)."""
         h_p = max(a.tcu.config.h_p for a in self.uavs)
         views = {}
+        pool = self.track_pool
         for o in self.targets:
             m = reports[o.id].measurements[0]
-            est = self._target_tracks[o.id].step(t_s, [m], h_p)
+            oid, motion = o.id, self.classes[o.id]
+            # The make key a TCU gives its own track of this target (TCU._pooled_track: object id, class,
+            # model, options; the manager's track has the default options), so that the two are shared.
+            key, est = pool.step(self._target_keys[oid], t_s, [m], h_p, functools.partial(Track, motion, oid),
+                                 (oid, oid, id(motion), repr(sorted({}.items()))))
+            self._target_keys[oid] = key
             if est is None or not est.confirmed:
                 pos, vel = m.position_m, np.zeros(3)
                 path = np.repeat(pos[None], h_p, axis=0)
             else:
-                tr = self._target_tracks[o.id]
+                tr = pool.track(key)
                 v = track_velocity(tr)
                 vel = v[0] if v is not None else np.zeros(3)
                 pos = tr.motion.S @ est.x_filt
