@@ -52,6 +52,7 @@ class ModelObject:
         self.dt_s = float(dt_s)
         self._A, self._B, self._C = system if system is not None else discretize(channels, self.dt_s)
         self._pow_cache: dict[int, list] = {}
+        self._v: dict[int, np.ndarray] = {}  # per interval length, the buffer of the ground velocities
         self._p0 = np.asarray(position_m, dtype=float).copy()
         self._r0 = np.asarray(setpoints, dtype=float).copy()
         self.reset()
@@ -101,23 +102,35 @@ class ModelObject:
         All the internal steps of the interval are computed at once (the setpoints are
         constant over it), so a long interval costs little more than one step.
         """
+        self.step(duration_s)
+        return self.state()
+
+    def step(self, duration_s: float) -> None:
+        """:meth:`advance` without building the state at the end (the mission reads it when it needs it)."""
         n = round(duration_s / self.dt_s)
         if n < 0 or abs(n * self.dt_s - duration_s) > 1e-9 * max(1.0, duration_s):
             raise ValueError(f"duration {duration_s} s is not a whole number of {self.dt_s} s steps")
         if n == 0:
-            return self.state()
-        ys = []
-        for (CA, CS, An, Sn), i in zip(self._powers(n), range(3)):
-            x, r = self._x[i], self.r[i]
-            if i < 2:  # speed and heading along the interval (the position integrates them); z at its end
-                ys.append(CA @ x + CS * r)
-            self._x[i] = An @ x + Sn * r
+            return
+        (CA0, CS0, An0, Sn0), (CA1, CS1, An1, Sn1), (_, _, An2, Sn2) = self._powers(n)
+        x, r = self._x, self.r
+        r0, r1, r2 = float(r[0]), float(r[1]), float(r[2])
+        # speed and heading along the interval (the position integrates them); z only at its end
+        s = CA0 @ x[0] + CS0 * r0
+        th = CA1 @ x[1] + CS1 * r1
+        x[0] = An0 @ x[0] + Sn0 * r0
+        x[1] = An1 @ x[1] + Sn1 * r1
+        x[2] = An2 @ x[2] + Sn2 * r2
         self._y = None
-        s, th = ys[0], ys[1]
-        v = np.column_stack([s * np.cos(th), s * np.sin(th)])
-        self._xy = self._xy + 0.5 * self.dt_s * np.sum(v[:-1] + v[1:], axis=0)
+        # (n + 1, 2) ground velocities, summed down the rows (the reduction of np.sum(axis=0)):
+        # filled in place, as column_stack would, without its per-call overhead.
+        v = self._v.get(n)
+        if v is None:
+            v = self._v[n] = np.empty((n + 1, 2))
+        np.multiply(s, np.cos(th), out=v[:, 0])
+        np.multiply(s, np.sin(th), out=v[:, 1])
+        self._xy = self._xy + 0.5 * self.dt_s * (v[:-1] + v[1:]).sum(axis=0)
         self.t_s += n * self.dt_s
-        return self.state()
 
     def state(self) -> ObjectState:
         y = self._outputs()
