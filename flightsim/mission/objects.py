@@ -137,6 +137,12 @@ class ModelObject:
         return ObjectState(self.t_s, np.array([self._xy[0], self._xy[1], y[2]]), float(y[0]), float(y[1]),
                            self.r.copy())
 
+    def kinematics(self) -> tuple[np.ndarray, float, float]:
+        """Position [m], speed [m/s] and heading [rad] now: what :meth:`state` holds of them, without
+        the record (the mission reads them at every log instant)."""
+        y = self._outputs()
+        return np.array([self._xy[0], self._xy[1], y[2]]), float(y[0]), float(y[1])
+
 
 class ModelFleet:
     """Many objects of one model, advanced together (the mission's obstacles and targets).

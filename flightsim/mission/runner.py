@@ -290,6 +290,7 @@ class Mission:
         self._all_spheres = bool(self._both_spheres.all())
         #: (N, M) UAV-obstacle pairs of which one is not a sphere (their clearance is computed).
         self._ellipsoid_obstacle = ~self._sphere_pair & self._obstacle[None, :]
+        self._any_ellipsoid_obstacle = bool(self._ellipsoid_obstacle.any())
         self._gap_snap = None
         #: (N, M) UAV-target pairs whose contact no longer matters.
         self._settled = np.zeros((len(self.uavs), len(self.objects)), dtype=bool)
@@ -517,9 +518,9 @@ class Mission:
         ust, ost = self._states()
         snap = self._arr
         if snap is None or snap[0] != self.t_s:
-            pu = np.array([s.position_m for s in ust]).reshape(-1, 3)
+            pu = np.array([(s.x_m, s.y_m, s.z_m) for s in ust], dtype=float).reshape(-1, 3)
             po = np.array([st[0] for st in ost]).reshape(-1, 3)
-            dist = np.sqrt(np.sum((pu[:, None, :] - po[None, :, :]) ** 2, axis=2))
+            dist = np.sqrt(((pu[:, None, :] - po[None, :, :]) ** 2).sum(axis=2))
             snap = self._arr = (self.t_s, pu, po, dist)
         return snap[1], snap[2], snap[3]
 
@@ -561,13 +562,15 @@ class Mission:
                 a.peak_bank_deg = max(a.peak_bank_deg, bank)
         if near is not None and not near.any():
             return
-        live = np.ones(dist.shape, dtype=bool) if near is None else near
+        live = near  # None: every pair
         gap = self._gap()  # sphere pairs: closed form, to the last bit
         # The bound is +inf outside ``live``, so no test below picks a pair that is not live.
         if self._all_spheres:  # every bound is a sphere gap: no shapes needed
             Qu = self._Q_uav
             bound = gap if near is None else np.where(near, gap, np.inf)
         else:
+            if live is None:
+                live = np.ones(dist.shape, dtype=bool)
             ii, jj = np.nonzero(live)
             Qu = self._uav_shapes(ust)
             bound = np.full(dist.shape, np.inf)
@@ -578,7 +581,7 @@ class Mission:
         upd = self._sphere_pair & (bound < self._min_clear)
         self._min_clear[upd] = bound[upd]
         # Ellipsoid pairs where the exact clearance could set a new minimum, and pairs that may touch.
-        exact = self._ellipsoid_obstacle & (bound < self._min_clear)
+        exact = self._ellipsoid_obstacle & (bound < self._min_clear) if self._any_ellipsoid_obstacle else None
         maybe = bound <= 0.0
         bodies: dict[int, Body] = {}
 
@@ -588,8 +591,8 @@ class Mission:
                 bodies[i] = a.safety_body if a.safety_body is not None else Body.of(Qu[i])
             return bodies[i]
 
-        ei, ej = np.nonzero(exact)
-        if ei.size:  # one compiled call for every pair that needs its exact clearance
+        ei, ej = np.nonzero(exact) if exact is not None else (None, None)
+        if ei is not None and ei.size:  # one compiled call for every pair that needs its exact clearance
             wu, Uu = self._w_uav, self._U_uav
             if not self._uav_spheres_all:
                 wu, Uu = wu.copy(), Uu.copy()
@@ -598,7 +601,7 @@ class Mission:
             c = _gk.clearances_from(ei, ej, pu, Qu, wu, Uu, po, self._Q_obj, self._w_obj, self._U_obj, self._closest,
                                     bound[ei, ej] > 0.0, self._r_sphere_uav)
             self._min_clear[ei, ej] = np.minimum(self._min_clear[ei, ej], c)
-        for i, j in zip(*np.nonzero(maybe)):
+        for i, j in zip(*np.nonzero(maybe)) if maybe.any() else ():
             a, o = self.uavs[i], self.objects[j]
             ba = body(i)
             touching = body_intersects(pu[i], ba, po[j], o.body)
@@ -618,7 +621,8 @@ class Mission:
                 a.contact.discard(o.id)
         for i, a in enumerate(self.uavs):  # pairs the broad phase put apart are not touching
             if a.contact:
-                a.contact = {oid for oid in a.contact if maybe[i, self._index[oid]] or not live[i, self._index[oid]]}
+                a.contact = {oid for oid in a.contact
+                             if maybe[i, self._index[oid]] or not (live is None or live[i, self._index[oid]])}
 
     def _uav_contacts(self, t_s: float, near: np.ndarray | None = None) -> None:
         """UAV-UAV contact (their safety ellipsoids meet) and minimum separation (centre distance).
@@ -635,7 +639,7 @@ class Mission:
         ii, jj = np.nonzero(pairs)
         if ii.size == 0:
             return
-        d = np.sqrt(np.sum((pu[ii] - pu[jj]) ** 2, axis=1))
+        d = np.sqrt(((pu[ii] - pu[jj]) ** 2).sum(axis=1))
         better = d < self._min_sep[ii, jj]
         self._min_sep[ii[better], jj[better]] = d[better]
         cand = d <= self._r_uav[ii] + self._r_uav[jj]
@@ -665,9 +669,9 @@ class Mission:
         # needs no fine steps: flying around it later changes nothing.
         near &= ~self._settled
         pu = self._arrays()[0]
-        duu = np.sqrt(np.sum((pu[:, None, :] - pu[None, :, :]) ** 2, axis=2))
+        duu = np.sqrt(((pu[:, None, :] - pu[None, :, :]) ** 2).sum(axis=2))
         gap_uu = duu - self._r_uav[:, None] - self._r_uav[None, :]
-        near_uu = np.triu(gap_uu <= (v_u[:, None] + v_u[None, :] + 20.0) * horizon_s + 1.0, k=1)
+        near_uu = (gap_uu <= (v_u[:, None] + v_u[None, :] + 20.0) * horizon_s + 1.0) & self._uu_pairs
         return near, near_uu
 
     def _advance(self, n_steps: int) -> str:

@@ -95,9 +95,13 @@ class TruthObject:
         if self.vehicle is not None:
             s = self.vehicle.state()
             return s.position_m, s.speed_xy_mps, s.heading_rad
-        s = self.model.state() if self.model is not None else self.fleet.state(self.slot)
+        if self.model is not None:
+            pos, speed, heading = self.model.kinematics()
+        else:
+            s = self.fleet.state(self.slot)
+            pos, speed, heading = s.position_m, s.speed_mps, s.heading_rad
         if not self._drifting:
-            return s.position_m, s.speed_mps, s.heading_rad
-        vx = s.speed_mps * math.cos(s.heading_rad) + self._wind_mps[0]
-        vy = s.speed_mps * math.sin(s.heading_rad) + self._wind_mps[1]
-        return s.position_m + self.drift_m, math.hypot(vx, vy), math.atan2(vy, vx)
+            return pos, speed, heading
+        vx = speed * math.cos(heading) + self._wind_mps[0]
+        vy = speed * math.sin(heading) + self._wind_mps[1]
+        return pos + self.drift_m, math.hypot(vx, vy), math.atan2(vy, vx)
