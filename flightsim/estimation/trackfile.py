@@ -220,16 +220,21 @@ def estimate_rows(track: Track, est: Estimate) -> list[list[str]]:
     rej = str(sum(est.report.rejected))
     probs = dict(zip(est.mode_names, est.mode_probabilities)) if len(est.mode_names) > 1 else {}
     modes = [f"{probs[n]:.6f}" if n in probs else "" for n in MODE_NAMES]
-    states = [(est.x_filt, m.S @ est.P_filt @ m.S.T)]
-    states += list(zip(est.prediction.states, est.prediction.cov_m2))
+    # Every sample tau = 0..h_p at once: S selects state components (one 1 per row), so S @ x is
+    # exactly x's entries whatever the order of the products, and the rows read Python floats
+    # (tolist), which format as numpy's do at a fraction of the cost.
+    X = np.vstack([est.x_filt[None, :], est.prediction.states])
+    cov = np.concatenate([(m.S @ est.P_filt @ m.S.T)[None], est.prediction.cov_m2])
+    pos = (X @ m.S.T).tolist()
+    sd = np.sqrt(np.maximum(np.diagonal(cov, axis1=1, axis2=2), 0.0)).tolist()
+    r0 = m.i_r.start
+    rest = X[:, [r0, r0 + 1, r0 + 2, m.i_s, m.i_theta]].tolist()
+    t = f"{est.t_s:.6f}"
     rows = []
-    for tau, (x, cov) in enumerate(states):
-        sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
-        pos = m.S @ x
-        vals = [f"{est.t_s:.6f}", str(tau), *(f"{p:.6f}" for p in pos), *(f"{s:.6f}" for s in sd),
-                f"{x[m.i_r][0]:.6f}", f"{_wrap_deg(x[m.i_r][1]):.6f}", f"{x[m.i_r][2]:.6f}",
-                f"{x[m.i_s]:.6f}", f"{_wrap_deg(x[m.i_theta]):.6f}", nis_s, rej, *modes]
-        rows.append(vals)
+    for tau, (p, s, (rs, rth, rz, sp, th)) in enumerate(zip(pos, sd, rest)):
+        rows.append([t, str(tau), f"{p[0]:.6f}", f"{p[1]:.6f}", f"{p[2]:.6f}", f"{s[0]:.6f}", f"{s[1]:.6f}",
+                     f"{s[2]:.6f}", f"{rs:.6f}", f"{_wrap_deg(rth):.6f}", f"{rz:.6f}", f"{sp:.6f}",
+                     f"{_wrap_deg(th):.6f}", nis_s, rej, *modes])
     return rows
 
 

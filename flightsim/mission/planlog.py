@@ -116,11 +116,13 @@ class PlanLog:
             return "" if not math.isfinite(v) else f"{v:.3f}"
 
         rows = []
-        for i in range(p.pred_m.shape[0]):
-            s = p.setp[i]
-            rows.append([uid, f"{p.t_s:.3f}", str(i + 1), *(f(v) for v in p.pred_m[i]), *(f(v) for v in p.dist_m[i]),
+        t = f"{p.t_s:.3f}"
+        # Python floats (tolist) format as numpy's do, at a fraction of the cost per value.
+        for i, (pred, dist, s, rep, rch) in enumerate(zip(p.pred_m.tolist(), p.dist_m.tolist(), p.setp.tolist(),
+                                                         p.replay_m.tolist(), p.reached_m.tolist())):
+            rows.append([uid, t, str(i + 1), *map(f, pred), *map(f, dist),
                          f(s[0]), "" if not math.isfinite(s[1]) else f"{_wrap_deg(s[1]):.3f}", f(s[2]),
-                         *(f(v) for v in p.replay_m[i]), *(f(v) for v in p.reached_m[i])])
+                         *map(f, rep), *map(f, rch)])
         return rows
 
     def errors(self) -> dict:
