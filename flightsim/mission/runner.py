@@ -299,6 +299,9 @@ class Mission:
         self._index = {o.id: j for j, o in enumerate(self.objects)}
         n = len(self.uavs)
         self._uu_pairs = np.triu(np.ones((n, n), dtype=bool), k=1)
+        self._uu_ij = np.nonzero(self._uu_pairs)
+        #: (N, N) sums of the UAVs' bounding radii [m] (their safety spheres' contact distance).
+        self._r_uu = self._r_uav[:, None] + self._r_uav[None, :]
         #: (N, N) smallest centre distance so far between two UAVs [m] (upper triangle).
         self._min_sep = np.full((n, n), math.inf)
         self._uav_contact: set[tuple[int, int]] = set()
@@ -515,14 +518,20 @@ class Mission:
 
     def _arrays(self):
         """Positions now: UAVs (N, 3) [m], objects (M, 3) [m], and the (N, M) centre distances [m]."""
+        return self._positions()[:3]
+
+    def _positions(self):
+        """:meth:`_arrays` and the (N, N) UAV centre distances [m], computed once per instant (the
+        broad phase and the UAV-UAV checks both read them)."""
         ust, ost = self._states()
         snap = self._arr
         if snap is None or snap[0] != self.t_s:
             pu = np.array([(s.x_m, s.y_m, s.z_m) for s in ust], dtype=float).reshape(-1, 3)
             po = np.array([st[0] for st in ost]).reshape(-1, 3)
             dist = np.sqrt(((pu[:, None, :] - po[None, :, :]) ** 2).sum(axis=2))
-            snap = self._arr = (self.t_s, pu, po, dist)
-        return snap[1], snap[2], snap[3]
+            duu = np.sqrt(((pu[:, None, :] - pu[None, :, :]) ** 2).sum(axis=2))
+            snap = self._arr = (self.t_s, pu, po, dist, duu)
+        return snap[1:]
 
     def _gap(self) -> np.ndarray:
         """(N, M) gaps between the bounding spheres now [m] (the clearance itself for two spheres)."""
@@ -634,17 +643,16 @@ class Mission:
         if n < 2:
             return
         ust, _ = self._states()
-        pu = self._arrays()[0]
-        pairs = self._uu_pairs if near is None else near
-        ii, jj = np.nonzero(pairs)
+        pu, _, _, duu = self._positions()
+        ii, jj = self._uu_ij if near is None else np.nonzero(near)
         if ii.size == 0:
             return
-        d = np.sqrt(((pu[ii] - pu[jj]) ** 2).sum(axis=1))
-        better = d < self._min_sep[ii, jj]
-        self._min_sep[ii[better], jj[better]] = d[better]
-        cand = d <= self._r_uav[ii] + self._r_uav[jj]
+        d = duu[ii, jj]
+        old = self._min_sep[ii, jj]
+        self._min_sep[ii, jj] = np.where(d < old, d, old)
+        cand = d <= self._r_uu[ii, jj]
         touching_now = set()
-        for i, j in zip(ii[cand], jj[cand]):
+        for i, j in zip(ii[cand], jj[cand]) if cand.any() else ():
             a, b = self.uavs[i], self.uavs[j]
             ba, bb = (u.safety_body if u.safety_body is not None
                       else Body.of(u.spec.safety.shape(yaw_offset_rad=ust[k].heading_rad)) for u, k in ((a, i), (b, j)))
@@ -653,13 +661,16 @@ class Mission:
                 if (i, j) not in self._uav_contact:
                     self.uav_collisions += 1
                     self._event(t_s, "uav_collision", *sorted((a.spec.id, b.spec.id)))
-        checked = set(zip(ii.tolist(), jj.tolist()))
-        self._uav_contact = {p for p in self._uav_contact if p not in checked} | touching_now
+        if self._uav_contact:
+            checked = set(zip(ii.tolist(), jj.tolist()))
+            self._uav_contact = {p for p in self._uav_contact if p not in checked} | touching_now
+        else:
+            self._uav_contact = touching_now
 
     def _near(self, horizon_s: float) -> tuple[np.ndarray, np.ndarray]:
         """(N, M) UAV-object and (N, N) UAV-UAV pairs whose ellipsoids could meet within ``horizon_s``."""
         ust, ost = self._states()
-        self._arrays()  # the instant's positions, cached for _gap
+        duu = self._positions()[3]  # the instant's positions, cached for _gap
         v_u = np.array([math.sqrt(s.vn_mps**2 + s.ve_mps**2 + s.vd_mps**2) for s in ust])
         v_o = np.array([st[1] for st in ost])
         gap = self._gap()
@@ -668,8 +679,6 @@ class Mission:
         # A pair whose interception is recorded (visit-all), or a target someone intercepted (assign),
         # needs no fine steps: flying around it later changes nothing.
         near &= ~self._settled
-        pu = self._arrays()[0]
-        duu = np.sqrt(((pu[:, None, :] - pu[None, :, :]) ** 2).sum(axis=2))
         gap_uu = duu - self._r_uav[:, None] - self._r_uav[None, :]
         near_uu = (gap_uu <= (v_u[:, None] + v_u[None, :] + 20.0) * horizon_s + 1.0) & self._uu_pairs
         return near, near_uu
