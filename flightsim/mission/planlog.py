@@ -31,6 +31,11 @@ def _wrap_deg(a_rad: float) -> float:
     return 180.0 if d == -180.0 else d
 
 
+def _norm(d: np.ndarray) -> float:
+    """``float(np.linalg.norm(d))`` of a 3-vector, to the last bit (the same ``sqrt(d.dot(d))``) without its overhead."""
+    return math.sqrt(d.dot(d))
+
+
 def _key(t_s: float) -> int:
     """A sample time as an integer key (milliseconds): times are sums of ``ts`` and must match exactly."""
     return round(t_s * 1000.0)
@@ -92,9 +97,10 @@ class PlanLog:
                 if 1 <= tau <= p.pred_m.shape[0] and abs(p.t_s + tau * self.ts_s - t_s) < 1e-6:
                     p.reached_m[tau - 1] = pos
                     e = self._err[uid]
-                    e["as_planned"][tau - 1].append(float(np.linalg.norm(p.pred_m[tau - 1] - pos)))
-                    if np.all(np.isfinite(p.replay_m[tau - 1])):
-                        e["replay"][tau - 1].append(float(np.linalg.norm(p.replay_m[tau - 1] - pos)))
+                    e["as_planned"][tau - 1].append(_norm(p.pred_m[tau - 1] - pos))
+                    replay = p.replay_m[tau - 1]
+                    if all(map(math.isfinite, replay.tolist())):
+                        e["replay"][tau - 1].append(_norm(replay - pos))
         self._flush(t_s)
 
     def _flush(self, t_s: float | None) -> None:
