@@ -53,6 +53,7 @@ class ModelObject:
         self._A, self._B, self._C = system if system is not None else discretize(channels, self.dt_s)
         self._pow_cache: dict[int, list] = {}
         self._v: dict[int, np.ndarray] = {}  # per interval length, the buffer of the ground velocities
+        self._r_terms: tuple | None = None  # ((n, setpoints), their terms): see step()
         self._p0 = np.asarray(position_m, dtype=float).copy()
         self._r0 = np.asarray(setpoints, dtype=float).copy()
         self.reset()
@@ -105,6 +106,11 @@ class ModelObject:
         self.step(duration_s)
         return self.state()
 
+    def _setpoint_terms(self, n: int, r: tuple[float, float, float]) -> tuple[np.ndarray, ...]:
+        """``CS r`` of speed and heading and ``Sn r`` of each channel over ``n`` steps (see :meth:`_powers`)."""
+        (_, CS0, _, Sn0), (_, CS1, _, Sn1), (_, _, _, Sn2) = self._powers(n)
+        return CS0 * r[0], CS1 * r[1], Sn0 * r[0], Sn1 * r[1], Sn2 * r[2]
+
     def step(self, duration_s: float) -> None:
         """:meth:`advance` without building the state at the end (the mission reads it when it needs it)."""
         n = round(duration_s / self.dt_s)
@@ -112,15 +118,20 @@ class ModelObject:
             raise ValueError(f"duration {duration_s} s is not a whole number of {self.dt_s} s steps")
         if n == 0:
             return
-        (CA0, CS0, An0, Sn0), (CA1, CS1, An1, Sn1), (_, _, An2, Sn2) = self._powers(n)
-        x, r = self._x, self.r
-        r0, r1, r2 = float(r[0]), float(r[1]), float(r[2])
+        (CA0, _, An0, _), (CA1, _, An1, _), (_, _, An2, _) = self._powers(n)
+        x = self._x
+        # the setpoints' terms, the same products every interval until the setpoints change
+        r = self.r
+        key = (n, float(r[0]), float(r[1]), float(r[2]))
+        if self._r_terms is None or self._r_terms[0] != key:
+            self._r_terms = (key, self._setpoint_terms(n, key[1:]))
+        ys0, ys1, xs0, xs1, xs2 = self._r_terms[1]
         # speed and heading along the interval (the position integrates them); z only at its end
-        s = CA0 @ x[0] + CS0 * r0
-        th = CA1 @ x[1] + CS1 * r1
-        x[0] = An0 @ x[0] + Sn0 * r0
-        x[1] = An1 @ x[1] + Sn1 * r1
-        x[2] = An2 @ x[2] + Sn2 * r2
+        s = CA0 @ x[0] + ys0
+        th = CA1 @ x[1] + ys1
+        x[0] = An0 @ x[0] + xs0
+        x[1] = An1 @ x[1] + xs1
+        x[2] = An2 @ x[2] + xs2
         self._y = None
         # (n + 1, 2) ground velocities, summed down the rows (the reduction of np.sum(axis=0)):
         # filled in place, as column_stack would, without its per-call overhead.
