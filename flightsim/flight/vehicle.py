@@ -511,11 +511,17 @@ class Vehicle:
         w = self.weather
         # In weather, the wind follows the altitude and the gusts the time, step by step.
         update = None if w is None or not (w.varies_with_altitude or w.gusts) else self._update_weather
+        if update is None:  # the same loop without the weather's call: this is JSBSim's own inner loop
+            for _ in range(n_steps):
+                run()
+                if gear() != 0.0 or not agl() > 0.0:  # "not >" also catches NaN
+                    self.status = NON_FINITE if not math.isfinite(agl()) else GROUND_CONTACT
+                    break
+            return self.status
         for _ in range(n_steps):
-            if update is not None:
-                update()
+            update()
             run()
-            if gear() != 0.0 or not agl() > 0.0:  # "not >" also catches NaN
+            if gear() != 0.0 or not agl() > 0.0:
                 self.status = NON_FINITE if not math.isfinite(agl()) else GROUND_CONTACT
                 break
         return self.status
