@@ -671,16 +671,28 @@ class Mission:
         """(N, M) UAV-object and (N, N) UAV-UAV pairs whose ellipsoids could meet within ``horizon_s``."""
         ust, ost = self._states()
         duu = self._positions()[3]  # the instant's positions, cached for _gap
-        v_u = np.array([math.sqrt(s.vn_mps**2 + s.ve_mps**2 + s.vd_mps**2) for s in ust])
-        v_o = np.array([st[1] for st in ost])
+        v_u = [math.sqrt(s.vn_mps**2 + s.ve_mps**2 + s.vd_mps**2) for s in ust]
+        v_o = [st[1] for st in ost]
         gap = self._gap()
-        # speeds can grow within the interval: allow 10 m/s more for each
-        near = gap <= (v_u[:, None] + v_o[None, :] + 20.0) * horizon_s + 1.0
-        # A pair whose interception is recorded (visit-all), or a target someone intercepted (assign),
-        # needs no fine steps: flying around it later changes nothing.
-        near &= ~self._settled
+        # speeds can grow within the interval: allow 10 m/s more for each. Far apart (the common
+        # case), the closest pair beyond the reach of the two fastest says at once that no pair is
+        # near: the reach only grows with the speeds (rounding too), so the answer is the full test's.
+        vmax_u = max(v_u, default=0.0)
+        if v_u and v_o and gap.min() > (vmax_u + max(v_o) + 20.0) * horizon_s + 1.0:
+            near = np.zeros(gap.shape, dtype=bool)
+        else:
+            vu, vo = np.array(v_u), np.array(v_o)
+            near = gap <= (vu[:, None] + vo[None, :] + 20.0) * horizon_s + 1.0
+            # A pair whose interception is recorded (visit-all), or a target someone intercepted (assign),
+            # needs no fine steps: flying around it later changes nothing.
+            near &= ~self._settled
         gap_uu = duu - self._r_uav[:, None] - self._r_uav[None, :]
-        near_uu = (gap_uu <= (v_u[:, None] + v_u[None, :] + 20.0) * horizon_s + 1.0) & self._uu_pairs
+        ii, jj = self._uu_ij
+        if ii.size == 0 or gap_uu[ii, jj].min() > (vmax_u + vmax_u + 20.0) * horizon_s + 1.0:
+            near_uu = np.zeros(gap_uu.shape, dtype=bool)
+        else:
+            vu = np.array(v_u)
+            near_uu = (gap_uu <= (vu[:, None] + vu[None, :] + 20.0) * horizon_s + 1.0) & self._uu_pairs
         return near, near_uu
 
     def _advance(self, n_steps: int) -> str:
