@@ -42,7 +42,7 @@ TCU_S = 2.0
 
 
 def bare_fdms(vehicles: list[Vehicle]) -> list[jsbsim.FGFDMExec]:
-    """Plain FDMs of the same airframe without the autopilot, at each vehicle's trim."""
+    """Plain FDMs of the same airframe without the autopilot, at each vehicle's trim and FDM rate."""
     src = aircraft.resolve("uav")
     tmp = Path(tempfile.mkdtemp(prefix="flightsim-bench-"))
     (tmp / "uav").mkdir()
@@ -55,7 +55,7 @@ def bare_fdms(vehicles: list[Vehicle]) -> list[jsbsim.FGFDMExec]:
         f.set_debug_level(0)
         assert f.load_model_with_paths("uav", str(tmp), str(tmp / "uav" / "Engines"), str(src.systems_path))
         f.disable_output()
-        f.set_dt(1.0 / RATE_HZ)
+        f.set_dt(1.0 / v.rate_hz)  # the vehicle's own step: the same integration work per run()
         for p in ("ic/lat-geod-rad", "ic/long-gc-rad", "ic/h-sl-ft", "ic/psi-true-rad", "ic/vt-fps"):
             f[p] = v[p]
         f["ic/alpha-rad"] = v["aero/alpha-rad"]

@@ -6,9 +6,10 @@
 * bare: the same airframe without the autopilot, one plain ``FGFDMExec`` per UAV,
   ``run()`` called for the same simulated time at the same rate (as in ``flight.py``).
 
-Prints both wall times, where the mission's time goes (one more run with the TCUs, the mission
-manager's target tracks and the JSBSim stepping timed apart, in CPU seconds: what JSBSim and the
-planner cost is not the mission loop's own) and last ``mission ratio R`` (target R <= 2.0).
+Prints both wall times, where the mission's time goes (one more run with JSBSim, the TCUs and
+inside them their tracks, planner and disturbance observer, the mission manager, the truth objects,
+the contact checks, the logging and the sensing timed apart, in CPU seconds: what is left is the
+mission loop's own) and last ``mission ratio R`` (target R <= 2.0).
 
     python benchmarks/mission.py [--repeat 3]
 """
@@ -27,34 +28,71 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from flight import bare_fdms
 
+from flightsim.estimation.trackpool import TrackPool
 from flightsim.flight.vehicle import Vehicle
-from flightsim.mission.runner import Mission
+from flightsim.mission import sensing
+from flightsim.mission.comm import Network
+from flightsim.mission.planlog import PlanLog
+from flightsim.mission.runner import Mission, MissionLog
 from flightsim.mission.scenario import load_scenario
+from flightsim.mission.truth import TruthObject
+from flightsim.planning.mpc import Planner
 from flightsim.planning.tcu import TCU
+from flightsim.planning.uav_model import MixtureObserver
 from flightsim.resources import data_root
 
+#: What the breakdown times apart: (class or module, function, label). A label met inside another
+#: (the tracks inside TCU.step and inside the manager) is shown under it; several functions may
+#: share a label. What no label covers is the mission loop's own (its states and bookkeeping).
+_TIMED = (
+    (Vehicle, "advance", "JSBSim stepping (Vehicle.advance)"),
+    (TCU, "step", "TCU.step (planning, its tracks)"),
+    (Mission, "_manage", "mission manager (target tracks)"),
+    (TrackPool, "step", "tracks (IMM/EKF, in the pool)"),
+    (Planner, "solve", "planner solve"),
+    (MixtureObserver, "step", "disturbance observer"),
+    (TruthObject, "advance", "truth objects"),
+    (Mission, "_contacts", "contacts and broad phase"),
+    (Mission, "_uav_contacts", "contacts and broad phase"),
+    (Mission, "_near", "contacts and broad phase"),
+    (Mission, "_log_instant", "logging (CSV rows, plan log)"),
+    (Mission, "_reached", "logging (CSV rows, plan log)"),
+    (MissionLog, "predictions", "logging (CSV rows, plan log)"),
+    (MissionLog, "measurements", "logging (CSV rows, plan log)"),
+    (PlanLog, "add", "logging (CSV rows, plan log)"),
+    (sensing, "detections", "sensing, links, network"),
+    (sensing, "links", "sensing, links, network"),
+    (Network, "step", "sensing, links, network"),
+)
 
-def breakdown(sc) -> tuple[float, dict[str, float]]:
-    """One more run, CPU seconds in total and in TCU.step, Mission._manage and Vehicle.advance."""
-    acc: dict[str, float] = {}
+
+def breakdown(sc) -> tuple[float, dict[tuple[str, ...], float]]:
+    """One more run: CPU seconds in total and per label of :data:`_TIMED`, keyed by the path of labels."""
+    acc: dict[tuple[str, ...], float] = {}
+    stack: list[str] = []
     saved = []
 
-    def timed(cls, name, label):
-        f = getattr(cls, name)
-        saved.append((cls, name, f))
+    def timed(owner, name, label):
+        f = getattr(owner, name)
+        saved.append((owner, name, f))
 
         @functools.wraps(f)
         def g(*a, **k):
+            inner = bool(stack) and stack[-1] == label  # a label inside itself counts once
+            if not inner:
+                stack.append(label)
             t0 = time.process_time()
             try:
                 return f(*a, **k)
             finally:
-                acc[label] = acc.get(label, 0.0) + time.process_time() - t0
-        setattr(cls, name, g)
+                if not inner:
+                    path = tuple(stack)
+                    acc[path] = acc.get(path, 0.0) + time.process_time() - t0
+                    stack.pop()
+        setattr(owner, name, g)
 
-    timed(TCU, "step", "TCU.step (planning, its tracks)")
-    timed(Mission, "_manage", "mission manager (target tracks)")
-    timed(Vehicle, "advance", "JSBSim stepping (Vehicle.advance)")
+    for owner, name, label in _TIMED:
+        timed(owner, name, label)
     try:
         m = Mission(sc)
         with tempfile.TemporaryDirectory() as d:
@@ -62,8 +100,8 @@ def breakdown(sc) -> tuple[float, dict[str, float]]:
             m.run(d, progress=False)
             total = time.process_time() - t0
     finally:
-        for cls, name, f in saved:
-            setattr(cls, name, f)
+        for owner, name, f in reversed(saved):
+            setattr(owner, name, f)
     return total, acc
 
 
@@ -93,12 +131,19 @@ def main() -> None:
           f"{len(sc.uavs)} UAVs, best of {args.repeat}")
     print(f"whole mission     {mb * 1e3:8.1f} ms")
     print(f"bare run() calls  {bb * 1e3:8.1f} ms")
-    total, acc = breakdown(sc)
-    print(f"where it goes (CPU, one more run: {total * 1e3:.1f} ms)")
-    for k, v in acc.items():
-        print(f"  {k:36s} {v * 1e3:8.1f} ms  {100 * v / total:4.0f} %")
-    rest = total - sum(acc.values())
-    print(f"  {'the mission loop itself':36s} {rest * 1e3:8.1f} ms  {100 * rest / total:4.0f} %")
+    total, acc = min((breakdown(sc) for _ in range(2)), key=lambda ta: ta[0])  # the less disturbed of two
+    print(f"where it goes (CPU, the quicker of two more runs: {total * 1e3:.1f} ms; indented: inside the line above)")
+    top = {p[0]: 0.0 for p in acc}
+    for p, v in acc.items():
+        if len(p) == 1:
+            top[p[0]] += v
+    for label, v in sorted(top.items(), key=lambda kv: -kv[1]):
+        print(f"  {label:38s} {v * 1e3:8.1f} ms  {100 * v / total:4.0f} %")
+        for p, w in sorted(acc.items(), key=lambda kv: -kv[1]):
+            if len(p) == 2 and p[0] == label:
+                print(f"    {p[1]:36s} {w * 1e3:8.1f} ms  {100 * w / total:4.0f} %")
+    rest = total - sum(top.values())
+    print(f"  {'the mission loop itself':38s} {rest * 1e3:8.1f} ms  {100 * rest / total:4.0f} %")
     print(f"mission ratio {mb / bb:.2f}")
 
 
