@@ -755,10 +755,10 @@ class Mission:
         t = f"{self.t_s:.3f}"
         ust, ost = self._states()
         for a, s in zip(self.uavs, ust):
-            r = a.setpoints
-            rows.append([t, a.spec.id, "uav", *[f"{v:.3f}" for v in (
-                s.x_m, s.y_m, s.z_m, s.speed_xy_mps, math.degrees(s.heading_rad), r[0], _wrap_deg(r[1]), r[2],
-                s.airspeed_mps, math.degrees(s.roll_rad))]])
+            r0, r1, r2 = a.setpoints.tolist()  # Python floats: they format as numpy's do, faster
+            rows.append([t, a.spec.id, "uav", f"{s.x_m:.3f}", f"{s.y_m:.3f}", f"{s.z_m:.3f}", f"{s.speed_xy_mps:.3f}",
+                         f"{math.degrees(s.heading_rad):.3f}", f"{r0:.3f}", f"{_wrap_deg(r1):.3f}", f"{r2:.3f}",
+                         f"{s.airspeed_mps:.3f}", f"{math.degrees(s.roll_rad):.3f}"])
         for o, (pos, spd, hd) in zip(self.objects, ost):
             x, y, z = pos.tolist()
             rows.append([t, o.id, o.kind, f"{x:.3f}", f"{y:.3f}", f"{z:.3f}", f"{spd:.3f}", f"{_wrap_deg(hd):.3f}",
