@@ -52,6 +52,8 @@ class ModelObject:
         self.dt_s = float(dt_s)
         self._A, self._B, self._C = system if system is not None else discretize(channels, self.dt_s)
         self._pow_cache: dict[int, list] = {}
+        self._v: dict[int, np.ndarray] = {}  # per interval length, the buffer of the ground velocities
+        self._r_terms: tuple | None = None  # ((n, setpoints), their terms): see step()
         self._p0 = np.asarray(position_m, dtype=float).copy()
         self._r0 = np.asarray(setpoints, dtype=float).copy()
         self.reset()
@@ -101,28 +103,56 @@ class ModelObject:
         All the internal steps of the interval are computed at once (the setpoints are
         constant over it), so a long interval costs little more than one step.
         """
+        self.step(duration_s)
+        return self.state()
+
+    def _setpoint_terms(self, n: int, r: tuple[float, float, float]) -> tuple[np.ndarray, ...]:
+        """``CS r`` of speed and heading and ``Sn r`` of each channel over ``n`` steps (see :meth:`_powers`)."""
+        (_, CS0, _, Sn0), (_, CS1, _, Sn1), (_, _, _, Sn2) = self._powers(n)
+        return CS0 * r[0], CS1 * r[1], Sn0 * r[0], Sn1 * r[1], Sn2 * r[2]
+
+    def step(self, duration_s: float) -> None:
+        """:meth:`advance` without building the state at the end (the mission reads it when it needs it)."""
         n = round(duration_s / self.dt_s)
         if n < 0 or abs(n * self.dt_s - duration_s) > 1e-9 * max(1.0, duration_s):
             raise ValueError(f"duration {duration_s} s is not a whole number of {self.dt_s} s steps")
         if n == 0:
-            return self.state()
-        ys = []
-        for (CA, CS, An, Sn), i in zip(self._powers(n), range(3)):
-            x, r = self._x[i], self.r[i]
-            if i < 2:  # speed and heading along the interval (the position integrates them); z at its end
-                ys.append(CA @ x + CS * r)
-            self._x[i] = An @ x + Sn * r
+            return
+        (CA0, _, An0, _), (CA1, _, An1, _), (_, _, An2, _) = self._powers(n)
+        x = self._x
+        # the setpoints' terms, the same products every interval until the setpoints change
+        r = self.r
+        key = (n, float(r[0]), float(r[1]), float(r[2]))
+        if self._r_terms is None or self._r_terms[0] != key:
+            self._r_terms = (key, self._setpoint_terms(n, key[1:]))
+        ys0, ys1, xs0, xs1, xs2 = self._r_terms[1]
+        # speed and heading along the interval (the position integrates them); z only at its end
+        s = CA0 @ x[0] + ys0
+        th = CA1 @ x[1] + ys1
+        x[0] = An0 @ x[0] + xs0
+        x[1] = An1 @ x[1] + xs1
+        x[2] = An2 @ x[2] + xs2
         self._y = None
-        s, th = ys[0], ys[1]
-        v = np.column_stack([s * np.cos(th), s * np.sin(th)])
-        self._xy = self._xy + 0.5 * self.dt_s * np.sum(v[:-1] + v[1:], axis=0)
+        # (n + 1, 2) ground velocities, summed down the rows (the reduction of np.sum(axis=0)):
+        # filled in place, as column_stack would, without its per-call overhead.
+        v = self._v.get(n)
+        if v is None:
+            v = self._v[n] = np.empty((n + 1, 2))
+        np.multiply(s, np.cos(th), out=v[:, 0])
+        np.multiply(s, np.sin(th), out=v[:, 1])
+        self._xy = self._xy + 0.5 * self.dt_s * (v[:-1] + v[1:]).sum(axis=0)
         self.t_s += n * self.dt_s
-        return self.state()
 
     def state(self) -> ObjectState:
         y = self._outputs()
         return ObjectState(self.t_s, np.array([self._xy[0], self._xy[1], y[2]]), float(y[0]), float(y[1]),
                            self.r.copy())
+
+    def kinematics(self) -> tuple[np.ndarray, float, float]:
+        """Position [m], speed [m/s] and heading [rad] now: what :meth:`state` holds of them, without
+        the record (the mission reads them at every log instant)."""
+        y = self._outputs()
+        return np.array([self._xy[0], self._xy[1], y[2]]), float(y[0]), float(y[1])
 
 
 class ModelFleet:

@@ -262,8 +262,11 @@ class Mission:
         self.manager = MissionManager(ms.policy, [u.id for u in sc.uavs], [o.id for o in self.targets], ms.order,
                                       ms.loiter_radius_m, ms.loiter_point_m,
                                       {u.id: u.targets for u in sc.uavs if u.targets is not None})
-        # The manager's own track of each target (section 3: it gives the TCUs the target's measurements).
-        self._target_tracks = {o.id: Track(self.classes[o.id], o.id) for o in self.targets}
+        # The manager's own track of each target (section 3: it gives the TCUs the target's measurements),
+        # held in the track pool: a TCU chasing the target is given the very measurement the manager
+        # tracks, so its track (default options, the same horizon) is the manager's, computed once.
+        #: target id -> its track's key in the pool (None before the first sample).
+        self._target_keys: dict[str, int | None] = {o.id: None for o in self.targets}
         self._target_views: dict[str, TargetView] = {}
         self.network = Network(sc.comm, sc.seed, sc.ts_s)
         self._rank = {u.id: k for k, u in enumerate(sc.uavs)}
@@ -287,6 +290,7 @@ class Mission:
         self._all_spheres = bool(self._both_spheres.all())
         #: (N, M) UAV-obstacle pairs of which one is not a sphere (their clearance is computed).
         self._ellipsoid_obstacle = ~self._sphere_pair & self._obstacle[None, :]
+        self._any_ellipsoid_obstacle = bool(self._ellipsoid_obstacle.any())
         self._gap_snap = None
         #: (N, M) UAV-target pairs whose contact no longer matters.
         self._settled = np.zeros((len(self.uavs), len(self.objects)), dtype=bool)
@@ -295,6 +299,9 @@ class Mission:
         self._index = {o.id: j for j, o in enumerate(self.objects)}
         n = len(self.uavs)
         self._uu_pairs = np.triu(np.ones((n, n), dtype=bool), k=1)
+        self._uu_ij = np.nonzero(self._uu_pairs)
+        #: (N, N) sums of the UAVs' bounding radii [m] (their safety spheres' contact distance).
+        self._r_uu = self._r_uav[:, None] + self._r_uav[None, :]
         #: (N, N) smallest centre distance so far between two UAVs [m] (upper triangle).
         self._min_sep = np.full((n, n), math.inf)
         self._uav_contact: set[tuple[int, int]] = set()
@@ -464,14 +471,20 @@ class Mission:
         """The manager's target tracks and its choice of targets (events ``assign``)."""
         h_p = max(a.tcu.config.h_p for a in self.uavs)
         views = {}
+        pool = self.track_pool
         for o in self.targets:
             m = reports[o.id].measurements[0]
-            est = self._target_tracks[o.id].step(t_s, [m], h_p)
+            oid, motion = o.id, self.classes[o.id]
+            # The make key a TCU gives its own track of this target (TCU._pooled_track: object id, class,
+            # model, options; the manager's track has the default options), so that the two are shared.
+            key, est = pool.step(self._target_keys[oid], t_s, [m], h_p, functools.partial(Track, motion, oid),
+                                 (oid, oid, id(motion), repr(sorted({}.items()))))
+            self._target_keys[oid] = key
             if est is None or not est.confirmed:
                 pos, vel = m.position_m, np.zeros(3)
                 path = np.repeat(pos[None], h_p, axis=0)
             else:
-                tr = self._target_tracks[o.id]
+                tr = pool.track(key)
                 v = track_velocity(tr)
                 vel = v[0] if v is not None else np.zeros(3)
                 pos = tr.motion.S @ est.x_filt
@@ -505,14 +518,20 @@ class Mission:
 
     def _arrays(self):
         """Positions now: UAVs (N, 3) [m], objects (M, 3) [m], and the (N, M) centre distances [m]."""
+        return self._positions()[:3]
+
+    def _positions(self):
+        """:meth:`_arrays` and the (N, N) UAV centre distances [m], computed once per instant (the
+        broad phase and the UAV-UAV checks both read them)."""
         ust, ost = self._states()
         snap = self._arr
         if snap is None or snap[0] != self.t_s:
-            pu = np.array([s.position_m for s in ust]).reshape(-1, 3)
+            pu = np.array([(s.x_m, s.y_m, s.z_m) for s in ust], dtype=float).reshape(-1, 3)
             po = np.array([st[0] for st in ost]).reshape(-1, 3)
-            dist = np.sqrt(np.sum((pu[:, None, :] - po[None, :, :]) ** 2, axis=2))
-            snap = self._arr = (self.t_s, pu, po, dist)
-        return snap[1], snap[2], snap[3]
+            dist = np.sqrt(((pu[:, None, :] - po[None, :, :]) ** 2).sum(axis=2))
+            duu = np.sqrt(((pu[:, None, :] - pu[None, :, :]) ** 2).sum(axis=2))
+            snap = self._arr = (self.t_s, pu, po, dist, duu)
+        return snap[1:]
 
     def _gap(self) -> np.ndarray:
         """(N, M) gaps between the bounding spheres now [m] (the clearance itself for two spheres)."""
@@ -552,13 +571,15 @@ class Mission:
                 a.peak_bank_deg = max(a.peak_bank_deg, bank)
         if near is not None and not near.any():
             return
-        live = np.ones(dist.shape, dtype=bool) if near is None else near
+        live = near  # None: every pair
         gap = self._gap()  # sphere pairs: closed form, to the last bit
         # The bound is +inf outside ``live``, so no test below picks a pair that is not live.
         if self._all_spheres:  # every bound is a sphere gap: no shapes needed
             Qu = self._Q_uav
             bound = gap if near is None else np.where(near, gap, np.inf)
         else:
+            if live is None:
+                live = np.ones(dist.shape, dtype=bool)
             ii, jj = np.nonzero(live)
             Qu = self._uav_shapes(ust)
             bound = np.full(dist.shape, np.inf)
@@ -569,7 +590,7 @@ class Mission:
         upd = self._sphere_pair & (bound < self._min_clear)
         self._min_clear[upd] = bound[upd]
         # Ellipsoid pairs where the exact clearance could set a new minimum, and pairs that may touch.
-        exact = self._ellipsoid_obstacle & (bound < self._min_clear)
+        exact = self._ellipsoid_obstacle & (bound < self._min_clear) if self._any_ellipsoid_obstacle else None
         maybe = bound <= 0.0
         bodies: dict[int, Body] = {}
 
@@ -579,8 +600,8 @@ class Mission:
                 bodies[i] = a.safety_body if a.safety_body is not None else Body.of(Qu[i])
             return bodies[i]
 
-        ei, ej = np.nonzero(exact)
-        if ei.size:  # one compiled call for every pair that needs its exact clearance
+        ei, ej = np.nonzero(exact) if exact is not None else (None, None)
+        if ei is not None and ei.size:  # one compiled call for every pair that needs its exact clearance
             wu, Uu = self._w_uav, self._U_uav
             if not self._uav_spheres_all:
                 wu, Uu = wu.copy(), Uu.copy()
@@ -589,7 +610,7 @@ class Mission:
             c = _gk.clearances_from(ei, ej, pu, Qu, wu, Uu, po, self._Q_obj, self._w_obj, self._U_obj, self._closest,
                                     bound[ei, ej] > 0.0, self._r_sphere_uav)
             self._min_clear[ei, ej] = np.minimum(self._min_clear[ei, ej], c)
-        for i, j in zip(*np.nonzero(maybe)):
+        for i, j in zip(*np.nonzero(maybe)) if maybe.any() else ():
             a, o = self.uavs[i], self.objects[j]
             ba = body(i)
             touching = body_intersects(pu[i], ba, po[j], o.body)
@@ -609,7 +630,8 @@ class Mission:
                 a.contact.discard(o.id)
         for i, a in enumerate(self.uavs):  # pairs the broad phase put apart are not touching
             if a.contact:
-                a.contact = {oid for oid in a.contact if maybe[i, self._index[oid]] or not live[i, self._index[oid]]}
+                a.contact = {oid for oid in a.contact
+                             if maybe[i, self._index[oid]] or not (live is None or live[i, self._index[oid]])}
 
     def _uav_contacts(self, t_s: float, near: np.ndarray | None = None) -> None:
         """UAV-UAV contact (their safety ellipsoids meet) and minimum separation (centre distance).
@@ -621,17 +643,16 @@ class Mission:
         if n < 2:
             return
         ust, _ = self._states()
-        pu = self._arrays()[0]
-        pairs = self._uu_pairs if near is None else near
-        ii, jj = np.nonzero(pairs)
+        pu, _, _, duu = self._positions()
+        ii, jj = self._uu_ij if near is None else np.nonzero(near)
         if ii.size == 0:
             return
-        d = np.sqrt(np.sum((pu[ii] - pu[jj]) ** 2, axis=1))
-        better = d < self._min_sep[ii, jj]
-        self._min_sep[ii[better], jj[better]] = d[better]
-        cand = d <= self._r_uav[ii] + self._r_uav[jj]
+        d = duu[ii, jj]
+        old = self._min_sep[ii, jj]
+        self._min_sep[ii, jj] = np.where(d < old, d, old)
+        cand = d <= self._r_uu[ii, jj]
         touching_now = set()
-        for i, j in zip(ii[cand], jj[cand]):
+        for i, j in zip(ii[cand], jj[cand]) if cand.any() else ():
             a, b = self.uavs[i], self.uavs[j]
             ba, bb = (u.safety_body if u.safety_body is not None
                       else Body.of(u.spec.safety.shape(yaw_offset_rad=ust[k].heading_rad)) for u, k in ((a, i), (b, j)))
@@ -640,25 +661,38 @@ class Mission:
                 if (i, j) not in self._uav_contact:
                     self.uav_collisions += 1
                     self._event(t_s, "uav_collision", *sorted((a.spec.id, b.spec.id)))
-        checked = set(zip(ii.tolist(), jj.tolist()))
-        self._uav_contact = {p for p in self._uav_contact if p not in checked} | touching_now
+        if self._uav_contact:
+            checked = set(zip(ii.tolist(), jj.tolist()))
+            self._uav_contact = {p for p in self._uav_contact if p not in checked} | touching_now
+        else:
+            self._uav_contact = touching_now
 
     def _near(self, horizon_s: float) -> tuple[np.ndarray, np.ndarray]:
         """(N, M) UAV-object and (N, N) UAV-UAV pairs whose ellipsoids could meet within ``horizon_s``."""
         ust, ost = self._states()
-        self._arrays()  # the instant's positions, cached for _gap
-        v_u = np.array([math.sqrt(s.vn_mps**2 + s.ve_mps**2 + s.vd_mps**2) for s in ust])
-        v_o = np.array([st[1] for st in ost])
+        duu = self._positions()[3]  # the instant's positions, cached for _gap
+        v_u = [math.sqrt(s.vn_mps**2 + s.ve_mps**2 + s.vd_mps**2) for s in ust]
+        v_o = [st[1] for st in ost]
         gap = self._gap()
-        # speeds can grow within the interval: allow 10 m/s more for each
-        near = gap <= (v_u[:, None] + v_o[None, :] + 20.0) * horizon_s + 1.0
-        # A pair whose interception is recorded (visit-all), or a target someone intercepted (assign),
-        # needs no fine steps: flying around it later changes nothing.
-        near &= ~self._settled
-        pu = self._arrays()[0]
-        duu = np.sqrt(np.sum((pu[:, None, :] - pu[None, :, :]) ** 2, axis=2))
+        # speeds can grow within the interval: allow 10 m/s more for each. Far apart (the common
+        # case), the closest pair beyond the reach of the two fastest says at once that no pair is
+        # near: the reach only grows with the speeds (rounding too), so the answer is the full test's.
+        vmax_u = max(v_u, default=0.0)
+        if v_u and v_o and gap.min() > (vmax_u + max(v_o) + 20.0) * horizon_s + 1.0:
+            near = np.zeros(gap.shape, dtype=bool)
+        else:
+            vu, vo = np.array(v_u), np.array(v_o)
+            near = gap <= (vu[:, None] + vo[None, :] + 20.0) * horizon_s + 1.0
+            # A pair whose interception is recorded (visit-all), or a target someone intercepted (assign),
+            # needs no fine steps: flying around it later changes nothing.
+            near &= ~self._settled
         gap_uu = duu - self._r_uav[:, None] - self._r_uav[None, :]
-        near_uu = np.triu(gap_uu <= (v_u[:, None] + v_u[None, :] + 20.0) * horizon_s + 1.0, k=1)
+        ii, jj = self._uu_ij
+        if ii.size == 0 or gap_uu[ii, jj].min() > (vmax_u + vmax_u + 20.0) * horizon_s + 1.0:
+            near_uu = np.zeros(gap_uu.shape, dtype=bool)
+        else:
+            vu = np.array(v_u)
+            near_uu = (gap_uu <= (vu[:, None] + vu[None, :] + 20.0) * horizon_s + 1.0) & self._uu_pairs
         return near, near_uu
 
     def _advance(self, n_steps: int) -> str:
@@ -721,10 +755,10 @@ class Mission:
         t = f"{self.t_s:.3f}"
         ust, ost = self._states()
         for a, s in zip(self.uavs, ust):
-            r = a.setpoints
-            rows.append([t, a.spec.id, "uav", *[f"{v:.3f}" for v in (
-                s.x_m, s.y_m, s.z_m, s.speed_xy_mps, math.degrees(s.heading_rad), r[0], _wrap_deg(r[1]), r[2],
-                s.airspeed_mps, math.degrees(s.roll_rad))]])
+            r0, r1, r2 = a.setpoints.tolist()  # Python floats: they format as numpy's do, faster
+            rows.append([t, a.spec.id, "uav", f"{s.x_m:.3f}", f"{s.y_m:.3f}", f"{s.z_m:.3f}", f"{s.speed_xy_mps:.3f}",
+                         f"{math.degrees(s.heading_rad):.3f}", f"{r0:.3f}", f"{_wrap_deg(r1):.3f}", f"{r2:.3f}",
+                         f"{s.airspeed_mps:.3f}", f"{math.degrees(s.roll_rad):.3f}"])
         for o, (pos, spd, hd) in zip(self.objects, ost):
             x, y, z = pos.tolist()
             rows.append([t, o.id, o.kind, f"{x:.3f}", f"{y:.3f}", f"{z:.3f}", f"{spd:.3f}", f"{_wrap_deg(hd):.3f}",
