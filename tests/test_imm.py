@@ -1,5 +1,6 @@
 """IMM estimator, horizon mode probabilities, sensor biases and first-detection tracks (issue 15)."""
 
+import itertools
 import math
 from pathlib import Path
 
@@ -12,7 +13,7 @@ from flightsim.estimation import truthsim
 from flightsim.estimation.bias import BiasConfig, SensorBiasFilter
 from flightsim.estimation.consistency import matched_monte_carlo_imm
 from flightsim.estimation.ekf import Measurement
-from flightsim.estimation.imm import IMMConfig, ObjectIMM, hazard_scale, mode_motions
+from flightsim.estimation.imm import IMMConfig, ObjectIMM, coverage_scale, hazard_scale, mode_motions
 from flightsim.estimation.motion import MotionModel
 from flightsim.estimation.noise import NoiseConfig
 from flightsim.estimation.prediction import predict_trajectory
@@ -101,7 +102,9 @@ def test_imm_mixing_equals_filterpys_imm_estimator_on_a_linear_case():
 
 def test_horizon_variance_uses_the_propagated_mode_probabilities():
     m = motion()
-    cfg = IMMConfig()
+    # the moment-matched mixture (mode_coverage=False); the default scales the uncertain modes' share
+    # on top of the same recursions (test_horizon_spread_widens_as_fast_as_the_manoeuvre_probability_rises)
+    cfg = IMMConfig(mode_coverage=False)
     r = np.array([16.7, 0.3, -400.0])
     imm = ObjectIMM.from_config(m, cfg, m.state(r, r, np.zeros(2)), np.eye(m.n))
     imm.predict()
@@ -129,6 +132,65 @@ def test_horizon_variance_uses_the_propagated_mode_probabilities():
     hi = predict_trajectory(imm.modes[1], imm.x_prior, imm.P_prior, h, W_nl=Wm[1]).cov_m2
     tr = lambda c: np.trace(c[:, :2, :2], axis1=1, axis2=2)
     assert np.all(tr(lo)[2:] < tr(ref.cov_m2)[2:]) and np.all(tr(ref.cov_m2)[2:] < tr(hi)[2:])
+
+
+def _imm_with_manoeuvre_probability(p_man, mode_coverage=True):
+    """An IMM a few samples into a turn (the modes' estimates apart), its manoeuvre probability set to ``p_man``."""
+    m = motion(2.0)
+    r = np.array([16.7, 0.3, -400.0])
+    imm = ObjectIMM.from_config(m, IMMConfig(mode_coverage=mode_coverage), m.state(r, r, np.zeros(2)), np.eye(m.n))
+    pos = np.array([0.0, 0.0, -400.0])
+    for k in range(30):
+        heading = 0.3 if k < 25 else 0.3 + 0.25 * (k - 24)  # a turn begins at k = 25
+        imm.update([meas(k * TS, pos, 2.0)])
+        imm.predict()
+        pos = pos + TS * 16.7 * np.array([math.cos(heading), math.sin(heading), 0.0])
+    imm.mu = np.array([1.0 - p_man, p_man])
+    imm._set_prior()  # the mixture prior of these probabilities, as predict() leaves it
+    return imm
+
+
+def test_horizon_spread_widens_as_fast_as_the_manoeuvre_probability_rises():
+    """The share of the uncertain modes in the horizon variance is scaled to the mixture's 2-sigma
+    coverage (coverage_scale of 1 - P(steady at k+1)): the steady mode B propagated on its own,
+    and ``B + f (P - B)`` with P the moment-matched mixture. So the spread is the moment-matched
+    one while the manoeuvre mode is as unlikely as in straight flight (p <= 4.55 %) or certain, and
+    wider in between, most where a turn is suspected but not confirmed (p = 0.1-0.5: 1.4-1.8 times
+    the moment's excess); and it grows with the manoeuvre probability."""
+    h = 10
+    tr = lambda c: np.trace(c[:, :2, :2], axis1=1, axis2=2)
+    spread, ratio = [], []
+    for p in (0.02, 0.1, 0.3, 0.6, 1.0):
+        imm = _imm_with_manoeuvre_probability(p)
+        moment = _imm_with_manoeuvre_probability(p, mode_coverage=False)
+        pred, ref = imm.predict_horizon(h), moment.predict_horizon(h)
+        np.testing.assert_allclose(pred.position_m, ref.position_m)  # the mean is untouched
+        # the literal formula: B from the steady mode's prior with its W_nl, the same hazard term
+        b = 0
+        B = predict_trajectory(imm.motion, imm.x_prior, imm.filters[b].P_prior, h, W_nl=imm._W_nl[b]).cov_m2
+        Wm = np.einsum("tm,mij->tij", imm.horizon_probabilities(h)[1:], imm._W_nl)
+        P = predict_trajectory(imm.motion, imm.x_prior, imm.P_prior, h, W_nl=Wm).cov_m2
+        f = coverage_scale(np.array([p]))[0]
+        np.testing.assert_allclose(pred.cov_m2 - ref.cov_m2, (f - 1.0) * (P - B), rtol=1e-7, atol=1e-7)
+        spread.append(tr(pred.cov_m2))
+        ratio.append(tr(pred.cov_m2) / tr(ref.cov_m2))
+    assert np.allclose(ratio[0], 1.0) and np.allclose(ratio[-1], 1.0)  # straight-flight odds; certain
+    # the position variance (steady part and hazard included) is 2-9 % wider at p = 0.1, 11-28 % at 0.3
+    assert np.all(ratio[1] > 1.02) and np.all(ratio[2] > 1.1) and ratio[2][-1] > 1.25, (ratio[1], ratio[2])
+    assert all(np.all(b[1:] > a[1:]) for a, b in itertools.pairwise(spread))
+
+
+def test_coverage_scale_makes_the_2_sigma_bound_hold_a_component_of_probability_p():
+    """A component of probability p and variance V / p (its moment V) next to a near-zero error: the scaled
+    variance f V holds 95.45 % within 2 sigma (400,000 draws), the moment far less once p is a few tenths."""
+    rng = np.random.default_rng(1)
+    for p in (0.1, 0.3, 0.6):
+        f = coverage_scale(np.array([p]))[0]
+        comp = rng.random(400_000) < p
+        err = np.where(comp, rng.standard_normal(400_000) * math.sqrt(1.0 / p), 0.0)
+        assert abs(np.mean(np.abs(err) <= 2.0 * math.sqrt(f)) - 0.9545) < 0.005, p
+        assert f > 1.2 and np.mean(np.abs(err) <= 2.0) < 0.95, p
+    assert np.allclose(coverage_scale(np.array([0.0, 0.03, 1.0])), 1.0)
 
 
 def test_hazard_scale_makes_the_2_sigma_bound_hold_the_no_change_change_mixture():
@@ -240,6 +302,25 @@ def test_imm_setpoint_is_quiet_in_straight_flight_and_follows_the_switch():
     assert rms5 <= 3.0, rms5
     assert rms2 <= 0.85 * rms2_det, (rms2, rms2_det)
     assert switch2 >= 0.8, switch2
+
+
+def test_manoeuvre_mode_takes_the_paper_obstacles_switch_within_3_samples():
+    """The paper's obstacle at its 2 m noise, 20 seeds: the manoeuvre mode is the likelier one 2 or 3
+    samples after the switch at k = 40 in every run (100 seeds: 64 after 2, 36 after 3; the first
+    sample after it moves the true position by 2-3 m, which 2 m noise hides), and never before it
+    in straight flight (1 run of 100 has one false take-over in samples 10-40)."""
+    from flightsim.estimation import paper_case as pc
+
+    m = motion(2.0)
+    first, false = [], 0
+    for seed in range(20):
+        run = pc.fly_obstacle(seed, 50)
+        est, _ = pc.track_obstacle(run, m, h_p=1, n=50)
+        ks = [k for k in range(pc.SWITCH_K + 1, 50) if est[k].mode_probabilities[1] > 0.5]
+        first.append(ks[0] - pc.SWITCH_K if ks else 99)
+        false += any(est[k].mode_probabilities[1] > 0.5 for k in range(10, pc.SWITCH_K + 1))
+    assert max(first) <= 3, first
+    assert false <= 1, false
 
 
 def test_steady_mode_dominates_straight_flight_and_the_manoeuvre_mode_turns():

@@ -45,17 +45,26 @@ prediction-only setpoint walk, :class:`IMMMode` ``horizon_*``). The object may a
 Poisson process, propagated by the same Jacobians in a recursion of its own and scaled
 per ``tau`` so that the 2-sigma bound holds 95.4 % of the no-change / change mixture
 rather than matching its second moment (:func:`hazard_scale`; a moment-matched Gaussian
-holds about 88 % of it at ``tau = 10``). Running eqs. (16)-(20) per mode and combining
+holds about 88 % of it at ``tau = 10``). The same holds for the modes at hand: a
+manoeuvre suspected with probability 0.1-0.5 (the first samples of a turn) adds only
+``sqrt(p)`` of the spread it needs to a moment-matched mixture, so the share of the modes
+other than the least uncertain one is scaled by :func:`coverage_scale` of their
+probability at ``k+1`` (``IMMConfig.mode_coverage``): the spread widens as fast as the
+manoeuvre probability rises, and in straight flight (a few per cent) stays as it was.
+Running eqs. (16)-(20) per mode and combining
 would cost one prediction per mode (the prediction is 2/3 of the estimator's time, see
 ``benchmarks/estimation.py``) and would freeze each mode over the horizon, which is the
 opposite of what the object does.
 
-**What it cannot do.** A turn leaves no trace on the next position (eq. 11 reads the
-heading of the sample before) and a few metres on the one after, so for the first one
-or two samples after a setpoint change no estimator tells it from straight flight; the
-predictions made then are those of straight flight, and only a spread that would make
-straight flight's predictions far too wide could hold them
-(``benchmarks/estimation_coverage.py`` prints coverage by samples since a turn began).
+**What it cannot do.** Eq. 11 reads the heading of the sample before, so in the model a
+turn leaves no trace on the next position; the truth's does (2-8 m one sample after a
+turn of 20-90 deg for these loops), but that is 1-4 sigma of 2 m noise and less of 5-10 m:
+the IMM's manoeuvre mode takes the paper obstacle's 40 deg switch 2 or 3 samples after it
+at 2 m, 3 or 4 at 5 m. Until then the predictions are those of straight flight, and only
+a spread that holds a whole turn in *every* straight-flight prediction would hold them,
+which the straight-flight coverage forbids (a turn begins within 10 samples of 29 % of the
+synthetic truths' straight-flight samples; ``benchmarks/estimation_coverage.py`` prints the
+coverage by samples since a turn began, and with no turn in the horizon, already 100 %).
 """
 
 from __future__ import annotations
@@ -185,6 +194,10 @@ class IMMConfig:
         rms of a setpoint change: 1.9 m/s (half of the changes carry 1-4 m/s), 58.6 deg (a
         turn uniform on 20-90 deg, either side), 0 m (the objects hold their altitude; a
         class that climbs needs its own).
+    mode_coverage : bool
+        Whether the prediction scales the share of the uncertain modes in its variance to the
+        2-sigma coverage of the mixture (:meth:`ObjectIMM.predict_horizon`, :func:`coverage_scale`):
+        True by default; False moment-matches it (the mixed ``P(k+1|k)`` propagated as is).
     entry_steps : int
         Samples a jump has acted on the loops when the switch into a mode with ``entry_*``
         is made: 1 (the first sample after a jump does not show in the position, eq. 11
@@ -201,6 +214,7 @@ class IMMConfig:
     jump_heading_rad: float = math.radians(58.6)
     jump_z_m: float = 0.0
     entry_steps: int = 1
+    mode_coverage: bool = True
 
     def __post_init__(self) -> None:
         M = len(self.modes)
@@ -328,6 +342,27 @@ def posterior(c: np.ndarray, loglik: np.ndarray) -> np.ndarray:
 HAZARD_COVERAGE = float(2.0 * norm.cdf(2.0) - 1.0)
 
 
+def coverage_scale(p: np.ndarray, coverage: float = HAZARD_COVERAGE) -> np.ndarray:
+    """Factor on the variance of a mixture component of probability ``p``, per entry of ``p`` (same shape).
+
+    The error is near zero with probability ``1 - p`` and of variance ``V / p`` with the
+    component (its moment, ``V``, is what a moment-matched mixture adds). A Gaussian of variance
+    ``V`` holds far less than ``coverage`` of such a mixture within 2 sigma once ``p`` is a few
+    tenths (93 % at ``p = 0.3``: the misses are the component's). The variance whose 2-sigma
+    bound holds ``coverage`` of it, taking the component as Gaussian, is ``f V`` with
+    ``f = z^2 / (4 p)`` and ``z`` the two-sided quantile of ``1 - (1 - coverage) / p``; ``f >= 1``
+    (never below the moment), and ``f = 1`` where ``p <= 1 - coverage`` (the rest holds the
+    coverage alone) or ``p = 1`` (no mixture).
+    """
+    p = np.asarray(p, dtype=float)
+    out = np.ones(p.shape)
+    need = p > 1.0 - coverage
+    q = 1.0 - (1.0 - coverage) / p[need]
+    z = norm.ppf(0.5 * (1.0 + q))
+    out[need] = np.maximum(1.0, z**2 / (4.0 * p[need]))
+    return out
+
+
 def hazard_scale(rate: float, h_p: int, coverage: float = HAZARD_COVERAGE) -> np.ndarray:
     """Factor on the variance of the setpoint changes still to come, per ``tau = 1 .. h_p``, shape (h_p,).
 
@@ -341,13 +376,7 @@ def hazard_scale(rate: float, h_p: int, coverage: float = HAZARD_COVERAGE) -> np
     ``1 - (1 - coverage) / p``; ``f >= 1`` (never below the moment).
     """
     tau = np.arange(1, h_p + 1)
-    p = 1.0 - (1.0 - min(max(rate, 0.0), 1.0)) ** (tau - 1)
-    out = np.ones(h_p)
-    need = p > 1.0 - coverage
-    q = 1.0 - (1.0 - coverage) / p[need]
-    z = norm.ppf(0.5 * (1.0 + q))
-    out[need] = np.maximum(1.0, z**2 / (4.0 * p[need]))
-    return out
+    return coverage_scale(1.0 - (1.0 - min(max(rate, 0.0), 1.0)) ** (tau - 1), coverage)
 
 
 def propagate(c: np.ndarray, Pi: np.ndarray, steps: int) -> np.ndarray:
@@ -392,7 +421,7 @@ class ObjectIMM:
                  horizon: list[tuple[float, float, float]] | None = None,
                  hazard: np.ndarray | None = None, hazard_rate: float = 0.0,
                  entry: list[tuple[float, float, float]] | None = None, entry_steps: int = 0,
-                 coverage: float = HAZARD_COVERAGE) -> None:
+                 coverage: float = HAZARD_COVERAGE, mode_coverage: bool = False) -> None:
         self.modes = list(modes)
         self.motion = self.modes[0]
         self.Pi = np.asarray(transition, dtype=float)
@@ -417,6 +446,7 @@ class ObjectIMM:
             self._hazard = np.zeros((self.motion.n, self.motion.n))
             self._hazard[self.motion.i_r, self.motion.i_r] = np.diag(np.asarray(hazard, dtype=float))
         self._scales: dict[int, np.ndarray] = {}
+        self._mode_coverage = mode_coverage
         self._set_prior()
         self.x_filt, self.P_filt = self.x_prior.copy(), self.P_prior.copy()
 
@@ -428,7 +458,7 @@ class ObjectIMM:
                    [(m.horizon_speed_mps, m.horizon_heading_rad, m.horizon_z_m) for m in config.modes],
                    config.hazard_walk(motion.ts_s), motion.ts_s / config.manoeuvre_interval_s,
                    [(m.entry_speed_mps, m.entry_heading_rad, m.entry_z_m) for m in config.modes],
-                   config.entry_steps)
+                   config.entry_steps, mode_coverage=config.mode_coverage)
 
     def _set_prior(self) -> None:
         self._x_prior, self._P_prior = combine(self.mu, [f.x_prior for f in self.filters],
@@ -513,13 +543,30 @@ class ObjectIMM:
         ``W(tau) = sum_j P(mode j at k+tau) W_nl,j`` drives ``x(k+tau|k)`` from
         ``x(k+tau-1|k)``, ``tau = 2 .. h_p`` (module docstring), with each mode's ``W_nl``
         holding its horizon-only setpoint walk (:class:`IMMMode`).
+
+        With ``mode_coverage`` the share of the uncertain modes is scaled to the coverage of the
+        mixture (:func:`coverage_scale`): the least uncertain mode ``b`` (the steady one in straight
+        flight) is propagated on its own, ``B(tau)`` from its ``P_b(k+1|k)`` with its ``W_nl,b``,
+        and the variance is ``B + f(tau) (P - B)`` with ``P`` the mixture's above and
+        ``f(tau)`` the scale of the probability ``1 - P(mode b at k+tau)`` that the object is
+        in another mode by then. Moment matching (``f = 1``) makes a mode of probability 0.2-0.5
+        (a turn suspected for a sample or two) widen the spread by only ``sqrt(p)`` of what
+        that mode needs, and the first samples of a turn are missed; the scaled share widens it
+        as fast as the mode probability rises, and in straight flight (probability of the
+        manoeuvre mode at ``k+1`` a few per cent) leaves it nearly as it was.
         """
-        probs = self.horizon_probabilities(h_p)[1:]  # tau = 2 .. h_p
-        W = np.einsum("tm,mij->tij", probs, self._W_nl)
+        all_probs = self.horizon_probabilities(h_p)
+        W = np.einsum("tm,mij->tij", all_probs[1:], self._W_nl)  # tau = 2 .. h_p
+        base = {}
+        if self._mode_coverage and len(self.filters) > 1:
+            S = self.motion.S
+            b = int(np.argmin([np.trace(S @ f.P_prior @ S.T) for f in self.filters]))
+            base = {"P_base": self.filters[b].P_prior, "W_base": self._W_nl[b],
+                    "mix_scale": np.repeat(coverage_scale(1.0 - all_probs[:1, b], self._coverage), h_p)}
         if self._hazard is None:
-            return predict_trajectory(self.motion, self.x_prior, self.P_prior, h_p, t0_s=t0_s, W_nl=W)
+            return predict_trajectory(self.motion, self.x_prior, self.P_prior, h_p, t0_s=t0_s, W_nl=W, **base)
         scale = self._scales.get(h_p)
         if scale is None:
             scale = self._scales[h_p] = hazard_scale(self._hazard_rate, h_p, self._coverage)
         return predict_trajectory(self.motion, self.x_prior, self.P_prior, h_p, t0_s=t0_s, W_nl=W,
-                                  W_extra=self._hazard, extra_scale=scale)
+                                  W_extra=self._hazard, extra_scale=scale, **base)

@@ -45,7 +45,8 @@ class Prediction:
 
 def predict_trajectory(motion: MotionModel, x1: np.ndarray, P1: np.ndarray, h_p: int, t0_s: float = 0.0,
                        W_nl: np.ndarray | None = None, W_extra: np.ndarray | None = None,
-                       extra_scale: np.ndarray | None = None) -> Prediction:
+                       extra_scale: np.ndarray | None = None, P_base: np.ndarray | None = None,
+                       W_base: np.ndarray | None = None, mix_scale: np.ndarray | None = None) -> Prediction:
     """Eqs. (17) and (20) from ``x(k+1|k)`` (shape (n,)) and ``P(k+1|k)`` (shape (n, n)).
 
     ``W_nl`` replaces ``motion.W_nl`` of eq. (20): shape (n, n), or (h_p - 1, n, n) for one
@@ -56,6 +57,13 @@ def predict_trajectory(motion: MotionModel, x1: np.ndarray, P1: np.ndarray, h_p:
     recursion of its own, ``H_(tau+1) = A H_tau A^T + W_extra`` from ``H_1 = 0``, and added to
     the variance scaled per row: ``sigma^2(k+tau|k) = S (P_tau + extra_scale[tau-1] H_tau) S^T``
     (``extra_scale`` shape (h_p,), ones by default; the IMM's setpoint changes still to come).
+
+    ``P_base`` (n, n) with ``W_base`` (n, n): the covariance of one component of a mixture
+    (the IMM's least uncertain mode), propagated by the same Jacobians,
+    ``B_(tau+1) = A B_tau A^T + W_base`` from ``B_1 = P_base``; the rest of the mixture's
+    covariance, ``P_tau - B_tau``, is scaled per row by ``mix_scale`` (h_p,):
+    ``sigma^2 = S (B_tau + mix_scale[tau-1] (P_tau - B_tau) + extra_scale[tau-1] H_tau) S^T``
+    (:func:`flightsim.estimation.imm.coverage_scale`).
     """
     if h_p < 1:
         raise ValueError("h_p must be >= 1")
@@ -63,20 +71,40 @@ def predict_trajectory(motion: MotionModel, x1: np.ndarray, P1: np.ndarray, h_p:
     W_all = motion.W_nl if W_nl is None else np.asarray(W_nl, dtype=float)
     if W_all.ndim == 3 and W_all.shape[0] < h_p - 1:
         raise ValueError(f"W_nl has {W_all.shape[0]} steps, the horizon needs {h_p - 1}")
-    xs = np.empty((h_p, motion.n))
-    cov = np.empty((h_p, 3, 3))
-    x, P = np.asarray(x1, dtype=float).copy(), np.asarray(P1, dtype=float).copy()
-    H = None if W_extra is None else np.zeros_like(P)
-    scale = np.ones(h_p) if extra_scale is None else np.asarray(extra_scale, dtype=float)
+    n = motion.n
+    xs = np.empty((h_p, n))
+    x = np.asarray(x1, dtype=float).copy()
+    # The recursions share the Jacobians: stacked as (K, n, n), one batched product per step
+    # (the IMM runs up to three; separate products cost it a third more, benchmarks/estimation.py).
+    # Row 0: P (eq. 20); then H (W_extra) and B (P_base), if given.
+    comps = [np.asarray(P1, dtype=float)]
+    Ws = [W_all]
+    if W_extra is not None:
+        comps.append(np.zeros((n, n)))
+        Ws.append(np.asarray(W_extra, dtype=float))
+    if P_base is not None:
+        comps.append(np.asarray(P_base, dtype=float))
+        Ws.append(np.asarray(W_base, dtype=float))
+    X = np.stack(comps)
+    Wst = np.empty((max(h_p - 1, 0), len(comps), n, n))
+    for c, Wc in enumerate(Ws):
+        Wst[:, c] = Wc[:h_p - 1] if Wc.ndim == 3 else Wc
+    idx = np.array([motion.i_x, motion.i_yy, motion.i_z])  # the rows S selects (eq. 16)
+    sel = np.empty((h_p, len(comps), 3, 3))
     for i in range(h_p):
         xs[i] = x
-        cov[i] = S @ (P if H is None else P + scale[i] * H) @ S.T
+        sel[i] = X[:, idx[:, None], idx[None, :]]
         if i + 1 < h_p:
             A = motion.jacobian(x)
-            P = A @ P @ A.T + (W_all[i] if W_all.ndim == 3 else W_all)
-            if H is not None:
-                H = A @ H @ A.T + W_extra
+            X = A @ X @ A.T + Wst[i]
             x = motion.f(x)
+    cov = sel[:, 0]
+    if P_base is not None:
+        Bs = sel[:, -1]
+        cov = Bs + np.asarray(mix_scale, dtype=float)[:, None, None] * (cov - Bs)
+    if W_extra is not None:
+        scale = np.ones(h_p) if extra_scale is None else np.asarray(extra_scale, dtype=float)
+        cov = cov + scale[:, None, None] * sel[:, 1]
     return Prediction(t0_s, xs @ S.T, cov, xs)
 
 
