@@ -214,13 +214,13 @@ def test_hazard_scale_makes_the_2_sigma_bound_hold_the_no_change_change_mixture(
 # --- consistency and calibration, pooled over seeds ---------------------------------
 
 def test_imm_anees_and_anis_are_inside_their_bands_on_matched_switching_data():
-    """The truth switches modes as the IMM's chain says, with the entry jumps it assumes: 5 independent
-    batches of 30 runs x 50 samples (150 runs). ANIS (against the mixture's prior) is inside its 95 %
-    band in every batch (2.83-3.01 in [2.19, 3.94]). ANEES: a moment-matched mixture's NEES is not
-    chi-square; the IMM is about 10 % over-confident in the full state (ANEES 8.6-11.0 per batch,
-    10.0 pooled, 9 degrees of freedom; 3 of 5 batches inside [7.55, 10.58]), so the pooled ANEES is
-    held within 15 % of its dof and at least 3 batches inside their band. Mixing without the entry
-    jumps, or a truth without them, is far outside."""
+    """The truth switches modes as the IMM's chain says, with the entry jumps it assumes (on x(k|k),
+    before eq. 13, where the mixing puts them): 5 independent batches of 30 runs x 50 samples (150
+    runs). ANIS (against the mixture's prior) is inside its 95 % band in every batch (2.83-3.01 in
+    [2.19, 3.94]); so is ANEES (7.9-9.9 in [7.55, 10.58], 9 degrees of freedom, 9.1 pooled), although
+    a moment-matched mixture's NEES is not chi-square exactly. (The truth used to add the jump after
+    eq. 13, a sample later than the filter assumes: ANEES 8.6-11.0, 2 batches outside.) Mixing
+    without the entry jumps, or a truth without them, is far outside."""
     m = motion()
     cfg = IMMConfig()
     entry = [(md.entry_speed_mps, md.entry_heading_rad, md.entry_z_m) for md in cfg.modes]
@@ -233,8 +233,8 @@ def test_imm_anees_and_anis_are_inside_their_bands_on_matched_switching_data():
         assert s["nis_lo"] <= s["anis"] <= s["nis_hi"], (b, s)
         nees_in += s["nees_lo"] <= s["anees"] <= s["nees_hi"]
         anees.append(s["anees"])
-    assert nees_in >= 3, anees
-    assert 0.85 * res.nees_dof <= np.mean(anees) <= 1.15 * res.nees_dof, anees
+    assert nees_in == 5, anees
+    assert 0.9 * res.nees_dof <= np.mean(anees) <= 1.1 * res.nees_dof, anees
 
 
 def _pooled_coverage(estimator, seeds, sigma=5.0):

@@ -72,7 +72,8 @@ def _monte_carlo(m: MotionModel, r0: np.ndarray, runs: int, steps: int, sigma_m:
             e = (x - filt.x_filt)[keep]
             nees[run, k] = e @ np.linalg.solve(filt.P_filt[np.ix_(keep, keep)], e)
             filt.predict()
-            x = m.f(x) + noise()
+            pre, post = noise()
+            x = m.f(x + pre) + post
     dof = len(keep)
     band = tuple(float(b) for b in chi2.ppf([0.025, 0.975], runs * dof) / runs)
     band3 = tuple(float(b) for b in chi2.ppf([0.025, 0.975], runs * 3) / runs)
@@ -83,7 +84,7 @@ def matched_monte_carlo(motion: MotionModel, r0: np.ndarray, runs: int = 60, ste
                         sigma_m: float = 5.0, seed: int = 1000) -> Consistency:
     """Run ``runs`` seeded truths of ``steps`` samples from steady flight on ``r0`` (3,)."""
     return _monte_carlo(motion, r0, runs, steps, sigma_m, seed, lambda x0, P0: ObjectEKF(motion, x0, P0),
-                        lambda rng: lambda: motion.sample_noise(rng, linear=True))
+                        lambda rng: lambda: (0.0, motion.sample_noise(rng, linear=True)))
 
 
 def matched_monte_carlo_imm(modes: list[MotionModel], transition: np.ndarray, c0: np.ndarray, r0: np.ndarray,
@@ -96,7 +97,11 @@ def matched_monte_carlo_imm(modes: list[MotionModel], transition: np.ndarray, c0
     mode from ``c0`` (M,)) and its noises from the active mode's ``omega^l``; a switch into
     a mode with an entry jump (``entry``, per mode the rms of :class:`~flightsim.estimation.imm.IMMMode`
     ``entry_*``, acting ``entry_steps`` samples, :func:`~flightsim.estimation.imm.entry_covariances`)
-    adds a draw of it. The estimate is the IMM's combined ``x(k|k)``, ``P(k|k)`` and the NIS is
+    adds a draw of it to ``x(k)`` before eq. (13) takes it to ``x(k+1)``, where the IMM's mixing
+    puts it (on ``x(k|k)``, :func:`~flightsim.estimation.imm.mix`). (Added after the transition
+    instead, the jump has not yet moved the position at ``k+1`` nor taken its second loop step, a
+    truth the filter does not assume: ANEES 8.6-11.0 in 6 batches of 30 runs, 2 outside the band,
+    against 7.9-9.9, all inside.) The estimate is the IMM's combined ``x(k|k)``, ``P(k|k)`` and the NIS is
     against the mixture's prior. A Gaussian mixture's moments are not chi-square
     distributed exactly, so the bands are the single filter's, an approximation that the
     moment-matched IMM should still meet.
@@ -114,9 +119,10 @@ def matched_monte_carlo_imm(modes: list[MotionModel], transition: np.ndarray, c0
             prev = mode[0]
             mode[0] = int(rng.choice(len(modes), p=Pi[prev]))
             w = modes[mode[0]].sample_noise(rng, linear=True)
+            jump = 0.0
             if mode[0] != prev and roots[mode[0]] is not None:
-                w = w + roots[mode[0]] @ rng.standard_normal(len(w))
-            return w
+                jump = roots[mode[0]] @ rng.standard_normal(len(w))
+            return jump, w
 
         return draw
 
