@@ -253,14 +253,15 @@ def test_imm_predictions_are_calibrated_in_straight_flight_and_better_than_the_d
     """20 seeded synthetic truths that are not the database model (5 m noise), tau = 1 and 10.
 
     Over 100 seeds (``benchmarks/estimation_coverage.py``) the IMM's 2-sigma coverage at
-    5 m is 99.0 % (tau = 1) and 92.8 % (tau = 10) in straight flight (including
-    predictions whose horizon a turn enters), 88.7 % and 89.0 % in the 20 s after a turn
+    5 m is 99.2 % (tau = 1) and 93.2 % (tau = 10) in straight flight (including
+    predictions whose horizon a turn enters), 89.8 % and 90.3 % in the 20 s after a turn
     starts, against the detector's 70.5 % and 69.4 %. On these 20 seeds, pooled over both
-    taus: 96.5 % straight and 88.8 % in turns (detector 93.6 %, 71.1 %). 20 seeds hold about
+    taus: 96.7 % straight and 90.5 % in turns (detector 93.6 %, 71.1 %; the moment-matched
+    mixture, ``mode_coverage=False``, 96.5 % and 88.8 %). 20 seeds hold about
     2,000 correlated samples per figure, so the straight band is 92-99 % and the turns ask
     for 85 % and a 10-point gap over the detector: a manoeuvre mode entered late or never
     (the detector: 71 %) fails. (Without the setpoint changes still to come,
-    ``manoeuvre_interval_s = inf``, these 20 seeds give 95.1 % and 87.3 %: the hazard term
+    ``manoeuvre_interval_s = inf``, these 20 seeds give 95.4 % and 89.2 %: the hazard term
     matters at tau = 10, where the benchmark shows it.)
     """
     seeds = range(20)

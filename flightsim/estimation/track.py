@@ -18,7 +18,7 @@ Times are on the TCU grid: each :meth:`Track.step` is one period after the last.
 
 Options beyond the paper; the defaults are the IMM and the first-detection start. Over 100
 seeded runs per noise level (``benchmarks/estimation_coverage.py``) the IMM's 2-sigma
-coverage in the 20 s after a turn begins is 78-92 % against the detector's 58-76 %, the same
+coverage in the 20 s after a turn begins is 81-93 % against the detector's 58-76 %, the same
 in straight flight, and its heading setpoint is quieter in straight flight (2.5 against 2.9
 deg RMS at 5 m noise); the detector follows the paper obstacle's switch within 5 samples
 more often at 2 m noise (92 % against 84 %), the IMM at 5 m (62 % against 25 %). The
