@@ -553,7 +553,10 @@ class ObjectIMM:
         (a turn suspected for a sample or two) widen the spread by only ``sqrt(p)`` of what
         that mode needs, and the first samples of a turn are missed; the scaled share widens it
         as fast as the mode probability rises, and in straight flight (probability of the
-        manoeuvre mode at ``k+1`` a few per cent) leaves it nearly as it was.
+        manoeuvre mode at ``k+1`` a few per cent) leaves it nearly as it was. The scaled
+        variance stays positive semi-definite: ``P >= c_b B`` (the mixture holds mode ``b``
+        with weight ``c_b``, and the other modes' noises exceed its own), so
+        ``B + f (P - B) >= (1 - f p) B`` with ``p = 1 - c_b``, and ``f p = z^2 / 4 <= 1``.
         """
         all_probs = self.horizon_probabilities(h_p)
         W = np.einsum("tm,mij->tij", all_probs[1:], self._W_nl)  # tau = 2 .. h_p
