@@ -547,16 +547,19 @@ class ObjectIMM:
         With ``mode_coverage`` the share of the uncertain modes is scaled to the coverage of the
         mixture (:func:`coverage_scale`): the least uncertain mode ``b`` (the steady one in straight
         flight) is propagated on its own, ``B(tau)`` from its ``P_b(k+1|k)`` with its ``W_nl,b``,
-        and the variance is ``B + f(tau) (P - B)`` with ``P`` the mixture's above and
-        ``f(tau)`` the scale of the probability ``1 - P(mode b at k+tau)`` that the object is
-        in another mode by then. Moment matching (``f = 1``) makes a mode of probability 0.2-0.5
+        and the variance is ``B + f (P - B)`` with ``P`` the mixture's above and ``f`` the
+        scale of the probability ``p = 1 - c_b`` that the object is in another mode at ``k+1``:
+        the evidence of a manoeuvre under way. (Not ``1 - P(mode b at k+tau)``: the chain's
+        propagation adds the manoeuvres still to come, which the hazard term holds with its
+        own scale; scaling them again widened straight flight too, the paper obstacle's 10-step
+        coverage to 99.5 %.) Moment matching (``f = 1``) makes a mode of probability 0.2-0.5
         (a turn suspected for a sample or two) widen the spread by only ``sqrt(p)`` of what
         that mode needs, and the first samples of a turn are missed; the scaled share widens it
         as fast as the mode probability rises, and in straight flight (probability of the
         manoeuvre mode at ``k+1`` a few per cent) leaves it nearly as it was. The scaled
         variance stays positive semi-definite: ``P >= c_b B`` (the mixture holds mode ``b``
         with weight ``c_b``, and the other modes' noises exceed its own), so
-        ``B + f (P - B) >= (1 - f p) B`` with ``p = 1 - c_b``, and ``f p = z^2 / 4 <= 1``.
+        ``B + f (P - B) >= (1 - f p) B``, and ``f p = z^2 / 4 <= 1``.
         """
         all_probs = self.horizon_probabilities(h_p)
         W = np.einsum("tm,mij->tij", all_probs[1:], self._W_nl)  # tau = 2 .. h_p
