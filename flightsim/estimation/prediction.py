@@ -74,8 +74,8 @@ def predict_trajectory(motion: MotionModel, x1: np.ndarray, P1: np.ndarray, h_p:
     n = motion.n
     xs = np.empty((h_p, n))
     x = np.asarray(x1, dtype=float).copy()
-    # The recursions share the Jacobians: stacked as (K, n, n), one batched product per step
-    # (the IMM runs up to three; separate products cost it a third more, benchmarks/estimation.py).
+    # The recursions share the Jacobians: stacked as (K, n, n), one batched product per step instead
+    # of one per recursion (the IMM runs three, benchmarks/estimation.py).
     # Row 0: P (eq. 20); then H (W_extra) and B (P_base), if given.
     comps = [np.asarray(P1, dtype=float)]
     Ws = [W_all]
@@ -89,11 +89,10 @@ def predict_trajectory(motion: MotionModel, x1: np.ndarray, P1: np.ndarray, h_p:
     Wst = np.empty((max(h_p - 1, 0), len(comps), n, n))
     for c, Wc in enumerate(Ws):
         Wst[:, c] = Wc[:h_p - 1] if Wc.ndim == 3 else Wc
-    idx = np.array([motion.i_x, motion.i_yy, motion.i_z])  # the rows S selects (eq. 16)
     sel = np.empty((h_p, len(comps), 3, 3))
     for i in range(h_p):
         xs[i] = x
-        sel[i] = X[:, idx[:, None], idx[None, :]]
+        sel[i] = S @ X @ S.T  # eq. (16) on each recursion
         if i + 1 < h_p:
             A = motion.jacobian(x)
             X = A @ X @ A.T + Wst[i]
