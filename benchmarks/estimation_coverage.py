@@ -14,7 +14,10 @@ from the first detection by each estimator (``imm``, ``detector``: the shipped E
   *turn in horizon* to show where the misses are;
 * **turn**: within 20 s after a manoeuvre starts.
 
-The altitude is constant in these runs and reported apart (``z``). Then:
+The altitude is constant in these runs and reported apart (``z``), and so is how wide the
+spread is where it need not be: the median predicted sigma against the RMS error at tau = 10
+with no turn in the horizon (an over-wide sigma enlarges the obstacle in the planner, eq. 29).
+Then:
 
 * heading-setpoint error RMS in straight flight (synthetic runs at 5 m, samples more
   than 30 s after any manoeuvre start; and the paper's obstacle, samples 10-40 and
@@ -63,13 +66,15 @@ TARGET = (92.0, 98.0)  # 95 +/- 3 %
 
 def coverage_rows(estimator: str, sigma: float, seeds: int, model, truths=ts.TRUTH_MODELS, seed0: int = 0,
                   by_age: dict | None = None) -> tuple[list, list]:
-    """Scored predictions (truthsim.score rows) and straight-flight heading-setpoint errors [deg].
+    """Scored predictions (truthsim.score rows), straight-flight heading-setpoint errors [deg] and
+    the tau = 10 horizontal errors and predicted sigmas [m] of predictions with no turn in their
+    horizon, shape (M, 2) each.
 
     ``by_age``, if given, collects per ``(samples since the last turn began (1-10), tau)`` whether
     each horizontal axis was inside 2 sigma.
     """
     motion = MotionModel(model, NoiseConfig(measurement_m=sigma))
-    rows, sp_err = [], []
+    rows, sp_err, quiet = [], [], []
     for seed in range(seed0, seed0 + seeds):
         run = ts.synthetic_run(seed, truths[seed % len(truths)], sigma)
         est = ts.track_run(run, motion, h_p=max(TAUS), estimator=estimator, start="first")
@@ -83,10 +88,13 @@ def coverage_rows(estimator: str, sigma: float, seeds: int, model, truths=ts.TRU
                         sd = np.sqrt(np.diag(e.prediction.cov_m2[tau - 1])[:2])
                         by_age.setdefault((age, tau), []).extend(np.abs(err) <= 2.0 * sd)
         for k, e in est.items():
+            if k >= 10 and k + 10 < len(run.truth_m) and ts.classify(run, k, 10) == "straight":
+                quiet.append((run.truth_m[k + 10, :2] - e.prediction.position_m[9, :2],
+                              np.sqrt(np.diag(e.prediction.cov_m2[9])[:2])))
             if k >= 10 and not any(0 < k - km <= 15 for km in run.starts):
                 d = e.x_filt[motion.i_r][1] - run.setpoints[k, 1]
                 sp_err.append(math.degrees(math.atan2(math.sin(d), math.cos(d))))
-    return rows, sp_err
+    return rows, sp_err, (np.array([q[0] for q in quiet]), np.array([q[1] for q in quiet]))
 
 
 def pct(rows, cat, tau) -> float:
@@ -159,15 +167,17 @@ def main() -> None:
               f"target {TARGET[0]:g}-{TARGET[1]:g}")
         head = "  ".join(f"tau={t:<2d}" for t in TAUS)
         print(f"{'estimator':9s} {'sigma':>5s} | straight {head} | turn     {head} | no turn in hz  "
-              f"{head} | turn in hz     {head} | z all | hdg setpoint RMS, median |err|")
-        for (est, sigma), (rows, sp) in results.items():
+              f"{head} | turn in hz     {head} | z all | hdg setpoint RMS, median |err| | no turn in hz, tau=10: "
+              "median sigma / RMS error")
+        for (est, sigma), (rows, sp, (q_err, q_sd)) in results.items():
             cells = []
             for cat in ("straight", "turn", "no turn in horizon", "turn in horizon"):
                 cells.append("  ".join(f"{pct(rows, cat, t):6.1f}" for t in TAUS))
             z = 100.0 * np.mean([r[3] for r in rows])
             rms_sp = math.sqrt(float(np.mean(np.square(sp))))
             print(f"{est:9s} {sigma:5.1f} |          {cells[0]} |          {cells[1]} |                "
-                  f"{cells[2]} |                {cells[3]} | {z:5.1f} | {rms_sp:5.2f}, {np.median(np.abs(sp)):4.2f} deg")
+                  f"{cells[2]} |                {cells[3]} | {z:5.1f} | {rms_sp:5.2f}, {np.median(np.abs(sp)):4.2f} deg | "
+                  f"{np.median(q_sd):5.1f} / {math.sqrt(float(np.mean(q_err**2))):4.1f} m")
 
         for sigma, age in ages.items():
             print(f"imm {sigma:4.1f} m, within 20 s after a turn began, by samples since it began (1 .. 10): "
