@@ -374,9 +374,13 @@ class MixtureObserver:
     blend lost 0.4-2 m to it at tau = 10; the wind hypothesis is best only where the
     airspeed floor keeps the ground speed off the plan (a tail wind stronger than the margin
     above the airframe's lowest airspeed: 20 m against the offset's 45 m in an 8 m/s tail
-    wind). With ``challenger_prior = 0.05`` the mixture is within 0.2 m of the offset in the
-    first three and takes the wind's gain in the last (``benchmarks/planner.py
-    --disturbances``).
+    wind). Replay RMS at tau = 10 over seeds 7-12 (``benchmarks/planner.py --disturbances
+    --seeds 7 8 9 10 11 12``), mixture against the best fixed model: calm 6.17 / 6.15 m
+    (offset), 5 m/s wind 9.25 / 9.10 (offset), moderate turbulence 8.4 / 8.4 (offset),
+    8 m/s tail wind 22.9 / 20.2 (wind; offset 44.8, ramp 33.1), turbulence in a 4 m/s wind
+    12.5 / 12.9 (offset: the mixture is better). A memory of 0.98 (about 50 samples) rather
+    than 0.95 keeps a challenger from taking the weight on the transient of a turn in wind
+    (0.95: 9.3 m in the 5 m/s wind, 25.8 m in the tail wind).
 
     Parameters
     ----------
@@ -394,7 +398,7 @@ class MixtureObserver:
         Prior weight of every hypothesis but the first, in (0, 1].
     """
 
-    def __init__(self, observers: dict, ts_s: float, h_p: int, trapezoid: bool = True, memory: float = 0.95,
+    def __init__(self, observers: dict, ts_s: float, h_p: int, trapezoid: bool = True, memory: float = 0.98,
                  power: float = 3.0, challenger_prior: float = 0.05) -> None:
         if not 0.0 < challenger_prior <= 1.0:
             raise ValueError(f"challenger_prior must be in (0, 1], not {challenger_prior!r}")
