@@ -9,7 +9,7 @@ UAV-simulated-second (``Mission.run`` only; building the FDMs is start-up), coll
 obstacles, and planner fallbacks.
 
 Then the shape ratio: one fleet flown with its rotated ellipsoids and again with spheres of the
-same volumes. Last line: ``scale ratio R collisions C`` with R the cost per UAV-sim-second at the largest
+same volumes, three such pairs in turn, the median ratio printed. Last line: ``scale ratio R collisions C`` with R the cost per UAV-sim-second at the largest
 (N, M) over that at the smallest, and C the total of obstacle collisions over every fleet.
 
     python benchmarks/scale.py                       # N in 2 8 32 64, M in 1 16 64
@@ -160,11 +160,16 @@ def main() -> None:
             print(f"{n:3d} {m:3d}  {r['ms']:9.2f}  {r['collisions']:4d}  {r['uav_collisions']:8d}  {r['fallbacks']:6d}  "
                   f"{r['p95']:7.2f}  {r['wall_s']:.1f}", flush=True)
     # The same fleet with every obstacle an equal-volume sphere: what exact ellipsoid tests cost.
+    # Three pairs flown in turn, the median ratio: one pair on this machine swung 1.07-1.41.
     n_s, m_s = args.shape_case
-    ell = measure(n_s, m_s, args.seed, args.duration_s)
-    sph = measure(n_s, m_s, args.seed, args.duration_s, spheres=True)
-    print(f"shape ratio {ell['ms'] / sph['ms']:.2f} (rotated ellipsoids {ell['ms']:.2f} ms vs equal-volume spheres "
-          f"{sph['ms']:.2f} ms per UAV-s at N = {n_s}, M = {m_s})")
+    pairs = []
+    for _ in range(3):
+        ell = measure(n_s, m_s, args.seed, args.duration_s)
+        sph = measure(n_s, m_s, args.seed, args.duration_s, spheres=True)
+        pairs.append((ell["ms"] / sph["ms"], ell["ms"], sph["ms"]))
+    ratio, e_ms, s_ms = sorted(pairs)[1]
+    print(f"shape ratio {ratio:.2f} (median of 3 pairs, {min(p[0] for p in pairs):.2f}-{max(p[0] for p in pairs):.2f}; "
+          f"rotated ellipsoids {e_ms:.2f} ms vs equal-volume spheres {s_ms:.2f} ms per UAV-s at N = {n_s}, M = {m_s})")
     lo, hi = (min(args.n), min(args.m)), (max(args.n), max(args.m))
     c = sum(r["collisions"] for r in res.values())
     print(f"scale ratio {res[hi]['ms'] / res[lo]['ms']:.2f} collisions {c}")
