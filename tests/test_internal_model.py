@@ -257,11 +257,12 @@ class _ReferenceMixture(MixtureObserver):
             inv = {k: self.prior[k] * (self._J[k] / self._W + 1e-9) ** -self.power for k in self._J}
             tot = sum(inv.values())
             self.weights = {k: v / tot for k, v in inv.items()}
-        w = self.weights
-        return DisturbanceEstimate(sum(w[k] * e.offset_m for k, e in ests.items()),
-                                   sum(w[k] * e.rate_mps for k, e in ests.items()),
-                                   sum(w[k] * e.wind_mps for k, e in ests.items()),
-                                   path_m=sum(w[k] * e.predict(self.h_p, self.ts_s) for k, e in ests.items()))
+        top = max(self.weights.values())
+        kept = {k: v for k, v in self.weights.items() if v >= self.window * top}
+        w = {k: v / sum(kept.values()) for k, v in kept.items()}
+        return DisturbanceEstimate(sum(w[k] * ests[k].offset_m for k in w), sum(w[k] * ests[k].rate_mps for k in w),
+                                   sum(w[k] * ests[k].wind_mps for k in w),
+                                   path_m=sum(w[k] * ests[k].predict(self.h_p, self.ts_s) for k in w))
 
 
 @pytest.mark.parametrize("h_p,trapezoid,prior,wind_first", [(10, True, 0.05, False), (5, False, 1.0, True),
@@ -429,15 +430,27 @@ def test_mixture_estimate_is_the_weighted_sum_of_its_hypotheses():
     mix = MixtureObserver(obs, TS, 10)
     rng = np.random.default_rng(2)
     th = np.cumsum(rng.normal(0, 0.1, 30))
+    seen = []
     for k in range(30):
         r = np.array([3.0, 1.0 * TS * k, 0.5]) + rng.normal(0, 2.0, 3)
+        seen.append(r)
         heads = None if k == 0 else (th[k - 1], th[k])
         est = mix.step(r, heads)
         each = {n: o.step(r, heads) for n, o in twins.items()}
     w = mix.weights
     assert sum(w.values()) == pytest.approx(1.0) and min(w.values()) > 0.0
-    np.testing.assert_allclose(est.predict(10, TS), sum(w[n] * e.predict(10, TS) for n, e in each.items()))
-    np.testing.assert_allclose(est.wind_mps, sum(w[n] * e.wind_mps for n, e in each.items()))
+    # the estimate blends the hypotheses within Occam's window (a quarter of the best weight)
+    b = mix.blend
+    assert set(b) == {n for n in w if w[n] >= 0.25 * max(w.values())} and sum(b.values()) == pytest.approx(1.0)
+    np.testing.assert_allclose(est.predict(10, TS), sum(b[n] * each[n].predict(10, TS) for n in b))
+    np.testing.assert_allclose(est.wind_mps, sum(b[n] * each[n].wind_mps for n in b))
+    # window 0: every hypothesis, with its weight
+    obs0 = {n: type(o)(TS) if n == "wind" else DisturbanceObserver(TS, model=n) for n, o in obs.items()}
+    mix0 = MixtureObserver(obs0, TS, 10, window=0.0)
+    for k, r in enumerate(seen):
+        est0 = mix0.step(r, None if k == 0 else (th[k - 1], th[k]))
+    assert mix0.blend == pytest.approx(mix0.weights)
+    np.testing.assert_allclose(est0.predict(10, TS), sum(mix0.weights[n] * each[n].predict(10, TS) for n in each))
     with pytest.raises(ValueError, match="mixture_of"):
         TCUConfig(mixture_of=("offset", "mixture"))
     with pytest.raises(ValueError, match="mixture_of"):

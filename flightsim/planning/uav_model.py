@@ -359,7 +359,11 @@ class MixtureObserver:
     squared errors over all steps ahead. The weights are ``pi_i ~ prior_i J_i^-power``
     (the priors alone until every hypothesis has been scored), and the estimate is the
     weighted sum of the hypotheses' (every part of it is linear: offset, rate and
-    along-track coefficients).
+    along-track coefficients) over Occam's window (Madigan and Raftery 1994): those whose
+    weight is at least ``window`` times the largest, renormalized (:attr:`blend`). A
+    hypothesis far less likely than the best adds only its extrapolation error: with the
+    challengers at a few per cent each in calm air or a held ground speed, blending them
+    in cost 0.15 m at tau = 10 in the 5 m/s wind (mostly in UAV 1's turn into its loiter).
 
     ``J^-power`` is the (profile) likelihood of the recent errors with their variance
     unknown, about ``2 power`` of them independent. The weights are rebuilt from ``J``
@@ -375,12 +379,11 @@ class MixtureObserver:
     airspeed floor keeps the ground speed off the plan (a tail wind stronger than the margin
     above the airframe's lowest airspeed: 20 m against the offset's 45 m in an 8 m/s tail
     wind). Replay RMS at tau = 10 over seeds 7-12 (``benchmarks/planner.py --disturbances
-    --seeds 7 8 9 10 11 12``), mixture against the best fixed model: calm 6.17 / 6.15 m
-    (offset), 5 m/s wind 9.25 / 9.10 (offset), moderate turbulence 8.4 / 8.4 (offset),
-    8 m/s tail wind 22.9 / 20.2 (wind; offset 44.8, ramp 33.1), turbulence in a 4 m/s wind
+    --seeds 7 8 9 10 11 12``), mixture against the best fixed model: calm 6.15 / 6.15 m
+    (offset), 5 m/s wind 9.10 / 9.10 (offset), moderate turbulence 8.4 / 8.4 (offset),
+    8 m/s tail wind 24.2 / 20.2 (wind; offset 44.8, ramp 33.1), turbulence in a 4 m/s wind
     12.5 / 12.9 (offset: the mixture is better). A memory of 0.98 (about 50 samples) rather
-    than 0.95 keeps a challenger from taking the weight on the transient of a turn in wind
-    (0.95: 9.3 m in the 5 m/s wind, 25.8 m in the tail wind).
+    than 0.95 keeps a challenger from taking the weight on the transient of a turn in wind.
 
     Parameters
     ----------
@@ -396,12 +399,17 @@ class MixtureObserver:
         The weights' exponent: higher picks the best hypothesis more sharply, lower blends more.
     challenger_prior : float
         Prior weight of every hypothesis but the first, in (0, 1].
+    window : float
+        Occam's window, in [0, 1]: 0 blends every hypothesis, 1 only the most likely.
     """
 
     def __init__(self, observers: dict, ts_s: float, h_p: int, trapezoid: bool = True, memory: float = 0.98,
-                 power: float = 3.0, challenger_prior: float = 0.05) -> None:
+                 power: float = 3.0, challenger_prior: float = 0.05, window: float = 0.25) -> None:
         if not 0.0 < challenger_prior <= 1.0:
             raise ValueError(f"challenger_prior must be in (0, 1], not {challenger_prior!r}")
+        if not 0.0 <= window <= 1.0:
+            raise ValueError(f"window must be in [0, 1], not {window!r}")
+        self.window = window
         self.observers = dict(observers)
         self.ts_s, self.h_p, self.trapezoid = ts_s, h_p, trapezoid
         self.memory, self.power = memory, power
@@ -423,6 +431,8 @@ class MixtureObserver:
         self._W = 0.0
         tot = sum(self.prior.values())
         self.weights = {k: v / tot for k, v in self.prior.items()}
+        #: The weights of the last estimate: ``weights`` within Occam's window, renormalized.
+        self.blend = dict(self.weights)
 
     def step(self, residual_m: np.ndarray, headings_rad=None) -> DisturbanceEstimate:
         r = np.asarray(residual_m, dtype=float)
@@ -475,8 +485,12 @@ class MixtureObserver:
             inv = {k: self.prior[k] * (self._J[k] / self._W + 1e-9) ** -self.power for k in self._J}
             tot = sum(inv.values())
             self.weights = {k: v / tot for k, v in inv.items()}
-        w = self.weights
-        return DisturbanceEstimate(sum(w[k] * e.offset_m for k, e in ests.items()),
-                                   sum(w[k] * e.rate_mps for k, e in ests.items()),
-                                   sum(w[k] * e.wind_mps for k, e in ests.items()),
-                                   path_m=sum(w[k] * paths[k] for k in ests))
+        # Occam's window: the blend is over the hypotheses within a factor 1 / window of the best.
+        top = max(self.weights.values())
+        kept = {k: v for k, v in self.weights.items() if v >= self.window * top}
+        tot = sum(kept.values())
+        w = self.blend = {k: v / tot for k, v in kept.items()}
+        return DisturbanceEstimate(sum(w[k] * ests[k].offset_m for k in w),
+                                   sum(w[k] * ests[k].rate_mps for k in w),
+                                   sum(w[k] * ests[k].wind_mps for k in w),
+                                   path_m=sum(w[k] * paths[k] for k in w))
