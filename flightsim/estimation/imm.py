@@ -348,7 +348,7 @@ def coverage_scale(p: np.ndarray, coverage: float = HAZARD_COVERAGE) -> np.ndarr
     The error is near zero with probability ``1 - p`` and of variance ``V / p`` with the
     component (its moment, ``V``, is what a moment-matched mixture adds). A Gaussian of variance
     ``V`` holds far less than ``coverage`` of such a mixture within 2 sigma once ``p`` is a few
-    tenths (93 % at ``p = 0.3``: the misses are the component's). The variance whose 2-sigma
+    tenths (92 % at ``p = 0.3``: the misses are the component's). The variance whose 2-sigma
     bound holds ``coverage`` of it, taking the component as Gaussian, is ``f V`` with
     ``f = z^2 / (4 p)`` and ``z`` the two-sided quantile of ``1 - (1 - coverage) / p``; ``f >= 1``
     (never below the moment), and ``f = 1`` where ``p <= 1 - coverage`` (the rest holds the
@@ -421,7 +421,7 @@ class ObjectIMM:
                  horizon: list[tuple[float, float, float]] | None = None,
                  hazard: np.ndarray | None = None, hazard_rate: float = 0.0,
                  entry: list[tuple[float, float, float]] | None = None, entry_steps: int = 0,
-                 coverage: float = HAZARD_COVERAGE, mode_coverage: bool = False) -> None:
+                 coverage: float = HAZARD_COVERAGE, mode_coverage: bool = True) -> None:
         self.modes = list(modes)
         self.motion = self.modes[0]
         self.Pi = np.asarray(transition, dtype=float)
@@ -558,7 +558,8 @@ class ObjectIMM:
         as fast as the mode probability rises, and in straight flight (probability of the
         manoeuvre mode at ``k+1`` a few per cent) leaves it nearly as it was. The scaled
         variance stays positive semi-definite: ``P >= c_b B`` (the mixture holds mode ``b``
-        with weight ``c_b``, and the other modes' noises exceed its own), so
+        with weight ``c_b``, and the other modes' noises exceed its own: true of the shipped
+        modes, where the least uncertain mode is also the one of the smallest ``W_nl``), so
         ``B + f (P - B) >= (1 - f p) B``, and ``f p = z^2 / 4 <= 1``.
         """
         all_probs = self.horizon_probabilities(h_p)

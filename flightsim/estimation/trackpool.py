@@ -59,6 +59,13 @@ def _shared_models(tr: Track) -> dict[int, object]:
     return memo
 
 
+def make_key(object_id: str, object_class: str, motion: MotionModel, options: dict) -> tuple:
+    """What identifies a new track (the ``make_key`` of :meth:`TrackPool.step`): object, class, the
+    very motion model and the track options. Every caller that should share a new track builds it
+    here (the TCUs and the mission manager), so that equal tracks get equal keys."""
+    return (object_id, object_class, id(motion), repr(sorted(options.items())))
+
+
 class TrackPool:
     """The tracks of one mission, shared between TCUs while their histories agree."""
 

@@ -93,7 +93,7 @@ def missing_mismatch_property(source: AircraftSource) -> str | None:
         except OSError:
             return ""
     texts = [text_of(source.xml_path)]
-    for name in re.findall(r"<system\s+file\s*=\s*\"([^\"]+)\"", texts[0]):
+    for name in re.findall(r"<system\s+file\s*=\s*[\"']([^\"']+)[\"']", texts[0]):
         stem = name if name.endswith(".xml") else f"{name}.xml"
         for folder in (source.xml_path.parent / "Systems", source.xml_path.parent, source.systems_path):
             if (folder / stem).is_file():

@@ -47,7 +47,7 @@ from flightsim.estimation.motion import MotionModel
 from flightsim.estimation.noise import NoiseConfig
 from flightsim.estimation.track import Track
 from flightsim.estimation.trackfile import PRED_COLUMNS, estimate_rows
-from flightsim.estimation.trackpool import TrackPool
+from flightsim.estimation.trackpool import TrackPool, make_key
 from flightsim.flight.autopilot import Setpoints
 from flightsim.flight.vehicle import FLYING, Vehicle
 from flightsim.geometry import _kernels as _gk
@@ -475,10 +475,10 @@ class Mission:
         for o in self.targets:
             m = reports[o.id].measurements[0]
             oid, motion = o.id, self.classes[o.id]
-            # The make key a TCU gives its own track of this target (TCU._pooled_track: object id, class,
-            # model, options; the manager's track has the default options), so that the two are shared.
+            # The make key a TCU gives its own track of this target (its class is its id in a mission's
+            # reports; the manager's track has the default options), so that the two are shared.
             key, est = pool.step(self._target_keys[oid], t_s, [m], h_p, functools.partial(Track, motion, oid),
-                                 (oid, oid, id(motion), repr(sorted({}.items()))))
+                                 make_key(oid, oid, motion, {}))
             self._target_keys[oid] = key
             if est is None or not est.confirmed:
                 pos, vel = m.position_m, np.zeros(3)

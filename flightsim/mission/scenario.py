@@ -348,7 +348,7 @@ def _object(t: Table, kind: str, base: Path, ts_s: float) -> ObjectSpec:
 def _uav(t: Table, base: Path, ts_s: float) -> UAVSpec:
     uid = t.string("id", required=True)
     name = t.string("aircraft", required=True)
-    _, env = _airframe(t, "aircraft", name)
+    src, env = _airframe(t, "aircraft", name)
     bank = _AIRFRAMES[(name, os.environ.get(aircraft_mod.SEARCH_ENV, ""))][3]
     model = _resolve(t, "model", base)
     m = _check_model(t, "model", model, ts_s)
@@ -367,7 +367,6 @@ def _uav(t: Table, base: Path, ts_s: float) -> UAVSpec:
     if t.has("mismatch"):
         from flightsim.flight.weather import mismatch_from_table
         mismatch = mismatch_from_table(t.table("mismatch"))
-        src, _ = _airframe(t, "aircraft", name)
         missing = None if mismatch.nominal else aircraft_mod.missing_mismatch_property(src)
         if missing is not None:
             raise t.error("mismatch", f"aircraft {name!r} exposes no {missing} "

@@ -57,7 +57,7 @@ from flightsim.estimation.ekf import Measurement
 from flightsim.estimation.motion import MotionModel
 from flightsim.estimation.prediction import Prediction
 from flightsim.estimation.track import Track
-from flightsim.estimation.trackpool import TrackPool
+from flightsim.estimation.trackpool import TrackPool, make_key
 from flightsim.geometry.ellipsoid import Ellipsoid, minkowski_outer
 from flightsim.identification.model import ObjectModel
 from flightsim.planning import _kernels
@@ -371,7 +371,7 @@ class TCU:
         opts = self.config.track_options
         key, est = self.pool.step(self._keys.get(oid), t_s, list(rep.measurements), self.config.h_p,
                                   lambda: Track(self.classes[cls], oid, **opts),
-                                  (oid, cls, id(self.classes[cls]), repr(sorted(opts.items()))))
+                                  make_key(oid, cls, self.classes[cls], opts))
         tr = self.pool.track(key)
         self._keys[oid] = key
         self.tracks[oid] = tr

@@ -21,8 +21,8 @@
     error ``b`` of the model's speed) can change the ground speed along the track and
     nothing across it. (It holds the ground speed too, but only while the airspeed that
     needs lies in the airframe's envelope: beyond it, a strong tail or head wind, the
-    airspeed is held and the wind acts along the track.) the ground velocity is ``(s + a(theta)) u(theta)`` with
-    ``u = [cos theta, sin theta]`` and ``a(theta) = b + w_n cos theta + w_e sin theta``.
+    airspeed is held and the wind acts along the track.) The ground velocity is
+    ``(s + a(theta)) u(theta)`` with ``u = [cos theta, sin theta]`` and ``a(theta) = b + w_n cos theta + w_e sin theta``.
     A time-varying Kalman filter estimates ``[xi_x, xi_y, b, w_n, w_e]`` from the
     residuals, the headings of the internal model giving the regressor; ``z`` has the
     offset model. The prediction is an offset plus the along-track term, which turns
@@ -459,13 +459,13 @@ class MixtureObserver:
                     e2 += v
                 self._J[k] = lam * self._J[k] + e2
             self._W = lam * self._W + 1.0
-            keep = sum(1 for a in ages if a >= h)  # the oldest ones have reached the horizon
-            self._ages = ages[keep:]
+            expired = sum(1 for a in ages if a >= h)  # the oldest ones have reached the horizon
+            self._ages = ages[expired:]
             for k in self.observers:
-                del self._paths[k][:keep]
+                del self._paths[k][:expired]
                 if self._winds[k] is not None:
-                    del self._winds[k][:keep]
-                    del self._along[k][:keep]
+                    del self._winds[k][:expired]
+                    del self._along[k][:expired]
         ests, paths = {}, {}
         for k, ob in self.observers.items():
             e = ests[k] = ob.step(r, headings_rad)
