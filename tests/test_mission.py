@@ -169,16 +169,23 @@ def events(run_dir):
 
 
 def test_interception_is_caught_between_samples(tmp_path):
-    out = tmp_path / "run"
-    summary = Mission(load_scenario(scenario(tmp_path))).run(out, progress=False)
-    assert summary["status"] == "completed" and summary["collisions"] == 0
-    t = summary["uavs"]["uav1"]["intercept_time_s"]
-    assert 8.0 < t < 20.0
-    k = t * 120.0
-    assert abs(k - round(k)) <= 0.0005 * 120.0 + 1e-9  # on the FDM grid (the summary rounds to 1 ms),
-    assert abs(t / 2.0 - round(t / 2.0)) > 1e-3 and abs(t / 0.1 - round(t / 0.1)) > 1e-3  # not on the TCU or log grid
-    # the mission manager gives the UAV its target at t = 0
-    assert [(e["event"], e["t_s"]) for e in events(out)] == [("assign", "0.000"), ("intercept", f"{t:.3f}")]
+    # Two target starts 1 m apart: the interceptions differ by about 0.05 s, so they cannot both
+    # fall on the 0.1 s log grid by chance (one alone may: 1 FDM step in 12 is a log instant).
+    times = []
+    for target_x in (330.0, 331.0):
+        out = tmp_path / f"run{target_x:g}"
+        summary = Mission(load_scenario(scenario(tmp_path, target_x=target_x))).run(out, progress=False)
+        assert summary["status"] == "completed" and summary["collisions"] == 0
+        t = summary["uavs"]["uav1"]["intercept_time_s"]
+        assert 8.0 < t < 20.0
+        k = t * 120.0
+        assert abs(k - round(k)) <= 0.0005 * 120.0 + 1e-9  # on the FDM grid (the summary rounds to 1 ms),
+        assert abs(t / 2.0 - round(t / 2.0)) > 1e-3  # not on the TCU grid
+        # the mission manager gives the UAV its target at t = 0
+        assert [(e["event"], e["t_s"]) for e in events(out)] == [("assign", "0.000"), ("intercept", f"{t:.3f}")]
+        times.append(t)
+    assert any(abs(t / 0.1 - round(t / 0.1)) > 1e-3 for t in times)  # caught between log instants
+    assert 0.0 < abs(times[1] - times[0]) < 0.1
 
 
 def test_a_collision_is_caught_between_samples(tmp_path):

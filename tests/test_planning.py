@@ -67,7 +67,9 @@ def test_exact_gradients_of_cost_and_constraints(update, disturbance):
                              [report("o", "obstacle", 6.0, [600, 200, -400], 200)])
     assert p.obstacles and p.target_m is not None
     assert p.trapezoid == (update == "trapezoid")
-    assert (p.wind_mps is not None) == (disturbance in ("wind", "mixture"))
+    # the mixture carries the along-track term when its wind hypothesis is within Occam's window
+    has_wind = disturbance == "wind" or (disturbance == "mixture" and "wind" in tcu.observer.blend)
+    assert (p.wind_mps is not None) == has_wind
     R = np.tile(p.r_prev, p.h_c) + np.random.default_rng(1).normal(0, [0.5, 0.1, 2.0] * p.h_c)
     _, g = p.cost_grad(R)
     np.testing.assert_allclose(g, approx_fprime(R, p.cost, 1e-6), rtol=1e-4, atol=1e-5 * np.abs(g).max())
