@@ -144,9 +144,8 @@ class ModelObject:
         self.t_s += n * self.dt_s
 
     def state(self) -> ObjectState:
-        y = self._outputs()
-        return ObjectState(self.t_s, np.array([self._xy[0], self._xy[1], y[2]]), float(y[0]), float(y[1]),
-                           self.r.copy())
+        pos, speed, heading = self.kinematics()
+        return ObjectState(self.t_s, pos, speed, heading, self.r.copy())
 
     def kinematics(self) -> tuple[np.ndarray, float, float]:
         """Position [m], speed [m/s] and heading [rad] now: what :meth:`state` holds of them, without
