@@ -83,6 +83,8 @@ def predict_trajectory(motion: MotionModel, x1: np.ndarray, P1: np.ndarray, h_p:
         comps.append(np.zeros((n, n)))
         Ws.append(np.asarray(W_extra, dtype=float))
     if P_base is not None:
+        if W_base is None or mix_scale is None:
+            raise ValueError("P_base needs W_base and mix_scale (the base recursion's noise and the mixture's scale)")
         comps.append(np.asarray(P_base, dtype=float))
         Ws.append(np.asarray(W_base, dtype=float))
     X = np.stack(comps)
