@@ -88,16 +88,19 @@ def predict_trajectory(motion: MotionModel, x1: np.ndarray, P1: np.ndarray, h_p:
         comps.append(np.asarray(P_base, dtype=float))
         Ws.append(np.asarray(W_base, dtype=float))
     X = np.stack(comps)
-    Wst = np.empty((max(h_p - 1, 0), len(comps), n, n))
-    for c, Wc in enumerate(Ws):
-        Wst[:, c] = Wc[:h_p - 1] if Wc.ndim == 3 else Wc
+    if all(Wc.ndim == 2 for Wc in Ws):  # the same noises at every step (the plain EKF): no per-step copy
+        W_const, Wst = np.stack(Ws), None
+    else:
+        W_const, Wst = None, np.empty((max(h_p - 1, 0), len(comps), n, n))
+        for c, Wc in enumerate(Ws):
+            Wst[:, c] = Wc[:h_p - 1] if Wc.ndim == 3 else Wc
     sel = np.empty((h_p, len(comps), 3, 3))
     for i in range(h_p):
         xs[i] = x
         sel[i] = S @ X @ S.T  # eq. (16) on each recursion
         if i + 1 < h_p:
             A = motion.jacobian(x)
-            X = A @ X @ A.T + Wst[i]
+            X = A @ X @ A.T + (W_const if Wst is None else Wst[i])
             x = motion.f(x)
     cov = sel[:, 0]
     if P_base is not None:
