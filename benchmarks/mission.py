@@ -55,7 +55,7 @@ _TIMED = (
     (Mission, "_contacts", "contacts and broad phase"),
     (Mission, "_uav_contacts", "contacts and broad phase"),
     (Mission, "_near", "contacts and broad phase"),
-    (Mission, "_states", "state reads (JSBSim, truth objects)"),
+    (Mission, "_read_states", "state reads (JSBSim, truth objects)"),
     (Mission, "_log_instant", "logging (CSV rows, plan log)"),
     (Mission, "_reached", "logging (CSV rows, plan log)"),
     (MissionLog, "predictions", "logging (CSV rows, plan log)"),

@@ -37,6 +37,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -98,6 +99,19 @@ def _by_source(m: Measurement) -> tuple[str, float]:
 def _wrap_deg(a_rad: float) -> float:
     d = math.degrees(math.atan2(math.sin(a_rad), math.cos(a_rad)))
     return 180.0 if d == -180.0 else d
+
+
+class _Instant(NamedTuple):
+    """Everything the checks and logs of one instant read, computed once when time moves on."""
+
+    t_s: float
+    ust: list  # VehicleState per UAV
+    ost: list  # (position (3,) [m], speed [m/s], heading [rad]) per object
+    pu: np.ndarray  # (N, 3) UAV positions [m]
+    po: np.ndarray  # (M, 3) object positions [m]
+    dist: np.ndarray  # (N, M) UAV-object centre distances [m]
+    duu: np.ndarray  # (N, N) UAV-UAV centre distances [m]
+    gap: np.ndarray  # (N, M) bounding-sphere gaps [m] (the clearance itself for two spheres)
 
 
 @dataclass
@@ -246,6 +260,10 @@ class Mission:
         self.objects = [TruthObject(o, sc.fdm_rate_hz, sc.ts_s, sc.seed, systems, self._fleets,
                                     **self._vehicle_kw(k + len(sc.uavs))) for k, o in enumerate(specs)]
         self.targets = [o for o in self.objects if o.kind == "target"]
+        #: The objects that step themselves (a fleet's members move with their fleet).
+        self._stepped = [o for o in self.objects if o.fleet is None]
+        #: The earliest scheduled setpoint change of any object [s] (inf: none left).
+        self._next_change_s = min((o.next_change_s() for o in self.objects), default=math.inf)
         self.uavs = []
         #: The TCUs' tracks, computed once where their inputs are identical (a group's shared measurements).
         self.track_pool = TrackPool()
@@ -277,8 +295,7 @@ class Mission:
         self.t_s = 0.0
         self.collisions = 0
         self.log: MissionLog | None = None
-        self._snap = None
-        self._arr = None
+        self._inst: _Instant | None = None
         # Shapes classified once: bounding radii, sphere pairs, obstacle columns.
         self._r_uav = np.array([u.safety.radii[1] for u in sc.uavs])
         self._r_obj = np.array([o.body.r_out for o in self.objects])
@@ -291,7 +308,6 @@ class Mission:
         #: (N, M) UAV-obstacle pairs of which one is not a sphere (their clearance is computed).
         self._ellipsoid_obstacle = ~self._sphere_pair & self._obstacle[None, :]
         self._any_ellipsoid_obstacle = bool(self._ellipsoid_obstacle.any())
-        self._gap_snap = None
         #: (N, M) UAV-target pairs whose contact no longer matters.
         self._settled = np.zeros((len(self.uavs), len(self.objects)), dtype=bool)
         #: (N, M) smallest clearance so far, UAV safety ellipsoid to obstacle [m] (inf for targets).
@@ -304,6 +320,12 @@ class Mission:
         self._r_uu = self._r_uav[:, None] + self._r_uav[None, :]
         #: (N, N) smallest centre distance so far between two UAVs [m] (upper triangle).
         self._min_sep = np.full((n, n), math.inf)
+        #: (N, N) this instant's UAV pairs close enough for their safety ellipsoids to meet (written
+        #: only in the upper triangle: the rest stays False).
+        self._uu_cand = np.zeros((n, n), dtype=bool)
+        # The radii as a column and a row: the gaps subtract them in this order, every instant.
+        self._r_uav_col, self._r_uav_row = self._r_uav[:, None], self._r_uav[None, :]
+        self._r_obj_row = self._r_obj[None, :]
         self._uav_contact: set[tuple[int, int]] = set()
         self.uav_collisions = 0
         self._Q_uav = np.array([u.safety.shape() for u in sc.uavs]).reshape(-1, 3, 3)
@@ -332,11 +354,30 @@ class Mission:
     # --- states, read once per instant ---------------------------------------------
 
     def _states(self):
-        """UAV states and object (position, speed, heading) now; cached until time moves on."""
-        snap = self._snap
-        if snap is None or snap[0] != self.t_s:
-            snap = self._snap = (self.t_s, [a.vehicle.state() for a in self.uavs], [o.state() for o in self.objects])
-        return snap[1], snap[2]
+        """UAV states and object (position, speed, heading) now; read once per instant."""
+        inst = self._instant()
+        return inst.ust, inst.ost
+
+    def _read_states(self) -> tuple[list, list]:
+        return [a.vehicle.state() for a in self.uavs], [o.state() for o in self.objects]
+
+    def _instant(self) -> _Instant:
+        """This instant's states, positions, distances and gaps (see :class:`_Instant`), computed
+        once per instant: the contact checks, the broad phase, the logs and the sample all read them."""
+        inst = self._inst
+        if inst is not None and inst.t_s == self.t_s:
+            return inst
+        ust, ost = self._read_states()
+        pu = np.array([(s.x_m, s.y_m, s.z_m) for s in ust], dtype=float).reshape(-1, 3)
+        po = np.array([st[0] for st in ost]).reshape(-1, 3)
+        # UAV-UAV and UAV-object distances in one pass: each entry is computed alone, so the
+        # numbers are those of two separate passes.
+        n = len(ust)
+        d = np.sqrt(((pu[:, None, :] - np.concatenate((pu, po))[None, :, :]) ** 2).sum(axis=2))
+        dist = d[:, n:]
+        inst = self._inst = _Instant(self.t_s, ust, ost, pu, po, dist, d[:, :n],
+                                     dist - self._r_uav_col - self._r_obj_row)
+        return inst
 
     # --- one TCU sample ----------------------------------------------------------
 
@@ -518,28 +559,8 @@ class Mission:
 
     def _arrays(self):
         """Positions now: UAVs (N, 3) [m], objects (M, 3) [m], and the (N, M) centre distances [m]."""
-        return self._positions()[:3]
-
-    def _positions(self):
-        """:meth:`_arrays` and the (N, N) UAV centre distances [m], computed once per instant (the
-        broad phase and the UAV-UAV checks both read them)."""
-        ust, ost = self._states()
-        snap = self._arr
-        if snap is None or snap[0] != self.t_s:
-            pu = np.array([(s.x_m, s.y_m, s.z_m) for s in ust], dtype=float).reshape(-1, 3)
-            po = np.array([st[0] for st in ost]).reshape(-1, 3)
-            dist = np.sqrt(((pu[:, None, :] - po[None, :, :]) ** 2).sum(axis=2))
-            duu = np.sqrt(((pu[:, None, :] - pu[None, :, :]) ** 2).sum(axis=2))
-            snap = self._arr = (self.t_s, pu, po, dist, duu)
-        return snap[1:]
-
-    def _gap(self) -> np.ndarray:
-        """(N, M) gaps between the bounding spheres now [m] (the clearance itself for two spheres)."""
-        snap = self._gap_snap
-        if snap is None or snap[0] != self.t_s:
-            dist = self._arrays()[2]
-            snap = self._gap_snap = (self.t_s, dist - self._r_uav[:, None] - self._r_obj[None, :])
-        return snap[1]
+        inst = self._instant()
+        return inst.pu, inst.po, inst.dist
 
     def _uav_shapes(self, ust) -> np.ndarray:
         """(N, 3, 3) safety shape matrices now (turned with each UAV's heading unless a sphere) [m^2]."""
@@ -561,9 +582,8 @@ class Mission:
         to those pairs (the fine steps between log samples, where only pairs that could touch
         need looking at).
         """
-        ust, _ = self._states()
-        pu, po, dist = self._arrays()
-        for a, s in zip(self.uavs, ust):
+        inst = self._instant()
+        for a, s in zip(self.uavs, inst.ust):
             bank = abs(math.degrees(s.roll_rad))
             if a.loitering:
                 a.loiter_peak_bank_deg = max(a.loiter_peak_bank_deg, bank)
@@ -572,66 +592,71 @@ class Mission:
         if near is not None and not near.any():
             return
         live = near  # None: every pair
-        gap = self._gap()  # sphere pairs: closed form, to the last bit
+        pu, po, gap = inst.pu, inst.po, inst.gap  # sphere pairs: closed form, to the last bit
         # The bound is +inf outside ``live``, so no test below picks a pair that is not live.
+        Qu = None
         if self._all_spheres:  # every bound is a sphere gap: no shapes needed
-            Qu = self._Q_uav
             bound = gap if near is None else np.where(near, gap, np.inf)
         else:
             if live is None:
-                live = np.ones(dist.shape, dtype=bool)
+                live = np.ones(gap.shape, dtype=bool)
             ii, jj = np.nonzero(live)
-            Qu = self._uav_shapes(ust)
-            bound = np.full(dist.shape, np.inf)
+            Qu = self._uav_shapes(inst.ust)
+            bound = np.full(gap.shape, np.inf)
             bound[ii, jj] = separation_bound(pu[ii], Qu[ii], po[jj], self._Q_obj[jj])
             sp = live & self._both_spheres
             bound[sp] = gap[sp]
-        # Sphere pairs: the bound is the clearance itself.
-        upd = self._sphere_pair & (bound < self._min_clear)
-        self._min_clear[upd] = bound[upd]
+        # Sphere pairs: the bound is the clearance itself. One masked call: where the bound is
+        # not below the minimum (or is NaN) fmin keeps the minimum, as the comparison would.
+        np.fmin(self._min_clear, bound, out=self._min_clear, where=self._sphere_pair)
         # Ellipsoid pairs where the exact clearance could set a new minimum, and pairs that may touch.
-        exact = self._ellipsoid_obstacle & (bound < self._min_clear) if self._any_ellipsoid_obstacle else None
         maybe = bound <= 0.0
+        any_maybe = bool(maybe.any())
         bodies: dict[int, Body] = {}
-
-        def body(i: int) -> Body:
-            if i not in bodies:
-                a = self.uavs[i]
-                bodies[i] = a.safety_body if a.safety_body is not None else Body.of(Qu[i])
-            return bodies[i]
-
-        ei, ej = np.nonzero(exact) if exact is not None else (None, None)
-        if ei is not None and ei.size:  # one compiled call for every pair that needs its exact clearance
-            wu, Uu = self._w_uav, self._U_uav
-            if not self._uav_spheres_all:
-                wu, Uu = wu.copy(), Uu.copy()
-                for i in set(ei.tolist()):
-                    wu[i], Uu[i] = body(i).w, body(i).U
-            c = _gk.clearances_from(ei, ej, pu, Qu, wu, Uu, po, self._Q_obj, self._w_obj, self._U_obj, self._closest,
-                                    bound[ei, ej] > 0.0, self._r_sphere_uav)
-            self._min_clear[ei, ej] = np.minimum(self._min_clear[ei, ej], c)
-        for i, j in zip(*np.nonzero(maybe)) if maybe.any() else ():
-            a, o = self.uavs[i], self.objects[j]
-            ba = body(i)
-            touching = body_intersects(pu[i], ba, po[j], o.body)
-            if touching and o.id not in a.contact:
-                if o.kind == "target":
-                    if self.manager.record(a.spec.id, o.id, t_s):
-                        a.intercept_s = t_s
-                        self._event(t_s, "intercept", a.spec.id, o.id)
-                        self._settled[i, j] = True
-                        if self.manager.policy == "assign":
-                            self._settled[:, j] = True
-                else:
-                    self.collisions += 1
-                    self._event(t_s, "collision", a.spec.id, o.id)
-                a.contact.add(o.id)
-            elif not touching:
-                a.contact.discard(o.id)
+        if self._any_ellipsoid_obstacle:
+            ei, ej = np.nonzero(self._ellipsoid_obstacle & (bound < self._min_clear))
+            if ei.size:  # one compiled call for every pair that needs its exact clearance
+                Qu = self._uav_shapes(inst.ust) if Qu is None else Qu
+                wu, Uu = self._w_uav, self._U_uav
+                if not self._uav_spheres_all:
+                    wu, Uu = wu.copy(), Uu.copy()
+                    for i in set(ei.tolist()):
+                        b = self._body(i, Qu, bodies)
+                        wu[i], Uu[i] = b.w, b.U
+                c = _gk.clearances_from(ei, ej, pu, Qu, wu, Uu, po, self._Q_obj, self._w_obj, self._U_obj,
+                                        self._closest, bound[ei, ej] > 0.0, self._r_sphere_uav)
+                self._min_clear[ei, ej] = np.minimum(self._min_clear[ei, ej], c)
+        if any_maybe:
+            Qu = self._uav_shapes(inst.ust) if Qu is None else Qu
+            for i, j in zip(*np.nonzero(maybe)):
+                a, o = self.uavs[i], self.objects[j]
+                touching = body_intersects(pu[i], self._body(i, Qu, bodies), po[j], o.body)
+                if touching and o.id not in a.contact:
+                    if o.kind == "target":
+                        if self.manager.record(a.spec.id, o.id, t_s):
+                            a.intercept_s = t_s
+                            self._event(t_s, "intercept", a.spec.id, o.id)
+                            self._settled[i, j] = True
+                            if self.manager.policy == "assign":
+                                self._settled[:, j] = True
+                    else:
+                        self.collisions += 1
+                        self._event(t_s, "collision", a.spec.id, o.id)
+                    a.contact.add(o.id)
+                elif not touching:
+                    a.contact.discard(o.id)
         for i, a in enumerate(self.uavs):  # pairs the broad phase put apart are not touching
             if a.contact:
                 a.contact = {oid for oid in a.contact
                              if maybe[i, self._index[oid]] or not (live is None or live[i, self._index[oid]])}
+
+    def _body(self, i: int, Qu: np.ndarray, bodies: dict) -> Body:
+        """UAV ``i``'s safety body now (``Qu``: :meth:`_uav_shapes`), made once per check in ``bodies``."""
+        b = bodies.get(i)
+        if b is None:
+            a = self.uavs[i]
+            b = bodies[i] = a.safety_body if a.safety_body is not None else Body.of(Qu[i])
+        return b
 
     def _uav_contacts(self, t_s: float, near: np.ndarray | None = None) -> None:
         """UAV-UAV contact (their safety ellipsoids meet) and minimum separation (centre distance).
@@ -642,17 +667,31 @@ class Mission:
         n = len(self.uavs)
         if n < 2:
             return
-        ust, _ = self._states()
-        pu, _, _, duu = self._positions()
-        ii, jj = self._uu_ij if near is None else np.nonzero(near)
-        if ii.size == 0:
-            return
-        d = duu[ii, jj]
-        old = self._min_sep[ii, jj]
-        self._min_sep[ii, jj] = np.where(d < old, d, old)
-        cand = d <= self._r_uu[ii, jj]
+        inst = self._instant()
+        duu = inst.duu
+        if near is None:
+            # Every pair, in masked calls on the whole matrix (the rest of both stays inf / False):
+            # the running minimum (fmin keeps the minimum where the distance is not below it, as the
+            # comparison would), then the pairs close enough to touch, in the upper triangle's order.
+            np.fmin(self._min_sep, duu, out=self._min_sep, where=self._uu_pairs)
+            cand = np.less_equal(duu, self._r_uu, out=self._uu_cand, where=self._uu_pairs)
+            if not cand.any():
+                self._uav_contact = set()  # every pair checked, none touching
+                return
+            ii, jj = self._uu_ij
+            ci, cj = np.nonzero(cand)
+        else:
+            ii, jj = np.nonzero(near)
+            if ii.size == 0:
+                return
+            d = duu[ii, jj]
+            old = self._min_sep[ii, jj]
+            self._min_sep[ii, jj] = np.where(d < old, d, old)
+            cand = d <= self._r_uu[ii, jj]
+            ci, cj = ii[cand], jj[cand]
+        ust, pu = inst.ust, inst.pu
         touching_now = set()
-        for i, j in zip(ii[cand], jj[cand]) if cand.any() else ():
+        for i, j in zip(ci, cj):
             a, b = self.uavs[i], self.uavs[j]
             ba, bb = (u.safety_body if u.safety_body is not None
                       else Body.of(u.spec.safety.shape(yaw_offset_rad=ust[k].heading_rad)) for u, k in ((a, i), (b, j)))
@@ -667,43 +706,50 @@ class Mission:
         else:
             self._uav_contact = touching_now
 
-    def _near(self, horizon_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """(N, M) UAV-object and (N, N) UAV-UAV pairs whose ellipsoids could meet within ``horizon_s``."""
-        ust, ost = self._states()
-        duu = self._positions()[3]  # the instant's positions, cached for _gap
+    def _near(self, horizon_s: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """(N, M) UAV-object and (N, N) UAV-UAV pairs whose ellipsoids could meet within ``horizon_s``,
+        or None when no pair could (the common case, told apart without building either array)."""
+        inst = self._instant()
+        ust, gap, duu = inst.ust, inst.gap, inst.duu
         v_u = [math.sqrt(s.vn_mps**2 + s.ve_mps**2 + s.vd_mps**2) for s in ust]
-        v_o = [st[1] for st in ost]
-        gap = self._gap()
+        v_o = [st[1] for st in inst.ost]
         # speeds can grow within the interval: allow 10 m/s more for each. Far apart (the common
         # case), the closest pair beyond the reach of the two fastest says at once that no pair is
         # near: the reach only grows with the speeds (rounding too), so the answer is the full test's.
         vmax_u = max(v_u, default=0.0)
-        if v_u and v_o and gap.min() > (vmax_u + max(v_o) + 20.0) * horizon_s + 1.0:
-            near = np.zeros(gap.shape, dtype=bool)
-        else:
+        near = None
+        if not (v_u and v_o and gap.min() > (vmax_u + max(v_o) + 20.0) * horizon_s + 1.0):
             vu, vo = np.array(v_u), np.array(v_o)
             near = gap <= (vu[:, None] + vo[None, :] + 20.0) * horizon_s + 1.0
             # A pair whose interception is recorded (visit-all), or a target someone intercepted (assign),
             # needs no fine steps: flying around it later changes nothing.
             near &= ~self._settled
-        gap_uu = duu - self._r_uav[:, None] - self._r_uav[None, :]
-        ii, jj = self._uu_ij
-        if ii.size == 0 or gap_uu[ii, jj].min() > (vmax_u + vmax_u + 20.0) * horizon_s + 1.0:
-            near_uu = np.zeros(gap_uu.shape, dtype=bool)
-        else:
-            vu = np.array(v_u)
-            near_uu = (gap_uu <= (vu[:, None] + vu[None, :] + 20.0) * horizon_s + 1.0) & self._uu_pairs
-        return near, near_uu
+            if not near.any():
+                near = None
+        near_uu = None
+        if len(v_u) > 1:
+            gap_uu = duu - self._r_uav_col - self._r_uav_row
+            # the closest pair of the upper triangle (a minimum: exact whichever way it is taken)
+            if not np.min(gap_uu, where=self._uu_pairs, initial=math.inf) > (vmax_u + vmax_u + 20.0) * horizon_s + 1.0:
+                vu = np.array(v_u)
+                near_uu = (gap_uu <= (vu[:, None] + vu[None, :] + 20.0) * horizon_s + 1.0) & self._uu_pairs
+                if not near_uu.any():
+                    near_uu = None
+        if near is None and near_uu is None:
+            return None
+        return (np.zeros(gap.shape, dtype=bool) if near is None else near,
+                np.zeros(duu.shape, dtype=bool) if near_uu is None else near_uu)
 
     def _advance(self, n_steps: int) -> str:
         """Integrate ``n_steps`` FDM steps; returns a vehicle status other than flying, or FLYING."""
-        dt = 1.0 / self.sc.fdm_rate_hz
+        rate = self.sc.fdm_rate_hz
+        dt = 1.0 / rate
         done = 0
-        near, near_uu = self._near(n_steps * dt)
-        fine = bool(near.any() or near_uu.any())
+        near = self._near(n_steps * dt)
+        fine = near is not None
         while done < n_steps:
             # Split at the next scheduled setpoint change of any object.
-            nxt = min(o.next_change_s() for o in self.objects)
+            nxt = self._next_change_s
             to_change = max(1, math.ceil((nxt - self.t_s) / dt - 1e-9)) if math.isfinite(nxt) else n_steps
             chunk = 1 if fine else min(n_steps - done, to_change)
             for a in self.uavs:
@@ -716,21 +762,23 @@ class Mission:
             if self._drift:
                 for o in self.objects:
                     o.drift(self.sc.weather.wind_ned_mps(self.t_s, o.state()[0][2]), chunk * dt)
-            for o in self.objects:
+            for o in self._stepped:
                 st = o.advance(chunk)
                 if st != FLYING:
                     self._event(self.t_s + chunk * dt, "vehicle_failure", o.id, st)
                     return st
             done += chunk
-            self.t_s = round((self.t_s + chunk * dt) * self.sc.fdm_rate_hz) / self.sc.fdm_rate_hz
-            for o in self.objects:
-                o.apply_schedule(self.t_s)
+            self.t_s = t = round((self.t_s + chunk * dt) * rate) / rate
+            if self._next_change_s <= t + 1e-9:  # some object's next setpoint is due (what apply_schedule tests)
+                for o in self.objects:
+                    o.apply_schedule(t)
+                self._next_change_s = min((o.next_change_s() for o in self.objects), default=math.inf)
             if done == n_steps:
-                self._contacts(self.t_s)
-                self._uav_contacts(self.t_s)
+                self._contacts(t)
+                self._uav_contacts(t)
             elif fine:
-                self._contacts(self.t_s, near)
-                self._uav_contacts(self.t_s, near_uu)
+                self._contacts(t, near[0])
+                self._uav_contacts(t, near[1])
         return FLYING
 
     # --- logging and the whole run ---------------------------------------------------
