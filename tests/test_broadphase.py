@@ -106,3 +106,43 @@ def test_a_fleet_of_model_objects_moves_as_each_object_alone():
         a, b = o.state(), fleet.state(i)
         np.testing.assert_allclose(b.position_m, a.position_m, atol=1e-8)
         assert b.heading_rad == pytest.approx(a.heading_rad, abs=1e-9) and b.speed_mps == pytest.approx(a.speed_mps)
+
+
+def test_a_model_objects_setpoints_change_only_by_replacing_them():
+    # step_n caches the setpoints' terms by the identity of ``r``: an in-place write would leave them
+    # stale, so it must fail, and set_setpoints must take effect at the next step.
+    from flightsim.identification.model import load_model
+    from flightsim.mission.objects import ModelObject, discretize
+
+    m = load_model(data_root() / "identification/obstacle-truth.json", ts_s=2.0)
+    system = discretize([c.continuous for c in m.channels], 1 / 120)
+    a = ModelObject(None, [0.0, 0.0, -400.0], [12.0, 0.0, -400.0], dt_s=1 / 120, system=system)
+    with pytest.raises(ValueError):
+        a.r[0] = 14.0
+    a.step_n(12)
+    a.set_setpoints([14.0, 0.5, -380.0])
+    a.step_n(12)
+    b = ModelObject(None, [0.0, 0.0, -400.0], [12.0, 0.0, -400.0], dt_s=1 / 120, system=system)
+    b.step(0.1)
+    b.set_setpoints([14.0, 0.5, -380.0])
+    b._r_terms = None  # recomputed from scratch
+    b.step(0.1)
+    np.testing.assert_array_equal(a.kinematics()[0], b.kinematics()[0])
+    assert a.kinematics()[1:] == b.kinematics()[1:] and a.kinematics()[1] > 12.0
+
+
+def test_a_stationary_objects_speed_is_a_positive_zero():
+    # The outputs are ``C @ x`` (a sum started at +0): ``C.dot(x)`` of a one-state channel keeps the
+    # product's sign, and the trajectories would print a stationary object's speed as -0.000.
+    from flightsim.identification.model import load_model
+    from flightsim.mission.objects import ModelObject, discretize
+
+    m = load_model(data_root() / "identification/target-truth.json", ts_s=2.0)
+    system = discretize([c.continuous for c in m.channels], 1 / 120)
+    o = ModelObject(None, [0.0, 0.0, -400.0], [0.0, 0.0, -400.0], dt_s=1 / 120, system=system)
+    assert o._x[0].shape == (1,) and not o._x[0].any()
+    for zero in (0.0, -0.0):  # a zero state of either sign: one of them makes a -0.0 product
+        o._x[0] = np.array([zero])
+        o._y = None
+        speed = o.kinematics()[1]
+        assert speed == 0.0 and f"{speed:.3f}" == "0.000"

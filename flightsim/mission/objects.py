@@ -52,29 +52,43 @@ class ModelObject:
         self.dt_s = float(dt_s)
         self._A, self._B, self._C = system if system is not None else discretize(channels, self.dt_s)
         self._pow_cache: dict[int, list] = {}
-        self._v: dict[int, np.ndarray] = {}  # per interval length, the buffer of the ground velocities
-        self._r_terms: tuple | None = None  # ((n, setpoints), their terms): see step()
+        #: Per interval length n: its matrices (see _powers), the ground velocities' buffer, dt / 2.
+        self._plans: dict[int, tuple] = {}
+        self._r_terms: tuple | None = None  # (setpoints, n, their terms): see step_n()
         self._p0 = np.asarray(position_m, dtype=float).copy()
         self._r0 = np.asarray(setpoints, dtype=float).copy()
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:  # deterministic: seed kept for the component API
         self.t_s = 0.0
-        self.r = self._r0.copy()
+        self.r = self._readonly(self._r0)
         self._x = []
         for A, B, r in zip(self._A, self._B, self.r):
             self._x.append(np.linalg.solve(np.eye(A.shape[0]) - A, B * r))  # settled on r
         self._xy = self._p0[:2].copy()
         self._y = None
 
-    def _outputs(self) -> np.ndarray:
-        """Speed, heading and z now (computed once per state: read many times between steps)."""
-        if self._y is None:
-            self._y = np.array([C @ x for C, x in zip(self._C, self._x)])
-        return self._y
+    def _outputs(self) -> tuple[float, float, float]:
+        """Speed, heading and z now (computed once per state: read many times between steps).
+
+        ``C @ x``, not ``C.dot(x)``: for one state the two differ in the sign of a zero product, which
+        a stationary object's speed would show (``-0.000``).
+        """
+        y = self._y
+        if y is None:
+            (C0, C1, C2), (x0, x1, x2) = self._C, self._x
+            y = self._y = (C0 @ x0, C1 @ x1, C2 @ x2)
+        return y
 
     def set_setpoints(self, setpoints) -> None:
-        self.r = np.asarray(setpoints, dtype=float).copy()
+        self.r = self._readonly(setpoints)
+
+    @staticmethod
+    def _readonly(setpoints) -> np.ndarray:
+        """A read-only copy: setpoints change only by a new ``r``, so step_n can cache their terms by identity."""
+        r = np.array(setpoints, dtype=float)
+        r.flags.writeable = False
+        return r
 
     def _powers(self, n: int):
         """Per channel: ``C A^k`` (n+1, nx), ``C sum_(j<k) A^j B`` (n+1,), ``A^n`` and ``sum_(j<n) A^j B``."""
@@ -116,16 +130,26 @@ class ModelObject:
         n = round(duration_s / self.dt_s)
         if n < 0 or abs(n * self.dt_s - duration_s) > 1e-9 * max(1.0, duration_s):
             raise ValueError(f"duration {duration_s} s is not a whole number of {self.dt_s} s steps")
+        self.step_n(n)
+
+    def step_n(self, n: int) -> None:
+        """:meth:`step` over ``n >= 0`` internal steps (the mission's FDM steps: no duration to check)."""
         if n == 0:
             return
-        (CA0, _, An0, _), (CA1, _, An1, _), (_, _, An2, _) = self._powers(n)
+        plan = self._plans.get(n)
+        if plan is None:
+            (CA0, _, An0, _), (CA1, _, An1, _), (_, _, An2, _) = self._powers(n)
+            # (n + 1, 2) buffer of the ground velocities, and the trapezoid's factor
+            plan = self._plans[n] = (CA0, CA1, An0, An1, An2, np.empty((n + 1, 2)), 0.5 * self.dt_s)
+        CA0, CA1, An0, An1, An2, v, half_dt = plan
         x = self._x
-        # the setpoints' terms, the same products every interval until the setpoints change
-        r = self.r
-        key = (n, float(r[0]), float(r[1]), float(r[2]))
-        if self._r_terms is None or self._r_terms[0] != key:
-            self._r_terms = (key, self._setpoint_terms(n, key[1:]))
-        ys0, ys1, xs0, xs1, xs2 = self._r_terms[1]
+        # the setpoints' terms, the same products every interval until the setpoints change (they
+        # change only by replacing ``r``, which is read-only: see set_setpoints)
+        terms = self._r_terms
+        if terms is None or terms[0] is not self.r or terms[1] != n:
+            r = self.r
+            terms = self._r_terms = (r, n, self._setpoint_terms(n, (float(r[0]), float(r[1]), float(r[2]))))
+        ys0, ys1, xs0, xs1, xs2 = terms[2]
         # speed and heading along the interval (the position integrates them); z only at its end
         s = CA0 @ x[0] + ys0
         th = CA1 @ x[1] + ys1
@@ -133,14 +157,11 @@ class ModelObject:
         x[1] = An1 @ x[1] + xs1
         x[2] = An2 @ x[2] + xs2
         self._y = None
-        # (n + 1, 2) ground velocities, summed down the rows (the reduction of np.sum(axis=0)):
+        # (n + 1, 2) ground velocities, summed down the rows (np.add.reduce: what sum(axis=0) calls):
         # filled in place, as column_stack would, without its per-call overhead.
-        v = self._v.get(n)
-        if v is None:
-            v = self._v[n] = np.empty((n + 1, 2))
         np.multiply(s, np.cos(th), out=v[:, 0])
         np.multiply(s, np.sin(th), out=v[:, 1])
-        self._xy = self._xy + 0.5 * self.dt_s * (v[:-1] + v[1:]).sum(axis=0)
+        self._xy = self._xy + half_dt * np.add.reduce(v[:-1] + v[1:], axis=0)
         self.t_s += n * self.dt_s
 
     def state(self) -> ObjectState:
@@ -150,8 +171,9 @@ class ModelObject:
     def kinematics(self) -> tuple[np.ndarray, float, float]:
         """Position [m], speed [m/s] and heading [rad] now: what :meth:`state` holds of them, without
         the record (the mission reads them at every log instant)."""
-        y = self._outputs()
-        return np.array([self._xy[0], self._xy[1], y[2]]), float(y[0]), float(y[1])
+        speed, heading, z = self._outputs()
+        x, y = self._xy.tolist()
+        return np.array([x, y, z]), float(speed), float(heading)
 
 
 class ModelFleet:

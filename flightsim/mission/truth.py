@@ -79,7 +79,7 @@ class TruthObject:
         if self.vehicle is not None:
             return self.vehicle.advance(n_steps)
         if self.model is not None:
-            self.model.step(n_steps * self.dt_s)
+            self.model.step_n(n_steps)
         return FLYING
 
     def drift(self, wind_mps: np.ndarray, duration_s: float) -> None:
