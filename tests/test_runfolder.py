@@ -230,3 +230,27 @@ def test_a_name_too_long_for_the_file_system_is_a_one_line_error(tmp_path, capsy
     assert main(["campaign", "check", str(c)]) == 2
     err = capsys.readouterr().err.strip().splitlines()[-1]
     assert err.startswith(f"flightsim: error: {c}") and "Traceback" not in err
+
+
+def test_hand_formatted_trajectory_rows_are_what_the_csv_writer_writes(tmp_path):
+    # trajectories.csv is formatted by hand (one write per log instant) with the id and kind cells
+    # quoted once by the CSV module: ids that need quoting must come out as the writer would write them.
+    import csv
+    import io
+
+    from test_mission import BASE
+
+    from flightsim.mission.runner import Mission
+    from flightsim.mission.scenario import load_scenario
+
+    text = BASE.format(duration=4.0, target_x=900.0, obstacle="", planner="")
+    text = text.replace('id = "uav1"', 'id = "uav,1"').replace('id = "target"', 'id = "the \\"target\\""')
+    p = tmp_path / "quoted.toml"
+    p.write_text(text)
+    Mission(load_scenario(p)).run(tmp_path / "run", progress=False)
+    raw = (tmp_path / "run" / "trajectories.csv").read_text(encoding="utf-8")
+    rows = list(csv.reader(io.StringIO(raw, newline="")))
+    assert {r[1] for r in rows[1:]} == {"uav,1", 'the "target"'}
+    again = io.StringIO()
+    csv.writer(again, lineterminator="\n").writerows(rows)
+    assert again.getvalue() == raw

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import csv
 import fcntl
+import io
 import json
 import os
 import shutil
@@ -29,6 +30,14 @@ LOCK_NAME = ".flightsim.lock"
 #: Files whose presence marks a folder as written by ``flightsim run``.
 RUN_MARKERS = ("summary.json", "trajectories.csv", "events.csv")
 RUNNING = "running"
+
+
+def csv_cells(*fields: str) -> str:
+    """``fields`` as the CSV writer of :meth:`RunFolder.writer` puts them in a row, each followed by
+    its comma (quoted where the CSV rules say), for rows formatted by hand with constant cells."""
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerow(["", *fields, ""])
+    return buf.getvalue()[1:-2] + ","
 
 
 class RunFolder:
@@ -94,6 +103,12 @@ class RunFolder:
         w = csv.writer(f, lineterminator="\n")
         w.writerow(columns)
         return w
+
+    def text(self, name: str, columns: tuple[str, ...]) -> IO:
+        """``name`` opened for rows the caller formats itself (``\\n`` line ends, see :func:`csv_cells`),
+        with its header written as :meth:`writer` writes it."""
+        self.writer(name, columns)
+        return self._files[name]
 
     def flush(self) -> None:
         for f in self._files.values():

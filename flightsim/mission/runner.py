@@ -59,7 +59,7 @@ from flightsim.mission.comm import Network, Packet, carry_forward, track_velocit
 from flightsim.mission.manager import MissionManager, TargetView, UAVView
 from flightsim.mission.objects import ModelFleet, discretize
 from flightsim.mission.planlog import PLAN_COLUMNS, PlanLog
-from flightsim.mission.runfolder import RUNNING, RunFolder
+from flightsim.mission.runfolder import RUNNING, RunFolder, csv_cells
 from flightsim.mission.scenario import JSBSIM_PREFIX, Scenario, UAVSpec
 from flightsim.mission.truth import TruthObject
 from flightsim.planning.mpc import OPTIMAL
@@ -141,7 +141,8 @@ class MissionLog:
     """The CSV logs of one run, written row by row into a :class:`RunFolder`."""
 
     def __init__(self, folder: RunFolder) -> None:
-        self._traj = folder.writer("trajectories.csv", TRAJ_COLUMNS)
+        #: trajectories.csv, its rows formatted by hand (one write per log instant: see Mission._traj_text).
+        self._traj = folder.text("trajectories.csv", TRAJ_COLUMNS)
         self._events = folder.writer("events.csv", EVENT_COLUMNS)
         self._pred = folder.writer("predictions.csv", PREDICTION_COLUMNS)
         self._meas = folder.writer("measurements.csv", MEASUREMENT_COLUMNS)
@@ -154,8 +155,9 @@ class MissionLog:
         self._events.writerow([f"{t_s:.3f}", event, oid, other])
         self._folder.flush()  # events are rare and say why a run ended: never lose one
 
-    def trajectories(self, rows: list[list[str]]) -> None:
-        self._traj.writerows(rows)
+    def trajectories(self, text: str) -> None:
+        """Rows of ``trajectories.csv``, formatted (``\\n``-terminated lines)."""
+        self._traj.write(text)
 
     def measurements(self, object_id: str, m: Measurement, received_by: list[str]) -> None:
         """One measurement, once, with the UAVs whose TCUs received it (space-separated ids)."""
@@ -260,6 +262,8 @@ class Mission:
         self.objects = [TruthObject(o, sc.fdm_rate_hz, sc.ts_s, sc.seed, systems, self._fleets,
                                     **self._vehicle_kw(k + len(sc.uavs))) for k, o in enumerate(specs)]
         self.targets = [o for o in self.objects if o.kind == "target"]
+        #: Per UAV then object, its id and kind cells of trajectories.csv (see _traj_text).
+        self._traj_cells = [csv_cells(u.id, "uav") for u in sc.uavs] + [csv_cells(o.id, o.kind) for o in self.objects]
         #: The objects that step themselves (a fleet's members move with their fleet).
         self._stepped = [o for o in self.objects if o.fleet is None]
         #: The earliest scheduled setpoint change of any object [s] (inf: none left).
@@ -796,22 +800,23 @@ class Mission:
                 a.turn_sq[k + 1] += 1
             a.last_heading = s.heading_rad
         if self.log is not None:
-            self.log.trajectories(self._rows())
+            self.log.trajectories(self._traj_text())
 
-    def _rows(self) -> list[list[str]]:
-        rows = []
+    def _traj_text(self) -> str:
+        """This instant's trajectory rows, one line per UAV and object, as the CSV writer would write
+        them: the numbers need no quoting and the id and kind cells are made once (``_traj_cells``)."""
         t = f"{self.t_s:.3f}"
         ust, ost = self._states()
-        for a, s in zip(self.uavs, ust):
+        lines = []
+        for a, s, pre in zip(self.uavs, ust, self._traj_cells):
             r0, r1, r2 = a.setpoints.tolist()  # Python floats: they format as numpy's do, faster
-            rows.append([t, a.spec.id, "uav", f"{s.x_m:.3f}", f"{s.y_m:.3f}", f"{s.z_m:.3f}", f"{s.speed_xy_mps:.3f}",
-                         f"{math.degrees(s.heading_rad):.3f}", f"{r0:.3f}", f"{_wrap_deg(r1):.3f}", f"{r2:.3f}",
-                         f"{s.airspeed_mps:.3f}", f"{math.degrees(s.roll_rad):.3f}"])
-        for o, (pos, spd, hd) in zip(self.objects, ost):
+            lines.append(f"{t},{pre}{s.x_m:.3f},{s.y_m:.3f},{s.z_m:.3f},{s.speed_xy_mps:.3f},"
+                         f"{math.degrees(s.heading_rad):.3f},{r0:.3f},{_wrap_deg(r1):.3f},{r2:.3f},"
+                         f"{s.airspeed_mps:.3f},{math.degrees(s.roll_rad):.3f}\n")
+        for (pos, spd, hd), pre in zip(ost, self._traj_cells[len(ust):]):
             x, y, z = pos.tolist()
-            rows.append([t, o.id, o.kind, f"{x:.3f}", f"{y:.3f}", f"{z:.3f}", f"{spd:.3f}", f"{_wrap_deg(hd):.3f}",
-                         "", "", "", "", ""])
-        return rows
+            lines.append(f"{t},{pre}{x:.3f},{y:.3f},{z:.3f},{spd:.3f},{_wrap_deg(hd):.3f},,,,,\n")
+        return "".join(lines)
 
     def _reached(self) -> None:
         """The plans' predicted positions for this instant, reached (when it is a TCU sample)."""
