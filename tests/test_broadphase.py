@@ -146,3 +146,39 @@ def test_a_stationary_objects_speed_is_a_positive_zero():
         o._y = None
         speed = o.kinematics()[1]
         assert speed == 0.0 and f"{speed:.3f}" == "0.000"
+
+
+def test_a_small_missions_float_checks_give_the_arrays_results(tmp_path, monkeypatch):
+    # A small mission of spheres checks its instants on Python floats and falls back to the arrays
+    # where a pair may touch: flown both ways, the files must be byte for byte the same, on a run
+    # with a UAV-UAV contact (two UAVs 30 m apart turned towards each other, 10 m spheres), a collision and an interception.
+    import json
+
+    from test_mission import BASE, OBSTACLE
+
+    uav2 = BASE[BASE.index("[[uav]]"):BASE.index("[[target]]")].replace('"uav1"', '"uav2"').replace(
+        "position_m = [0.0, 0.0, -400.0]", "position_m = [0.0, 30.0, -400.0]").replace(
+        "heading_deg = 0.0", "heading_deg = -25.0")
+    text = BASE.format(duration=40.0, target_x=700.0, obstacle=OBSTACLE.format(x=304.0), planner="[planner]\nk1 = 0.0\n")
+    text = text.replace("[[target]]", uav2 + "[[target]]", 1)
+    p = tmp_path / "small.toml"
+    p.write_text(text)
+    sc = load_scenario(p)
+    assert Mission.SMALL_PAIRS >= len(sc.uavs) * (len(sc.uavs) + len(sc.targets) + len(sc.obstacles))
+    outs = {}
+    for small in (Mission.SMALL_PAIRS, 0):
+        monkeypatch.setattr(Mission, "SMALL_PAIRS", small)
+        m = Mission(sc)
+        assert m._small == (small > 0)
+        outs[small] = tmp_path / f"run{small}"
+        m.run(outs[small], progress=False)
+    a, b = outs.values()
+    events = pd.read_csv(a / "events.csv", keep_default_na=False)
+    assert {"uav_collision", "collision", "intercept"} <= set(events.event)
+    for f in ("trajectories.csv", "events.csv", "predictions.csv", "measurements.csv", "plans.csv"):
+        assert (a / f).read_bytes() == (b / f).read_bytes(), f
+    sa, sb = (json.loads((d / "summary.json").read_text()) for d in (a, b))
+    for s in (sa, sb):
+        s.pop("wall_time_s")
+        s.pop("planner")
+    assert sa == sb

@@ -101,17 +101,34 @@ def _wrap_deg(a_rad: float) -> float:
     return 180.0 if d == -180.0 else d
 
 
-class _Instant(NamedTuple):
-    """Everything the checks and logs of one instant read, computed once when time moves on."""
+class _Arrays(NamedTuple):
+    """An instant's positions and distances as arrays (the broad phase's and the sample's input)."""
 
-    t_s: float
-    ust: list  # VehicleState per UAV
-    ost: list  # (position (3,) [m], speed [m/s], heading [rad]) per object
     pu: np.ndarray  # (N, 3) UAV positions [m]
     po: np.ndarray  # (M, 3) object positions [m]
     dist: np.ndarray  # (N, M) UAV-object centre distances [m]
     duu: np.ndarray  # (N, N) UAV-UAV centre distances [m]
     gap: np.ndarray  # (N, M) bounding-sphere gaps [m] (the clearance itself for two spheres)
+
+
+class _Instant:
+    """Everything the checks and logs of one instant read, computed once when time moves on.
+
+    A small mission of spheres (:attr:`Mission.SMALL_PAIRS`) keeps its distances and gaps as Python
+    floats (``small``: positions, (N, N + M) distances to every UAV then object, (N, M) gaps): its
+    checks are then a few float operations, where numpy would pay its per-call overhead dozens of
+    times an instant. ``arr`` (:class:`_Arrays`) is made from those very floats, so it holds the same
+    numbers, and only when a check needs it (see :meth:`Mission._inst_arrays`).
+    """
+
+    __slots__ = ("arr", "ost", "small", "t_s", "ust")
+
+    def __init__(self, t_s: float, ust: list, ost: list, small: tuple | None, arr: _Arrays | None) -> None:
+        self.t_s = t_s
+        self.ust = ust  # VehicleState per UAV
+        self.ost = ost  # (position (3,) [m], speed [m/s], heading [rad]) per object
+        self.small = small
+        self.arr = arr
 
 
 @dataclass
@@ -232,6 +249,10 @@ def _tcu_config(sc: Scenario, u: UAVSpec) -> TCUConfig:
 class Mission:
     """One scenario, built and ready to run (``reset`` is the constructor: build a new one to rerun)."""
 
+    #: Up to this many UAV-UAV and UAV-object pairs (N (N + M)), a mission of spheres checks its
+    #: instants on Python floats (see :class:`_Instant`); beyond, numpy's arrays are the cheaper.
+    SMALL_PAIRS = 24
+
     def __init__(self, sc: Scenario) -> None:
         with threadpool_limits(limits=1):  # small matrices: see run()
             self._build(sc)
@@ -330,6 +351,13 @@ class Mission:
         # The radii as a column and a row: the gaps subtract them in this order, every instant.
         self._r_uav_col, self._r_uav_row = self._r_uav[:, None], self._r_uav[None, :]
         self._r_obj_row = self._r_obj[None, :]
+        m = len(self.objects)
+        #: The instant's checks on Python floats (see _Instant): every pair a sphere pair, and few pairs.
+        self._small = self._all_spheres and n * (n + m) <= self.SMALL_PAIRS
+        self._r_uav_l, self._r_obj_l = self._r_uav.tolist(), self._r_obj.tolist()
+        self._sphere_pair_l = self._sphere_pair.tolist()
+        #: Upper-triangle UAV pairs (i, j, sum of their bounding radii [m]), in np.nonzero's order.
+        self._uu_l = [(i, j, float(self._r_uu[i, j])) for i, j in zip(*(k.tolist() for k in self._uu_ij))]
         self._uav_contact: set[tuple[int, int]] = set()
         self.uav_collisions = 0
         self._Q_uav = np.array([u.safety.shape() for u in sc.uavs]).reshape(-1, 3, 3)
@@ -372,6 +400,27 @@ class Mission:
         if inst is not None and inst.t_s == self.t_s:
             return inst
         ust, ost = self._read_states()
+        if not self._small:
+            inst = self._inst = _Instant(self.t_s, ust, ost, None, self._arrays_of(ust, ost))
+            return inst
+        # The arithmetic of _arrays_of, entry by entry: x - a, squared as x * x, summed in index
+        # order (numpy's order for three terms) and rounded once by the square root; the gaps
+        # subtract the two radii in turn. So every float is the array's.
+        n = len(ust)
+        P = [(s.x_m, s.y_m, s.z_m) for s in ust] + [st[0].tolist() for st in ost]
+        d_l = []
+        for x, y, z in P[:n]:
+            row = []
+            for a, b, c in P:
+                dx, dy, dz = x - a, y - b, z - c
+                row.append(math.sqrt(dx * dx + dy * dy + dz * dz))
+            d_l.append(row)
+        ro = self._r_obj_l
+        gap_l = [[(d - r) - q for d, q in zip(row[n:], ro)] for row, r in zip(d_l, self._r_uav_l)]
+        inst = self._inst = _Instant(self.t_s, ust, ost, (P, d_l, gap_l), None)
+        return inst
+
+    def _arrays_of(self, ust: list, ost: list) -> _Arrays:
         pu = np.array([(s.x_m, s.y_m, s.z_m) for s in ust], dtype=float).reshape(-1, 3)
         po = np.array([st[0] for st in ost]).reshape(-1, 3)
         # UAV-UAV and UAV-object distances in one pass: each entry is computed alone, so the
@@ -379,9 +428,17 @@ class Mission:
         n = len(ust)
         d = np.sqrt(((pu[:, None, :] - np.concatenate((pu, po))[None, :, :]) ** 2).sum(axis=2))
         dist = d[:, n:]
-        inst = self._inst = _Instant(self.t_s, ust, ost, pu, po, dist, d[:, :n],
-                                     dist - self._r_uav_col - self._r_obj_row)
-        return inst
+        return _Arrays(pu, po, dist, d[:, :n], dist - self._r_uav_col - self._r_obj_row)
+
+    def _inst_arrays(self, inst: _Instant) -> _Arrays:
+        """The instant's :class:`_Arrays` (made from its Python floats the first time, for a small mission)."""
+        if inst.arr is None:
+            P, d_l, gap_l = inst.small
+            n, k = len(inst.ust), len(P)
+            d = np.array(d_l, dtype=float).reshape(n, k)
+            inst.arr = _Arrays(np.array(P[:n], dtype=float).reshape(-1, 3), np.array(P[n:], dtype=float).reshape(-1, 3),
+                               d[:, n:], d[:, :n], np.array(gap_l, dtype=float).reshape(n, k - n))
+        return inst.arr
 
     # --- one TCU sample ----------------------------------------------------------
 
@@ -563,8 +620,8 @@ class Mission:
 
     def _arrays(self):
         """Positions now: UAVs (N, 3) [m], objects (M, 3) [m], and the (N, M) centre distances [m]."""
-        inst = self._instant()
-        return inst.pu, inst.po, inst.dist
+        arr = self._inst_arrays(self._instant())
+        return arr.pu, arr.po, arr.dist
 
     def _uav_shapes(self, ust) -> np.ndarray:
         """(N, 3, 3) safety shape matrices now (turned with each UAV's heading unless a sphere) [m^2]."""
@@ -595,8 +652,11 @@ class Mission:
                 a.peak_bank_deg = max(a.peak_bank_deg, bank)
         if near is not None and not near.any():
             return
+        if near is None and inst.small is not None and self._small_contacts(inst.small[2]):
+            return
         live = near  # None: every pair
-        pu, po, gap = inst.pu, inst.po, inst.gap  # sphere pairs: closed form, to the last bit
+        arr = self._inst_arrays(inst)
+        pu, po, gap = arr.pu, arr.po, arr.gap  # sphere pairs: closed form, to the last bit
         # The bound is +inf outside ``live``, so no test below picks a pair that is not live.
         Qu = None
         if self._all_spheres:  # every bound is a sphere gap: no shapes needed
@@ -654,6 +714,22 @@ class Mission:
                 a.contact = {oid for oid in a.contact
                              if maybe[i, self._index[oid]] or not (live is None or live[i, self._index[oid]])}
 
+    def _small_contacts(self, gap_l: list) -> bool:
+        """:meth:`_contacts` of every pair of a small mission of spheres on its Python floats, when no
+        pair may touch (True); False leaves the instant to the arrays (a gap <= 0, or NaN), which
+        redo the minima (the same) and decide the contacts."""
+        mc = self._min_clear
+        for i, (row, sp) in enumerate(zip(gap_l, self._sphere_pair_l)):
+            for j, g in enumerate(row):
+                if not g > 0.0:
+                    return False
+                if sp[j] and g < mc[i, j]:
+                    mc[i, j] = g
+        for a in self.uavs:  # no pair touching
+            if a.contact:
+                a.contact = set()
+        return True
+
     def _body(self, i: int, Qu: np.ndarray, bodies: dict) -> Body:
         """UAV ``i``'s safety body now (``Qu``: :meth:`_uav_shapes`), made once per check in ``bodies``."""
         b = bodies.get(i)
@@ -672,7 +748,19 @@ class Mission:
         if n < 2:
             return
         inst = self._instant()
-        duu = inst.duu
+        if near is None and inst.small is not None:
+            # every pair on the Python floats, while none is close enough to touch (else the arrays)
+            d_l, ms = inst.small[1], self._min_sep
+            for i, j, r in self._uu_l:
+                d = d_l[i][j]
+                if not d > r:
+                    break
+                ms[i, j] = min(ms[i, j], d)
+            else:
+                self._uav_contact = set()
+                return
+        arr = self._inst_arrays(inst)
+        duu = arr.duu
         if near is None:
             # Every pair, in masked calls on the whole matrix (the rest of both stays inf / False):
             # the running minimum (fmin keeps the minimum where the distance is not below it, as the
@@ -693,7 +781,7 @@ class Mission:
             self._min_sep[ii, jj] = np.where(d < old, d, old)
             cand = d <= self._r_uu[ii, jj]
             ci, cj = ii[cand], jj[cand]
-        ust, pu = inst.ust, inst.pu
+        ust, pu = inst.ust, arr.pu
         touching_now = set()
         for i, j in zip(ci, cj):
             a, b = self.uavs[i], self.uavs[j]
@@ -714,17 +802,23 @@ class Mission:
         """(N, M) UAV-object and (N, N) UAV-UAV pairs whose ellipsoids could meet within ``horizon_s``,
         or None when no pair could (the common case, told apart without building either array)."""
         inst = self._instant()
-        ust, gap, duu = inst.ust, inst.gap, inst.duu
+        ust, small = inst.ust, inst.small
         v_u = [math.sqrt(s.vn_mps**2 + s.ve_mps**2 + s.vd_mps**2) for s in ust]
         v_o = [st[1] for st in inst.ost]
         # speeds can grow within the interval: allow 10 m/s more for each. Far apart (the common
         # case), the closest pair beyond the reach of the two fastest says at once that no pair is
         # near: the reach only grows with the speeds (rounding too), so the answer is the full test's.
+        # (Every gap beyond it is the minimum beyond it, NaN included: a small mission's floats.)
         vmax_u = max(v_u, default=0.0)
+        far = False
+        if v_u and v_o:
+            reach = (vmax_u + max(v_o) + 20.0) * horizon_s + 1.0
+            far = (all(g > reach for row in small[2] for g in row) if small is not None
+                   else bool(self._inst_arrays(inst).gap.min() > reach))
         near = None
-        if not (v_u and v_o and gap.min() > (vmax_u + max(v_o) + 20.0) * horizon_s + 1.0):
+        if not far:
             vu, vo = np.array(v_u), np.array(v_o)
-            near = gap <= (vu[:, None] + vo[None, :] + 20.0) * horizon_s + 1.0
+            near = self._inst_arrays(inst).gap <= (vu[:, None] + vo[None, :] + 20.0) * horizon_s + 1.0
             # A pair whose interception is recorded (visit-all), or a target someone intercepted (assign),
             # needs no fine steps: flying around it later changes nothing.
             near &= ~self._settled
@@ -732,17 +826,26 @@ class Mission:
                 near = None
         near_uu = None
         if len(v_u) > 1:
-            gap_uu = duu - self._r_uav_col - self._r_uav_row
-            # the closest pair of the upper triangle (a minimum: exact whichever way it is taken)
-            if not np.min(gap_uu, where=self._uu_pairs, initial=math.inf) > (vmax_u + vmax_u + 20.0) * horizon_s + 1.0:
+            reach = (vmax_u + vmax_u + 20.0) * horizon_s + 1.0
+            ru = self._r_uav_l
+            if small is not None:
+                d_l = small[1]
+                far = all((d_l[i][j] - ru[i]) - ru[j] > reach for i, j, _ in self._uu_l)
+            else:
+                gap_uu = self._inst_arrays(inst).duu - self._r_uav_col - self._r_uav_row
+                # the closest pair of the upper triangle (a minimum: exact whichever way it is taken)
+                far = bool(np.min(gap_uu, where=self._uu_pairs, initial=math.inf) > reach)
+            if not far:
                 vu = np.array(v_u)
+                gap_uu = self._inst_arrays(inst).duu - self._r_uav_col - self._r_uav_row
                 near_uu = (gap_uu <= (vu[:, None] + vu[None, :] + 20.0) * horizon_s + 1.0) & self._uu_pairs
                 if not near_uu.any():
                     near_uu = None
         if near is None and near_uu is None:
             return None
-        return (np.zeros(gap.shape, dtype=bool) if near is None else near,
-                np.zeros(duu.shape, dtype=bool) if near_uu is None else near_uu)
+        n = len(ust)
+        return (np.zeros((n, len(v_o)), dtype=bool) if near is None else near,
+                np.zeros((n, n), dtype=bool) if near_uu is None else near_uu)
 
     def _advance(self, n_steps: int) -> str:
         """Integrate ``n_steps`` FDM steps; returns a vehicle status other than flying, or FLYING."""
