@@ -61,6 +61,9 @@ class Ellipsoid:
     @property
     def radii(self) -> tuple[float, float]:
         """(smallest, largest) semi-axis [m]."""
+        q = np.asarray(self.semi_axes_m, dtype=float).tolist()
+        if not any(map(math.isnan, q)):  # Python's min and max are numpy's, exactly, without a NaN
+            return min(q), max(q)
         return float(np.min(self.semi_axes_m)), float(np.max(self.semi_axes_m))
 
     def contains(self, center_m, point_m, yaw_offset_rad: float = 0.0) -> bool:
