@@ -182,3 +182,24 @@ def test_a_small_missions_float_checks_give_the_arrays_results(tmp_path, monkeyp
         s.pop("wall_time_s")
         s.pop("planner")
     assert sa == sb
+
+
+def test_a_small_instants_floats_are_the_arrays_numbers(monkeypatch):
+    # The float path redoes numpy's arithmetic entry by entry (its summation order for three terms
+    # included): on random positions far and near, every distance and gap must be the array's, bit for bit.
+    from flightsim.flight.vehicle import VehicleState
+
+    m = Mission(load_scenario(data_root() / "scenarios" / "paper-case-2.toml"))
+    assert m._small
+    rng = np.random.default_rng(7)
+    for k in range(300):
+        scale = 10.0 ** rng.uniform(-2, 4)
+        ust = [VehicleState(0.0, *(rng.normal(size=3) * scale), 1.0, 2.0, 0.5, 2.2, 0.3, 22.0, 0.1, 0.0, 0.3, 0.5)
+               for _ in m.uavs]
+        ost = [(rng.normal(size=3) * scale, 5.0, 0.2) for _ in m.objects]
+        monkeypatch.setattr(m, "_read_states", lambda ust=ust, ost=ost: (ust, ost))
+        m.t_s = float(k + 1)
+        inst = m._instant()
+        arr, ref = m._inst_arrays(inst), m._arrays_of(ust, ost)
+        for a, b in zip(arr, ref):
+            assert a.shape == b.shape and a.tobytes() == np.ascontiguousarray(b).tobytes()
