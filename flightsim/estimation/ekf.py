@@ -1,4 +1,4 @@
-"""One object's extended Kalman filter (paper section 2.1), on filterpy's core.
+"""One object's extended Kalman filter (paper section 2.1), with filterpy's EKF algebra.
 
 Each TCU sample ``k``:
 
@@ -11,8 +11,10 @@ Each TCU sample ``k``:
 2. **fuse** the accepted ones in one update: stacked measurement, block-diagonal
    ``R`` of their own covariances (data reconciliation of repeated measurements,
    also future work there), which is the exact joint update, not a random pick;
-3. **update** with filterpy's :class:`~filterpy.kalman.ExtendedKalmanFilter` (Joseph
-   form covariance update), giving ``x(k|k)``, ``P(k|k)``;
+3. **update** as filterpy's :class:`~filterpy.kalman.ExtendedKalmanFilter` does (Joseph
+   form covariance update), giving ``x(k|k)``, ``P(k|k)``: the same products in the same
+   order, so the same bits (``tests/test_ekf_core.py``), without the copies of the
+   prior, posterior and measurement filterpy keeps for inspection on every step;
 4. **predict** ``x(k+1|k) = f[x(k|k)]`` (eq. 13) and
    ``P(k+1|k) = A_k P(k|k) A_k^T + W_l`` (eq. 14), the paper's one-step-ahead output.
 
@@ -21,10 +23,12 @@ A sample with no accepted measurement is a prediction only.
 
 from __future__ import annotations
 
+import copy
+import functools
 from dataclasses import dataclass
 
 import numpy as np
-from filterpy.kalman import ExtendedKalmanFilter
+import scipy.linalg
 from scipy.stats import chi2
 
 from flightsim.estimation.motion import MotionModel
@@ -98,15 +102,61 @@ def straight_line_nis(a: tuple, b: tuple, c: tuple, accel_mps2: float) -> float:
     return float(d @ np.linalg.solve(S, d))
 
 
-class _FlightsimEKF(ExtendedKalmanFilter):
-    """filterpy's EKF with the state transition (13) instead of ``F x``."""
+@functools.cache
+def chi2_quantile(p: float, dof: float) -> float:
+    """``chi2.ppf(p, dof)`` as a float, computed once per ``(p, dof)``: scipy's ppf costs about
+    0.2 ms a call and every new filter and track needs the same few quantiles."""
+    return float(chi2.ppf(p, dof))
 
-    def __init__(self, motion: MotionModel) -> None:
-        super().__init__(dim_x=motion.n, dim_z=3)
-        self._motion = motion
 
-    def predict_x(self, u=0) -> None:  # filterpy calls it with the control input u (unused here)
-        self.x = self._motion.f(self.x.reshape(-1)).reshape(-1, 1)
+class _EKFCore:
+    """The predict and update of filterpy's ``ExtendedKalmanFilter`` with the state transition (13).
+
+    ``x`` is a column (n, 1) as in filterpy, and every product is filterpy's own (``np.dot``
+    on the same shapes, in the same order, ``scipy.linalg.inv`` for ``S^-1``), so the numbers
+    are filterpy's bit for bit (``tests/test_ekf_core.py``). What filterpy adds on every step
+    and nothing here reads (copies of the prior and the posterior, a deep copy of ``z``,
+    likelihood caches) is left out: it was most of a step's cost, and of copying a track.
+    """
+
+    __slots__ = ("F", "P", "Q", "S", "_I", "motion", "x", "y")
+
+    def __init__(self, motion: MotionModel, x: np.ndarray, P: np.ndarray) -> None:
+        self.motion = motion
+        self.x = x
+        self.P = P
+        self.F = None
+        self.Q = motion.W_l
+        self.y = None
+        self.S = None
+        self._I = np.eye(motion.n)
+
+    def __deepcopy__(self, memo: dict) -> _EKFCore:
+        # The state is x and P (replaced, never written in place, except P by the gate's
+        # reopening, which a copy must not share); F, Q, y, S and the identity are only read
+        # or rebound. The motion model is shared (:func:`flightsim.estimation.trackpool._shared_models`).
+        new = _EKFCore.__new__(_EKFCore)
+        new.motion, new.F, new.Q, new.y, new.S, new._I = self.motion, self.F, self.Q, self.y, self.S, self._I
+        new.x = copy.deepcopy(self.x, memo)  # through the memo: whatever else refers to them stays so
+        new.P = copy.deepcopy(self.P, memo)
+        return new
+
+    def predict(self) -> None:
+        """filterpy's ``predict()`` with ``x = f(x)`` for ``F x``."""
+        self.x = self.motion.f(self.x.reshape(-1)).reshape(-1, 1)
+        self.P = np.dot(self.F, self.P).dot(self.F.T) + self.Q
+
+    def update(self, z: np.ndarray, H: np.ndarray, R: np.ndarray, mask: np.ndarray) -> None:
+        """filterpy's ``update(z, HJacobian=H, Hx=H x, R, residual)`` (Joseph form), ``z`` (m, 1)."""
+        PHT = np.dot(self.P, H.T)
+        self.S = np.dot(H, PHT) + R
+        SI = scipy.linalg.inv(self.S)
+        K = PHT.dot(SI)
+        hx = H @ self.x
+        self.y = ObjectEKF._residual(z.reshape(-1), hx.reshape(-1), mask).reshape(-1, 1)
+        self.x = self.x + np.dot(K, self.y)
+        I_KH = self._I - np.dot(K, H)
+        self.P = np.dot(I_KH, self.P).dot(I_KH.T) + np.dot(K, R).dot(K.T)
 
 
 class ObjectEKF:
@@ -133,10 +183,8 @@ class ObjectEKF:
         self.motion = motion
         self.detector = detector
         self.gating = gate
-        self._kf = _FlightsimEKF(motion)
-        self._kf.x = np.asarray(x0, dtype=float).reshape(-1, 1).copy()
-        self._kf.P = np.asarray(P0, dtype=float).copy()
-        self._kf.Q = motion.W_l
+        self._kf = _EKFCore(motion, np.asarray(x0, dtype=float).reshape(-1, 1).copy(),
+                            np.asarray(P0, dtype=float).copy())
         self._gates: dict[int, float] = {}
         self._gate = self._gate_for(3)
         self.consecutive_rejections = 0
@@ -150,7 +198,7 @@ class ObjectEKF:
         # The fading sum of chi-square(3) terms is close to c chi-square(nu) with the same
         # mean and variance: c = 1 / (1 + a), nu = 3 (1 + a) / (1 - a).
         a = self._fade
-        self._maneuver_threshold = float(chi2.ppf(n.maneuver_probability, 3.0 * (1 + a) / (1 - a))) / (1 + a)
+        self._maneuver_threshold = chi2_quantile(n.maneuver_probability, 3.0 * (1 + a) / (1 - a)) / (1 + a)
         self.maneuvering = False
         self._suspect: Measurement | None = None  # last sample's rejected measurement
         self._last_used: tuple[float, np.ndarray, np.ndarray] | None = None  # (t, fused position, cov)
@@ -181,14 +229,15 @@ class ObjectEKF:
     @staticmethod
     def _residual(z, hx, mask):
         nu = np.asarray(z, dtype=float) - np.asarray(hx, dtype=float)
-        nu[mask] = _wrap(nu[mask])
+        if mask.any():  # only a course residual is wrapped (most measurements carry none)
+            nu[mask] = _wrap(nu[mask])
         return nu
 
     def _gate_for(self, dof: int) -> float:
         g = self._gates.get(dof)
-        if g is None:  # chi2.ppf is slow: once per degree of freedom
+        if g is None:  # once per degree of freedom (and chi2_quantile once per process)
             p = self.motion.noise.gate_probability
-            g = self._gates[dof] = float(chi2.ppf(p, dof)) if p < 1 else np.inf
+            g = self._gates[dof] = chi2_quantile(p, dof) if p < 1 else np.inf
         return g
 
     def nis(self, m: Measurement, R_extra: np.ndarray | None = None) -> float:
@@ -281,12 +330,10 @@ class ObjectEKF:
         self.P_filt = self.P_prior.copy()
         return UpdateReport(tuple(nis), tuple(rejected), reopened)
 
-    def apply(self, used: list[Measurement], R_extra: np.ndarray | None = None) -> float:
-        """The stacked update with ``used`` (no gating); returns its log-likelihood.
-
-        ``log N(nu; 0, S)`` of the stacked innovation ``nu`` with ``S = H P H^T + R`` (the
-        IMM's mode likelihood). ``R_extra`` is added to the stacked ``R``.
-        """
+    def stacked(self, used: list[Measurement], R_extra: np.ndarray | None = None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The stacked ``z`` (m, 1), ``H`` (m, n), block-diagonal ``R`` (plus ``R_extra``) and angle
+        mask (m,) of ``used``: what :meth:`apply_stacked` needs (the IMM builds it once for all modes)."""
         rows = [self._rows(m) for m in used]
         z = np.concatenate([r[0] for r in rows]).reshape(-1, 1)
         H = np.vstack([r[1] for r in rows])
@@ -299,10 +346,15 @@ class ObjectEKF:
             i += k
         if R_extra is not None:
             R = R + R_extra
-        self._kf.update(z, HJacobian=lambda _x, H=H: H, Hx=lambda x, H=H: H @ x, R=R,
-                        residual=lambda a, b, mask=mask: self._residual(a.reshape(-1), b.reshape(-1),
-                                                                        mask).reshape(-1, 1))
-        self.note_used(used)
+        return z, H, R, mask
+
+    def apply_stacked(self, z: np.ndarray, H: np.ndarray, R: np.ndarray, mask: np.ndarray) -> float:
+        """The update with a stacked measurement (:meth:`stacked`); returns its log-likelihood.
+
+        Unlike :meth:`apply` it does not remember the fused position for the gate's
+        reopening test: a filter that never gates (the IMM's modes) has no use for it.
+        """
+        self._kf.update(z, H, R, mask)
         self._kf.P = 0.5 * (self._kf.P + self._kf.P.T)
         nu = self._kf.y.reshape(-1)
         S = self._kf.S
@@ -312,6 +364,16 @@ class ObjectEKF:
         loglik = -0.5 * float(a @ a) - float(np.sum(np.log(np.diag(L)))) - 0.5 * len(nu) * np.log(2.0 * np.pi)
         self.x_filt = self.x_prior.copy()
         self.P_filt = self.P_prior.copy()
+        return loglik
+
+    def apply(self, used: list[Measurement], R_extra: np.ndarray | None = None) -> float:
+        """The stacked update with ``used`` (no gating); returns its log-likelihood.
+
+        ``log N(nu; 0, S)`` of the stacked innovation ``nu`` with ``S = H P H^T + R`` (the
+        IMM's mode likelihood). ``R_extra`` is added to the stacked ``R``.
+        """
+        loglik = self.apply_stacked(*self.stacked(used, R_extra))
+        self.note_used(used)
         return loglik
 
     def set_prior(self, x: np.ndarray, P: np.ndarray) -> None:

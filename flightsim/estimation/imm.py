@@ -516,7 +516,8 @@ class ObjectIMM:
                 f.set_prior(f.x_prior, P)
         used, extra = accepted(measurements, rejected, R_extra)
         if used:
-            loglik = np.array([f.apply(used, extra) for f in self.filters])
+            stacked = self.filters[0].stacked(used, extra)  # the same rows for every mode (C, R are the class's)
+            loglik = np.array([f.apply_stacked(*stacked) for f in self.filters])
             self.mu = posterior(self.mu, loglik)
             self._gater.note_used(used)
         self.x_filt, self.P_filt = combine(self.mu, [f.x_prior for f in self.filters],

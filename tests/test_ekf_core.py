@@ -1,0 +1,72 @@
+"""The EKF's own predict and update reproduce filterpy's ``ExtendedKalmanFilter`` bit for bit.
+
+:class:`flightsim.estimation.ekf.ObjectEKF` does filterpy's algebra itself (same products in the
+same order) to skip the copies filterpy makes on every step; these tests hold it to filterpy's
+numbers exactly, not to a tolerance, on position and course measurements, several sensors and
+a bias correlation ``R_extra``.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from filterpy.kalman import ExtendedKalmanFilter
+
+from flightsim.estimation.ekf import Measurement, ObjectEKF
+from flightsim.estimation.motion import MotionModel
+from flightsim.identification.model import load_model
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+class _FilterpyEKF(ExtendedKalmanFilter):
+    """filterpy's EKF with the state transition (13) instead of ``F x`` (the former core)."""
+
+    def __init__(self, motion: MotionModel) -> None:
+        super().__init__(dim_x=motion.n, dim_z=3)
+        self._motion = motion
+
+    def predict_x(self, u=0) -> None:
+        self.x = self._motion.f(self.x.reshape(-1)).reshape(-1, 1)
+
+
+def _reference_step(ref: _FilterpyEKF, ekf: ObjectEKF, used: list[Measurement], R_extra) -> None:
+    """One update with filterpy as the former ``ObjectEKF.apply`` called it, then the predict."""
+    z, H, R, mask = ekf.stacked(used, R_extra)
+    ref.update(z, HJacobian=lambda _x: H, Hx=lambda x: H @ x, R=R,
+               residual=lambda a, b: ObjectEKF._residual(a.reshape(-1), b.reshape(-1), mask).reshape(-1, 1))
+    ref.P = 0.5 * (ref.P + ref.P.T)
+    ref.F = ekf.motion.jacobian(ref.x.reshape(-1))
+    ref.Q = ekf.motion.W_l
+    ref.predict()
+    ref.P = 0.5 * (ref.P + ref.P.T)
+
+
+@pytest.mark.parametrize("name", ["obstacle", "uav", "c172p"])
+@pytest.mark.parametrize("course", [False, True])
+def test_predict_and_update_equal_filterpys_bit_for_bit(name, course):
+    m = MotionModel(load_model(ROOT / f"identification/{name}.json", ts_s=2.0))
+    rng = np.random.default_rng(3)
+    r = np.array([20.0, 0.4, -300.0])
+    x0 = m.state(r + [1.0, 0.5, 3.0], r, np.array([5.0, -8.0]))
+    L = rng.standard_normal((m.n, m.n))
+    P0 = L @ L.T * 0.05 + np.eye(m.n)
+    ekf = ObjectEKF(m, x0, P0, detector=False, gate=False)
+    ref = _FilterpyEKF(m)
+    ref.x = x0.reshape(-1, 1).copy()
+    ref.P = P0.copy()
+    for k in range(12):
+        pos = (m.S @ ekf.x_prior) + rng.standard_normal(3) * 3.0
+        used = [Measurement(2.0 * k, pos + rng.standard_normal(3), np.diag(rng.uniform(2.0, 9.0, 3)), src,
+                            heading_rad=(float(rng.uniform(-np.pi, np.pi)) if course and src == "a" else None))
+                for src in ("a", "b")[:1 + k % 2]]
+        R_extra = None
+        if not course and k % 3 == 2:  # a bias correction's covariance, correlated across sensors
+            G = rng.standard_normal((3 * len(used), 3 * len(used)))
+            R_extra = G @ G.T * 0.1
+        _reference_step(ref, ekf, used, R_extra)
+        ekf.apply(used, R_extra)
+        assert ekf.x_filt.tobytes() == ref.x_post.reshape(-1).tobytes()
+        ekf.predict()
+        assert ekf.x_prior.tobytes() == ref.x.reshape(-1).tobytes()
+        assert ekf.P_prior.tobytes() == ref.P.tobytes()
