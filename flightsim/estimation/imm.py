@@ -74,6 +74,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.special import ndtri
 from scipy.stats import norm
 
 from flightsim.estimation.ekf import Measurement, ObjectEKF, UpdateReport, accepted
@@ -358,7 +359,9 @@ def coverage_scale(p: np.ndarray, coverage: float = HAZARD_COVERAGE) -> np.ndarr
     out = np.ones(p.shape)
     need = p > 1.0 - coverage
     q = 1.0 - (1.0 - coverage) / p[need]
-    z = norm.ppf(0.5 * (1.0 + q))
+    # norm.ppf is ndtri inside (times scale 1, plus loc 0) behind ~100 us of argument checks per
+    # call, and this runs every prediction; its argument is in (0.5, 1], where both agree bit for bit
+    z = ndtri(0.5 * (1.0 + q))
     out[need] = np.maximum(1.0, z**2 / (4.0 * p[need]))
     return out
 

@@ -94,14 +94,17 @@ def predict_trajectory(motion: MotionModel, x1: np.ndarray, P1: np.ndarray, h_p:
         W_const, Wst = None, np.empty((max(h_p - 1, 0), len(comps), n, n))
         for c, Wc in enumerate(Ws):
             Wst[:, c] = Wc[:h_p - 1] if Wc.ndim == 3 else Wc
-    sel = np.empty((h_p, len(comps), 3, 3))
+    # Every step's covariances are kept and eq. (16) is taken on all of them at once: the same
+    # product on each (K, n, n) slice as one call per step would make, so the same bits.
+    Xs = np.empty((h_p, len(comps), n, n))
     for i in range(h_p):
         xs[i] = x
-        sel[i] = S @ X @ S.T  # eq. (16) on each recursion
+        Xs[i] = X
         if i + 1 < h_p:
             A = motion.jacobian(x)
             X = A @ X @ A.T + (W_const if Wst is None else Wst[i])
             x = motion.f(x)
+    sel = S @ Xs @ S.T  # eq. (16) on each recursion
     cov = sel[:, 0]
     if P_base is not None:
         Bs = sel[:, -1]

@@ -49,10 +49,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import chi2
 
 from flightsim.estimation.bias import BiasConfig, BiasState, SensorBiasFilter
-from flightsim.estimation.ekf import Measurement, ObjectEKF, UpdateReport, fuse, straight_line_nis
+from flightsim.estimation.ekf import Measurement, ObjectEKF, UpdateReport, chi2_quantile, fuse, straight_line_nis
 from flightsim.estimation.imm import IMMConfig, ObjectIMM
 from flightsim.estimation.motion import MotionModel
 from flightsim.estimation.prediction import Prediction
@@ -174,7 +173,7 @@ class Track:
         #: Times of tentative measurements dropped because they broke a straight-line triple.
         self.discarded: list[float] = []
         self.dropped = False
-        self._init_gate = float(chi2.ppf(min(motion.noise.gate_probability, 1 - 1e-12), 3))
+        self._init_gate = chi2_quantile(min(motion.noise.gate_probability, 1 - 1e-12), 3)
 
     @property
     def initialized(self) -> bool:
