@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import copy
 import filecmp
 import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
+from flightsim.estimation.bias import BiasConfig
 from flightsim.estimation.ekf import Measurement
 from flightsim.estimation.motion import MotionModel
 from flightsim.estimation.track import Track
@@ -51,6 +54,47 @@ def test_shared_then_diverging_tracks_equal_private_ones():
     for key in keys.values():
         pool.release(key)
     assert not pool._tracks and not pool._refs
+
+
+@pytest.mark.parametrize("options", [{}, {"estimator": "detector"}, {"bias": BiasConfig()}])
+def test_a_copied_track_and_its_original_step_apart_as_private_tracks_do(options):
+    """The pool's copy shares a track's models and constants (Track.__deepcopy__): after the copy,
+    the copy and the original each step bit for bit as a private track with the same history,
+    through rejected outliers and a reopened gate (the one place a filter writes its P in place)."""
+    motion = _motion()
+    rng = np.random.default_rng(11)
+    R = np.eye(3) * 4.0
+
+    def meas(t, src, offset=0.0):
+        truth = np.array([16.0 * t, 5.0 * t + (0.0 if t < 40 else 10.0 * (t - 40) ** 1.5), -400.0])
+        return Measurement(t, truth + rng.normal(0, 2, 3) + offset, R, src)
+
+    history = [[meas(2.0 * k, "a"), meas(2.0 * k, "b")] for k in range(12)]
+    # after the copy: one side gets two outliers, both a turn (from t = 40 s) that reopens the gate
+    side = {u: [[meas(2.0 * k, "a", 200.0 if u == "x" and k in (13, 14) else 0.0)] for k in range(12, 40)]
+            for u in ("x", "y")}
+    shared = Track(motion, "o", **options)
+    for ms in history:
+        shared.step(ms[0].t_s, ms, 10)
+    tracks = {"x": shared, "y": copy.deepcopy(shared)}
+    private = {u: Track(motion, "o", **options) for u in tracks}
+    for u in tracks:
+        for ms in history:
+            private[u].step(ms[0].t_s, ms, 10)
+    reopened = {"x": 0, "y": 0}
+    for k in range(28):
+        for u in ("x", "y"):
+            ms = side[u][k]
+            est, ref = tracks[u].step(ms[0].t_s, ms, 10), private[u].step(ms[0].t_s, ms, 10)
+            assert (est is None) == (ref is None)
+            if est is not None:
+                for a, b in ((est.x_filt, ref.x_filt), (est.P_filt, ref.P_filt),
+                             (est.prediction.cov_m2, ref.prediction.cov_m2)):
+                    assert a.tobytes() == b.tobytes()
+                assert est.report == ref.report and est.mode_probabilities == ref.mode_probabilities
+                reopened[u] += est.report.reopened
+    assert tracks["x"].ekf.rejected_total > tracks["y"].ekf.rejected_total > 0 and min(reopened.values()) > 0
+    assert tracks["x"].motion is tracks["y"].motion
 
 
 def test_a_fleet_flies_byte_identically_with_and_without_the_pool(tmp_path):

@@ -102,6 +102,23 @@ def straight_line_nis(a: tuple, b: tuple, c: tuple, accel_mps2: float) -> float:
     return float(d @ np.linalg.solve(S, d))
 
 
+def deepcopy_sharing(obj, memo: dict, shared: frozenset[str]):
+    """``copy.deepcopy`` of ``obj``'s attributes except those named in ``shared``, which the copy shares.
+
+    For the classes a track is made of (the track pool copies a track whenever two TCUs' histories
+    part, :mod:`flightsim.estimation.trackpool`): their motion models, configurations and
+    constant matrices are never written after construction, and copying them generically (through
+    ``__reduce_ex__``, attribute by attribute) was most of a copy's cost. Everything else is deep
+    copied through ``memo`` as before, so the copy steps exactly as a full copy would.
+    """
+    new = obj.__class__.__new__(obj.__class__)
+    memo[id(obj)] = new
+    d = new.__dict__
+    for k, v in obj.__dict__.items():
+        d[k] = v if k in shared else copy.deepcopy(v, memo)
+    return new
+
+
 @functools.cache
 def chi2_quantile(p: float, dof: float) -> float:
     """``chi2.ppf(p, dof)`` as a float, computed once per ``(p, dof)``: scipy's ppf costs about
@@ -134,7 +151,7 @@ class _EKFCore:
     def __deepcopy__(self, memo: dict) -> _EKFCore:
         # The state is x and P (replaced, never written in place, except P by the gate's
         # reopening, which a copy must not share); F, Q, y, S and the identity are only read
-        # or rebound. The motion model is shared (:func:`flightsim.estimation.trackpool._shared_models`).
+        # or rebound, and the motion model is never written (:func:`deepcopy_sharing`).
         new = _EKFCore.__new__(_EKFCore)
         new.motion, new.F, new.Q, new.y, new.S, new._I = self.motion, self.F, self.Q, self.y, self.S, self._I
         new.x = copy.deepcopy(self.x, memo)  # through the memo: whatever else refers to them stays so
@@ -178,6 +195,10 @@ class ObjectEKF:
         the IMM gates on the mixture, :mod:`flightsim.estimation.imm`).
     """
 
+    #: What a copy shares with the original (:func:`deepcopy_sharing`): the motion model, and the
+    #: rejected and the last used measurement, which are replaced, never written in place.
+    _SHARED = frozenset(("motion", "_suspect", "_last_used"))
+
     def __init__(self, motion: MotionModel, x0: np.ndarray, P0: np.ndarray, detector: bool = True,
                  gate: bool = True) -> None:
         self.motion = motion
@@ -204,6 +225,9 @@ class ObjectEKF:
         self._last_used: tuple[float, np.ndarray, np.ndarray] | None = None  # (t, fused position, cov)
         self.x_filt = self.x_prior.copy()
         self.P_filt = self.P_prior.copy()
+
+    def __deepcopy__(self, memo: dict) -> ObjectEKF:
+        return deepcopy_sharing(self, memo, self._SHARED)
 
     @property
     def x_prior(self) -> np.ndarray:

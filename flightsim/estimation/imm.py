@@ -77,7 +77,7 @@ import numpy as np
 from scipy.special import ndtri
 from scipy.stats import norm
 
-from flightsim.estimation.ekf import Measurement, ObjectEKF, UpdateReport, accepted
+from flightsim.estimation.ekf import Measurement, ObjectEKF, UpdateReport, accepted, deepcopy_sharing
 from flightsim.estimation.motion import MotionModel
 from flightsim.estimation.prediction import Prediction, predict_trajectory
 
@@ -419,6 +419,11 @@ class ObjectIMM:
         ``P(mode j at k+1 | Z^k)`` after :meth:`predict`.
     """
 
+    #: What a copy shares with the original (:func:`~flightsim.estimation.ekf.deepcopy_sharing`):
+    #: the modes' motion models and the matrices fixed at construction, and the cache of hazard
+    #: scales (a function of ``h_p`` and those constants alone).
+    _SHARED = frozenset(("modes", "motion", "Pi", "names", "_W_nl", "_entry", "_hazard", "_scales"))
+
     def __init__(self, modes: list[MotionModel], transition: np.ndarray, x0: np.ndarray, P0: np.ndarray,
                  c0: np.ndarray, names: tuple[str, ...] | None = None,
                  horizon: list[tuple[float, float, float]] | None = None,
@@ -462,6 +467,9 @@ class ObjectIMM:
                    config.hazard_walk(motion.ts_s), motion.ts_s / config.manoeuvre_interval_s,
                    [(m.entry_speed_mps, m.entry_heading_rad, m.entry_z_m) for m in config.modes],
                    config.entry_steps, mode_coverage=config.mode_coverage)
+
+    def __deepcopy__(self, memo: dict) -> ObjectIMM:
+        return deepcopy_sharing(self, memo, self._SHARED)
 
     def _set_prior(self) -> None:
         self._x_prior, self._P_prior = combine(self.mu, [f.x_prior for f in self.filters],

@@ -51,7 +51,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from flightsim.estimation.bias import BiasConfig, BiasState, SensorBiasFilter
-from flightsim.estimation.ekf import Measurement, ObjectEKF, UpdateReport, chi2_quantile, fuse, straight_line_nis
+from flightsim.estimation.ekf import (
+    Measurement,
+    ObjectEKF,
+    UpdateReport,
+    chi2_quantile,
+    deepcopy_sharing,
+    fuse,
+    straight_line_nis,
+)
 from flightsim.estimation.imm import IMMConfig, ObjectIMM
 from flightsim.estimation.motion import MotionModel
 from flightsim.estimation.prediction import Prediction
@@ -151,6 +159,10 @@ class Track:
         Estimate and remove sensor biases (a filter passed in may be shared between tracks).
     """
 
+    #: What a copy shares with the original (:func:`~flightsim.estimation.ekf.deepcopy_sharing`):
+    #: the motion model and the frozen configurations.
+    _SHARED = frozenset(("motion", "imm_config", "start_prior"))
+
     def __init__(self, motion: MotionModel, object_id: str = "", estimator: str = "imm",
                  imm: IMMConfig | None = None, start: str = "first", start_prior: StartPrior | None = None,
                  bias: BiasConfig | SensorBiasFilter | None = None) -> None:
@@ -174,6 +186,9 @@ class Track:
         self.discarded: list[float] = []
         self.dropped = False
         self._init_gate = chi2_quantile(min(motion.noise.gate_probability, 1 - 1e-12), 3)
+
+    def __deepcopy__(self, memo: dict) -> Track:
+        return deepcopy_sharing(self, memo, self._SHARED)
 
     @property
     def initialized(self) -> bool:

@@ -29,35 +29,6 @@ from flightsim.estimation.ekf import Measurement
 from flightsim.estimation.motion import MotionModel
 from flightsim.estimation.track import Estimate, Track
 
-#: How deep :func:`_shared_models` looks (track -> its filter -> the filter's list of modes -> a mode).
-_SHARE_DEPTH = 4
-
-
-def _shared_models(tr: Track) -> dict[int, object]:
-    """A ``deepcopy`` memo that keeps the track's motion models shared between the copy and the original.
-
-    A track's state is its arrays, lists and filters. Its motion models (the class's, and the
-    IMM's per-mode ones built when its filter starts) are never written after construction, yet
-    copying them was most of a deep copy's cost (the identified model and its transfer functions
-    below each: 0.95 ms of a copy against 0.25 ms without, paper case 2). Sharing them changes
-    no number: the copy steps exactly as a full copy would. Everything else is copied as before.
-    """
-    memo: dict[int, object] = {}
-
-    def visit(o, depth: int) -> None:
-        if isinstance(o, MotionModel):
-            memo[id(o)] = o
-        elif depth > 0:
-            if isinstance(o, (list, tuple)):
-                for x in o:
-                    visit(x, depth - 1)
-            elif hasattr(o, "__dict__") and not isinstance(o, type):
-                for x in vars(o).values():
-                    visit(x, depth - 1)
-
-    visit(tr, _SHARE_DEPTH)
-    return memo
-
 
 def make_key(object_id: str, object_class: str, motion: MotionModel, options: dict) -> tuple:
     """What identifies a new track (the ``make_key`` of :meth:`TrackPool.step`): object, class, the
@@ -119,8 +90,8 @@ class TrackPool:
             tr = make()
         else:
             tr = self._tracks[key]
-            if self._refs[key] > 1:  # others hold it still: step a copy (the models are shared, not copied)
-                tr = copy.deepcopy(tr, _shared_models(tr))
+            if self._refs[key] > 1:  # others hold it still: step a copy (sharing the models, Track.__deepcopy__)
+                tr = copy.deepcopy(tr)
             self.release(key)
         est = tr.step(t_s, list(measurements), h_p)
         self.computed += 1
