@@ -297,7 +297,10 @@ def entry_covariances(motion: MotionModel, entry: list[tuple[float, float, float
 def combine(w: np.ndarray, xs: list[np.ndarray], Ps: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """Moment-matched mixture: mean (n,) and covariance (n, n) of modes with weights ``w`` (M,)."""
     x = sum(wi * xi for wi, xi in zip(w, xs))
-    P = sum(wi * (Pi + np.outer(xi - x, xi - x)) for wi, xi, Pi in zip(w, xs, Ps))
+    P = 0  # summed from 0 as sum() does (the same bits, signed zeros included)
+    for wi, xi, Pi in zip(w, xs, Ps):
+        d = xi - x
+        P = P + wi * (Pi + d[:, None] * d[None, :])  # np.outer's own product, without its checks
     return x, 0.5 * (P + P.T)
 
 
