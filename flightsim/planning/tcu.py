@@ -384,12 +384,24 @@ class TCU:
     def _mismatch_update(self, t_s: float, measured_m: np.ndarray) -> None:
         """Fold this sample's measured position into the per-tau mismatch statistics."""
         lam = self.config.mismatch_memory
+        idx, rows = [], []
         for t_made, uav_m in self._plans:
             tau = round((t_s - t_made) / self.ts_s)
             if 1 <= tau <= uav_m.shape[0]:
-                e = uav_m[tau - 1] - measured_m
-                self._mm_sum[tau - 1] = lam * self._mm_sum[tau - 1] + np.outer(e, e)
-                self._mm_w[tau - 1] = lam * self._mm_w[tau - 1] + 1.0
+                idx.append(tau - 1)
+                rows.append(uav_m[tau - 1])
+        if not idx:
+            return
+        if len(set(idx)) < len(idx):  # two plans of one sample (not in a mission): one at a time, in order
+            for i, row in zip(idx, rows):
+                e = row - measured_m
+                self._mm_sum[i] = lam * self._mm_sum[i] + np.outer(e, e)
+                self._mm_w[i] = lam * self._mm_w[i] + 1.0
+            return
+        # every tau once: the same element-wise operations as one plan at a time, in one go
+        e = np.array(rows) - measured_m
+        self._mm_sum[idx] = lam * self._mm_sum[idx] + e[:, :, None] * e[:, None, :]
+        self._mm_w[idx] = lam * self._mm_w[idx] + 1.0
 
     def mismatch_cov(self) -> np.ndarray:
         """Variance of this UAV's own prediction at each tau, (h_p, 3, 3) [m^2].

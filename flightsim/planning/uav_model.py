@@ -132,7 +132,16 @@ class DisturbanceEstimate:
         The along-track part (``wind_mps``) depends on the planned headings: the plan's
         motion equations add it (:class:`~flightsim.planning.problem.PlanningProblem`).
         """
-        return np.array([self.additive(t, ts_s) for t in range(1, h_p + 1)]).reshape(h_p, 3)
+        if self.path_m is not None:
+            if len(self.path_m) >= h_p:
+                return np.array(self.path_m[:h_p], dtype=float)
+            return np.array([self.additive(t, ts_s) for t in range(1, h_p + 1)]).reshape(h_p, 3)
+        # additive() for every tau at once, the same operations in the same order per element
+        # ((steps ts) rate, then offset plus it): the same bits, without h_p calls per sample
+        a = self.decay
+        tau = np.arange(1, h_p + 1)
+        steps = tau if a == 1.0 else np.array([(1.0 - a**t) / (1.0 - a) for t in range(1, h_p + 1)])
+        return self.offset_m[None, :] + (steps * ts_s)[:, None] * self.rate_mps[None, :]
 
     @property
     def has_wind(self) -> bool:
@@ -306,6 +315,7 @@ class InternalModel:
         self.trapezoid = position_update == "trapezoid"
         self._p0 = np.asarray(position_m, dtype=float).copy()
         self._y0 = np.asarray(outputs, dtype=float).copy()
+        self._phis: dict[tuple[int, int], np.ndarray] = {}  # (h_c, h_p) -> Phi (:meth:`_phi`)
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:  # deterministic: seed kept for the component API
@@ -334,19 +344,28 @@ class InternalModel:
 
     def responses(self, h_c: int, h_p: int) -> tuple[np.ndarray, np.ndarray]:
         """``y_free`` (h_p+1, 3) and ``Phi`` (h_p+1, 3, 3 h_c): ``y(k+tau) = y_free + Phi R``."""
-        n_g = self.A.shape[0]
         xf = self.x.copy()
-        S = np.zeros((n_g, 3 * h_c))
         y_free = np.empty((h_p + 1, 3))
-        phi = np.empty((h_p + 1, 3, 3 * h_c))
         for tau in range(h_p + 1):
             y_free[tau] = self.C @ xf
-            phi[tau] = self.C @ S
-            j = min(tau, h_c - 1)
             xf = self.A @ xf
-            S = self.A @ S
-            S[:, 3 * j:3 * j + 3] += self.B
-        return y_free, phi
+        return y_free, self._phi(h_c, h_p).copy()
+
+    def _phi(self, h_c: int, h_p: int) -> np.ndarray:
+        """``Phi`` of :meth:`responses`: G(z)'s forced response, the same every sample (A, B, C
+        are fixed), so computed once per horizon pair (it was half the cost of every sample's call)."""
+        phi = self._phis.get((h_c, h_p))
+        if phi is None:
+            n_g = self.A.shape[0]
+            S = np.zeros((n_g, 3 * h_c))
+            phi = np.empty((h_p + 1, 3, 3 * h_c))
+            for tau in range(h_p + 1):
+                phi[tau] = self.C @ S
+                j = min(tau, h_c - 1)
+                S = self.A @ S
+                S[:, 3 * j:3 * j + 3] += self.B
+            self._phis[h_c, h_p] = phi
+        return phi
 
 
 class MixtureObserver:
