@@ -40,6 +40,27 @@ import numpy as np
 
 from flightsim.planning import _kernels
 
+#: The increment matrices of :func:`_increment_matrix`, per size.
+_D_CACHE: dict[int, np.ndarray] = {}
+
+
+def _increment_matrix(n: int) -> np.ndarray:
+    """``D`` with ``dR = D R - [r_prev, 0, ...]``, shape (n, n); made once per size and read only
+    (every sample's problem has the same one)."""
+    D = _D_CACHE.get(n)
+    if D is None:
+        D = _D_CACHE[n] = np.eye(n) - np.eye(n, k=-3)
+        D.flags.writeable = False
+    return D
+
+
+def _tile(v, reps: int) -> np.ndarray:
+    """``np.tile`` of a (3,) vector as floats, a fresh (3 reps,) array (a copy of its values, as
+    np.tile makes, for a fraction of its overhead)."""
+    out = np.empty((reps, 3))
+    out[:] = np.asarray(v, dtype=float)
+    return out.reshape(-1)
+
 
 @dataclass(frozen=True, slots=True)
 class ObstacleTerm:
@@ -102,9 +123,9 @@ class PlanningProblem:
         if pre is not None:
             return pre
         n = self.n
-        D = np.eye(n) - np.eye(n, k=-3)  # dR = D R - [r_prev, 0, ...]
+        hc = self.h_c
         pre = {
-            "D": D, "lam": np.tile(self.lam, self.h_c),
+            "D": _increment_matrix(n), "lam": _tile(self.lam, hc),
             "phi2": np.ascontiguousarray(self.phi.reshape(-1, n), dtype=float),
             "has_speed": bool(np.isfinite(self.speed_hi_mps) or self.speed_lo_mps > 0.0),
             # An infinite upper speed bound is a row that never binds (and keeps one code path).
@@ -122,9 +143,9 @@ class PlanningProblem:
                for k in ("r_prev", "dr_lo", "dr_hi", "r_lo", "r_hi", "p0_m", "y_free", "dist_m")},
             "wind": (np.ascontiguousarray(self.wind_mps, dtype=float) if self.wind_mps is not None
                      else np.zeros(3)),
-            "lo": np.tile(np.asarray(self.r_lo, dtype=float), self.h_c),
-            "hi": np.tile(np.asarray(self.r_hi, dtype=float), self.h_c),
-            "rng": np.tile(np.maximum(np.asarray(self.dr_hi, float) - np.asarray(self.dr_lo, float), 1e-9), self.h_c),
+            "lo": _tile(self.r_lo, hc),
+            "hi": _tile(self.r_hi, hc),
+            "rng": _tile(np.maximum(np.asarray(self.dr_hi, float) - np.asarray(self.dr_lo, float), 1e-9), hc),
         }
         if self.obstacles:
             M = np.stack([ob.M_m2 for ob in self.obstacles])  # (o, h_p, 3, 3)

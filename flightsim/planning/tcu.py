@@ -230,6 +230,11 @@ class PlanRecord:
     peers: tuple[str, ...] = ()
 
 
+#: The 3 x 3 identity, read only.
+_EYE3 = np.eye(3)
+_EYE3.flags.writeable = False
+
+
 def wrap(a: float) -> float:
     return math.atan2(math.sin(a), math.cos(a))
 
@@ -339,6 +344,7 @@ class TCU:
         h = self.config.h_p
         self._mm_sum = np.zeros((h, 3, 3))
         self._mm_w = np.zeros(h)
+        self._mm_prior: np.ndarray | None = None  # n0 times the prior of mismatch_cov, made once
 
     # --- estimation ------------------------------------------------------------------
 
@@ -412,13 +418,15 @@ class TCU:
         ``mismatch_floor_m^2``.
         """
         c = self.config
-        tau = np.arange(1, c.h_p + 1)
-        prior = ((c.position_noise_m + tau * self.ts_s * 1.0) ** 2)[:, None, None] * np.eye(3)[None]
         n0 = 3.0
-        cov = (self._mm_sum + n0 * prior) / (self._mm_w + n0)[:, None, None]
+        if self._mm_prior is None:  # the prior's three samples depend on the configuration alone
+            tau = np.arange(1, c.h_p + 1)
+            prior = ((c.position_noise_m + tau * self.ts_s * 1.0) ** 2)[:, None, None] * np.eye(3)[None]
+            self._mm_prior = n0 * prior
+        cov = (self._mm_sum + self._mm_prior) / (self._mm_w + n0)[:, None, None]
         d = np.einsum("tii->ti", cov)
         add = np.maximum(c.mismatch_floor_m**2 - d, 0.0)
-        return cov + add[:, :, None] * np.eye(3)[None]
+        return cov + add[:, :, None] * _EYE3[None]
 
     # --- the planning problem --------------------------------------------------------
 

@@ -61,6 +61,10 @@ from scipy.linalg import solve_discrete_are
 
 from flightsim.identification.model import ObjectModel
 
+#: The 5 x 5 identity of the wind filter's update, read only.
+_EYE5 = np.eye(5)
+_EYE5.flags.writeable = False
+
 #: Position updates of the internal model and of the plan's prediction.
 POSITION_UPDATES = ("trapezoid", "euler")
 #: Disturbance models (module docstring).
@@ -79,6 +83,20 @@ def ground_velocity(s: float, theta: float, wind_mps=None) -> np.ndarray:
     return np.array([g * c, g * sn])
 
 
+def _ground_velocities(rows: list, wind_mps=None) -> list[list[float]]:
+    """:func:`ground_velocity` of every ``[s, theta]`` row, on Python floats: the same operations in
+    the same order (IEEE doubles either way, so the same bits) without an array per row."""
+    if wind_mps is None:
+        return [[s * c, s * sn] for s, th in rows for c, sn in ((math.cos(th), math.sin(th)),)]
+    b, wn, we = (float(w) for w in wind_mps)
+    out = []
+    for s, th in rows:
+        c, sn = math.cos(th), math.sin(th)
+        g = s + (b + wn * c + we * sn)
+        out.append([g * c, g * sn])
+    return out
+
+
 def motion_positions(y: np.ndarray, p0_m, ts_s: float, trapezoid: bool, wind_mps=None) -> np.ndarray:
     """Planar positions of the motion equations from outputs ``y`` (n+1, 3) at k..k+n.
 
@@ -86,7 +104,7 @@ def motion_positions(y: np.ndarray, p0_m, ts_s: float, trapezoid: bool, wind_mps
     ``p += ts v(k+tau-1)``; trapezoid: ``p += ts (v(k+tau-1) + v(k+tau)) / 2``). The
     reference of :func:`flightsim.planning._kernels.evaluate`.
     """
-    v = np.array([ground_velocity(r[0], r[1], wind_mps) for r in y])
+    v = np.array(_ground_velocities(np.asarray(y)[:, :2].tolist(), wind_mps))
     step = 0.5 * (v[:-1] + v[1:]) if trapezoid else v[:-1]
     return np.asarray(p0_m, dtype=float)[:2] + ts_s * np.cumsum(step, axis=0)
 
@@ -210,7 +228,7 @@ class DisturbanceObserver:
             self._started = True
         else:
             pred = self._A @ self._x
-            self._x = pred + np.outer(self.gain, r - pred[0])
+            self._x = pred + self.gain[:, None] * (r - pred[0])[None, :]  # np.outer's own product
         return DisturbanceEstimate(self._x[0].copy(), self._x[1].copy(), decay=self.decay)
 
 
@@ -287,7 +305,7 @@ class WindObserver:
             S = P[:2, :2] + self.R
             K = P[:, :2] @ np.linalg.inv(S)
             self._x = x + K @ (r[:2] - x[:2])
-            self._P = (np.eye(5) - K[:, :2] @ np.eye(5)[:2]) @ P
+            self._P = (_EYE5 - K[:, :2] @ _EYE5[:2]) @ P
             self._P = 0.5 * (self._P + self._P.T)
         off = np.array([self._x[0], self._x[1], z.offset_m[2]])
         return DisturbanceEstimate(off, np.zeros(3), self._x[2:].copy())
