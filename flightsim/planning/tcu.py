@@ -553,6 +553,16 @@ class TCU:
             used.append(peers[maybe[j]].uav_id)
         return terms, used
 
+    def _safety_shape(self) -> np.ndarray:
+        """This UAV's safety ellipsoid's shape matrix unturned (read only): the configuration's, so
+        made once rather than every sample."""
+        hit = self._bounds.get("own safety")
+        if hit is None or hit[0] is not self.config.safety:
+            Q = self.config.safety.shape()
+            Q.flags.writeable = False
+            hit = self._bounds["own safety"] = (self.config.safety, Q)
+        return hit[1]
+
     def _trace_bound(self, other: Ellipsoid) -> float:
         """An upper bound of ``tr E`` for ``E = enlarged(Q_other, Q_safe, l)``, any direction ``l``, any yaw.
 
@@ -601,7 +611,7 @@ class TCU:
         y_free, phi = self.internal.responses(c.h_c, c.h_p)
         d_pred = dist.predict(c.h_p, self.ts_s)
         nominal, headings = self._nominal(y_free, phi, d_pred, dist)
-        Q_safe_ref = c.safety.shape()
+        Q_safe_ref = self._safety_shape()
         Q_safe = (np.broadcast_to(Q_safe_ref, (c.h_p, 3, 3)) if c.safety.is_sphere
                   else np.array([c.safety.shape(yaw_offset_rad=h) for h in headings]))
         preds, seen = {}, []

@@ -480,10 +480,10 @@ class MixtureObserver:
             U = 0.5 * (H(th0) + H(th1)) if self.trapezoid else H(th0)
             lam = self.memory
             ages = [a + 1 for a in self._ages]
-            rows = np.arange(len(ages))
-            cols = np.asarray(ages) - 1
+            cols = [a - 1 for a in ages]
             for k in self.observers:
-                pred = np.asarray(self._paths[k])[rows, cols]  # each replay's additive part now
+                # each replay's additive part now: the row of its path (not the whole stack of paths)
+                pred = np.array([p[c] for p, c in zip(self._paths[k], cols)], dtype=float).reshape(-1, 3)
                 winds = self._winds[k]
                 if winds is not None:
                     # U @ w one estimate at a time: the batched product rounds differently
