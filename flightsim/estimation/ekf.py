@@ -102,6 +102,10 @@ def straight_line_nis(a: tuple, b: tuple, c: tuple, accel_mps2: float) -> float:
     return float(d @ np.linalg.solve(S, d))
 
 
+#: Types :func:`deepcopy_sharing` assigns without calling ``copy.deepcopy`` (which returns them unchanged).
+_ATOMIC = frozenset((int, float, bool, str, type(None)))
+
+
 def deepcopy_sharing(obj, memo: dict, shared: frozenset[str]):
     """``copy.deepcopy`` of ``obj``'s attributes except those named in ``shared``, which the copy shares.
 
@@ -115,7 +119,8 @@ def deepcopy_sharing(obj, memo: dict, shared: frozenset[str]):
     memo[id(obj)] = new
     d = new.__dict__
     for k, v in obj.__dict__.items():
-        d[k] = v if k in shared else copy.deepcopy(v, memo)
+        # numbers, strings and None are their own deep copies (copy.deepcopy returns them as they are)
+        d[k] = v if k in shared or type(v) in _ATOMIC else copy.deepcopy(v, memo)
     return new
 
 
