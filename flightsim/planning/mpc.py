@@ -146,14 +146,15 @@ class Planner:
             sqp.warm_up()
 
     def starts(self, problem: PlanningProblem, warm: np.ndarray) -> list[np.ndarray]:
-        out = [clip_plan(problem, warm), clip_plan(problem, np.tile(problem.r_prev, problem.h_c))]
+        held = np.tile(problem.r_prev, problem.h_c)  # the current setpoints held (clip_plan copies it)
+        out = [clip_plan(problem, warm), clip_plan(problem, held)]
         # Far from every obstacle along the warm path the potential is flat there: the problem is
         # locally the smooth no-obstacle one and the extra starts would all end where warm does.
         near = bool(problem.obstacles) and problem.terms(out[0])["j_obt"] > self.config.near_share * problem.cost(out[0])
         if self.config.extra_starts and near:
             d = math.radians(self.config.turn_deg)
             for sign in (1.0, -1.0):
-                r = np.tile(problem.r_prev, problem.h_c).reshape(problem.h_c, 3)
+                r = held.reshape(problem.h_c, 3).copy()
                 r[:, 1] += sign * d * np.minimum(1.0, np.arange(1, problem.h_c + 1) / 2.0)
                 out.append(clip_plan(problem, r.reshape(-1)))
             if problem.target_m is not None:
@@ -161,7 +162,7 @@ class Planner:
                 bearing = math.atan2(mid[1] - problem.p0_m[1], mid[0] - problem.p0_m[0])
                 th = problem.r_prev[1]
                 bearing = th + math.atan2(math.sin(bearing - th), math.cos(bearing - th))
-                r = np.tile(problem.r_prev, problem.h_c).reshape(problem.h_c, 3)
+                r = held.reshape(problem.h_c, 3).copy()
                 r[:, 1] = bearing
                 out.append(clip_plan(problem, r.reshape(-1)))
         # Starts within a few degrees and metres of an earlier one end in the same minimum.

@@ -480,17 +480,31 @@ class TCU:
         maybe = np.flatnonzero(self._min_exponent(centers, tr_m, d_pred) <= self.PRUNE_EXPONENT * (1.0 + 1e-6))
         if maybe.size == 0:
             return []
-        Q_obj = np.stack([seen[k][0].shape.shape() for k in maybe])
+        shapes = [self._object_shape(seen[k][0].shape) for k in maybe]
+        Q_obj = np.stack([Q for Q, _ in shapes])
         centers, cov = centers[maybe], cov[maybe]
         E = enlarged(Q_obj[:, None], Q_safe, nominal_m - centers)
         M = cov + E
         ok = self._min_exponent(centers, np.trace(M, axis1=-2, axis2=-1), d_pred) <= self.PRUNE_EXPONENT
         terms = []
         for j in np.flatnonzero(ok):
-            det_e = float(np.linalg.det(minkowski_outer(Q_obj[j], Q_safe_ref)))
-            k1_i = c.k1 * det_e ** (1.0 / 6.0) * math.sqrt(det_e)
+            k1_i = shapes[j][1]
+            if k1_i is None:  # the weight depends on the two shapes alone: once per obstacle shape
+                det_e = float(np.linalg.det(minkowski_outer(Q_obj[j], Q_safe_ref)))
+                k1_i = c.k1 * det_e ** (1.0 / 6.0) * math.sqrt(det_e)
+                shape = seen[maybe[j]][0].shape
+                self._bounds[id(shape), "k1"] = (shape, k1_i)
             terms.append(ObstacleTerm(np.ascontiguousarray(centers[j]), M[j], k1_i))
         return terms
+
+    def _object_shape(self, shape: Ellipsoid) -> tuple[np.ndarray, float | None]:
+        """An obstacle's shape matrix unturned and its eq. 27 weight if known (``_obstacle_terms``),
+        kept per ellipsoid object (reports carry their class's ellipsoid every sample)."""
+        hit = self._bounds.get((id(shape), "shape"))
+        if hit is None or hit[0] is not shape:
+            hit = self._bounds[id(shape), "shape"] = (shape, shape.shape())
+        k1 = self._bounds.get((id(shape), "k1"))
+        return hit[1], (k1[1] if k1 is not None and k1[0] is shape else None)
 
     def _peer_terms(self, peers, t_s: float, nominal_m: np.ndarray, Q_safe: np.ndarray, d_pred: np.ndarray
                     ) -> tuple[list[ObstacleTerm], list[str]]:
