@@ -74,9 +74,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.special import ndtri
 from scipy.stats import norm
 
-from flightsim.estimation.ekf import Measurement, ObjectEKF, UpdateReport, accepted
+from flightsim.estimation.ekf import Measurement, ObjectEKF, UpdateReport, accepted, deepcopy_sharing
 from flightsim.estimation.motion import MotionModel
 from flightsim.estimation.prediction import Prediction, predict_trajectory
 
@@ -296,7 +297,10 @@ def entry_covariances(motion: MotionModel, entry: list[tuple[float, float, float
 def combine(w: np.ndarray, xs: list[np.ndarray], Ps: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """Moment-matched mixture: mean (n,) and covariance (n, n) of modes with weights ``w`` (M,)."""
     x = sum(wi * xi for wi, xi in zip(w, xs))
-    P = sum(wi * (Pi + np.outer(xi - x, xi - x)) for wi, xi, Pi in zip(w, xs, Ps))
+    P = 0  # summed from 0 as sum() does (the same bits, signed zeros included)
+    for wi, xi, Pi in zip(w, xs, Ps):
+        d = xi - x
+        P = P + wi * (Pi + d[:, None] * d[None, :])  # np.outer's own product, without its checks
     return x, 0.5 * (P + P.T)
 
 
@@ -358,7 +362,9 @@ def coverage_scale(p: np.ndarray, coverage: float = HAZARD_COVERAGE) -> np.ndarr
     out = np.ones(p.shape)
     need = p > 1.0 - coverage
     q = 1.0 - (1.0 - coverage) / p[need]
-    z = norm.ppf(0.5 * (1.0 + q))
+    # norm.ppf is ndtri inside (times scale 1, plus loc 0) behind ~100 us of argument checks per
+    # call, and this runs every prediction; its argument is in (0.5, 1], where both agree bit for bit
+    z = ndtri(0.5 * (1.0 + q))
     out[need] = np.maximum(1.0, z**2 / (4.0 * p[need]))
     return out
 
@@ -416,6 +422,11 @@ class ObjectIMM:
         ``P(mode j at k+1 | Z^k)`` after :meth:`predict`.
     """
 
+    #: What a copy shares with the original (:func:`~flightsim.estimation.ekf.deepcopy_sharing`):
+    #: the modes' motion models and the matrices fixed at construction, and the cache of hazard
+    #: scales (a function of ``h_p`` and those constants alone).
+    _SHARED = frozenset(("modes", "motion", "Pi", "names", "_W_nl", "_entry", "_hazard", "_scales"))
+
     def __init__(self, modes: list[MotionModel], transition: np.ndarray, x0: np.ndarray, P0: np.ndarray,
                  c0: np.ndarray, names: tuple[str, ...] | None = None,
                  horizon: list[tuple[float, float, float]] | None = None,
@@ -459,6 +470,9 @@ class ObjectIMM:
                    config.hazard_walk(motion.ts_s), motion.ts_s / config.manoeuvre_interval_s,
                    [(m.entry_speed_mps, m.entry_heading_rad, m.entry_z_m) for m in config.modes],
                    config.entry_steps, mode_coverage=config.mode_coverage)
+
+    def __deepcopy__(self, memo: dict) -> ObjectIMM:
+        return deepcopy_sharing(self, memo, self._SHARED)
 
     def _set_prior(self) -> None:
         self._x_prior, self._P_prior = combine(self.mu, [f.x_prior for f in self.filters],
@@ -516,7 +530,8 @@ class ObjectIMM:
                 f.set_prior(f.x_prior, P)
         used, extra = accepted(measurements, rejected, R_extra)
         if used:
-            loglik = np.array([f.apply(used, extra) for f in self.filters])
+            stacked = self.filters[0].stacked(used, extra)  # the same rows for every mode (C, R are the class's)
+            loglik = np.array([f.apply_stacked(*stacked) for f in self.filters])
             self.mu = posterior(self.mu, loglik)
             self._gater.note_used(used)
         self.x_filt, self.P_filt = combine(self.mu, [f.x_prior for f in self.filters],

@@ -230,6 +230,11 @@ class PlanRecord:
     peers: tuple[str, ...] = ()
 
 
+#: The 3 x 3 identity, read only.
+_EYE3 = np.eye(3)
+_EYE3.flags.writeable = False
+
+
 def wrap(a: float) -> float:
     return math.atan2(math.sin(a), math.cos(a))
 
@@ -339,6 +344,7 @@ class TCU:
         h = self.config.h_p
         self._mm_sum = np.zeros((h, 3, 3))
         self._mm_w = np.zeros(h)
+        self._mm_prior: np.ndarray | None = None  # n0 times the prior of mismatch_cov, made once
 
     # --- estimation ------------------------------------------------------------------
 
@@ -384,12 +390,24 @@ class TCU:
     def _mismatch_update(self, t_s: float, measured_m: np.ndarray) -> None:
         """Fold this sample's measured position into the per-tau mismatch statistics."""
         lam = self.config.mismatch_memory
+        idx, rows = [], []
         for t_made, uav_m in self._plans:
             tau = round((t_s - t_made) / self.ts_s)
             if 1 <= tau <= uav_m.shape[0]:
-                e = uav_m[tau - 1] - measured_m
-                self._mm_sum[tau - 1] = lam * self._mm_sum[tau - 1] + np.outer(e, e)
-                self._mm_w[tau - 1] = lam * self._mm_w[tau - 1] + 1.0
+                idx.append(tau - 1)
+                rows.append(uav_m[tau - 1])
+        if not idx:
+            return
+        if len(set(idx)) < len(idx):  # two plans of one sample (not in a mission): one at a time, in order
+            for i, row in zip(idx, rows):
+                e = row - measured_m
+                self._mm_sum[i] = lam * self._mm_sum[i] + np.outer(e, e)
+                self._mm_w[i] = lam * self._mm_w[i] + 1.0
+            return
+        # every tau once: the same element-wise operations as one plan at a time, in one go
+        e = np.array(rows) - measured_m
+        self._mm_sum[idx] = lam * self._mm_sum[idx] + e[:, :, None] * e[:, None, :]
+        self._mm_w[idx] = lam * self._mm_w[idx] + 1.0
 
     def mismatch_cov(self) -> np.ndarray:
         """Variance of this UAV's own prediction at each tau, (h_p, 3, 3) [m^2].
@@ -400,13 +418,15 @@ class TCU:
         ``mismatch_floor_m^2``.
         """
         c = self.config
-        tau = np.arange(1, c.h_p + 1)
-        prior = ((c.position_noise_m + tau * self.ts_s * 1.0) ** 2)[:, None, None] * np.eye(3)[None]
         n0 = 3.0
-        cov = (self._mm_sum + n0 * prior) / (self._mm_w + n0)[:, None, None]
+        if self._mm_prior is None:  # the prior's three samples depend on the configuration alone
+            tau = np.arange(1, c.h_p + 1)
+            prior = ((c.position_noise_m + tau * self.ts_s * 1.0) ** 2)[:, None, None] * np.eye(3)[None]
+            self._mm_prior = n0 * prior
+        cov = (self._mm_sum + self._mm_prior) / (self._mm_w + n0)[:, None, None]
         d = np.einsum("tii->ti", cov)
         add = np.maximum(c.mismatch_floor_m**2 - d, 0.0)
-        return cov + add[:, :, None] * np.eye(3)[None]
+        return cov + add[:, :, None] * _EYE3[None]
 
     # --- the planning problem --------------------------------------------------------
 
@@ -460,17 +480,31 @@ class TCU:
         maybe = np.flatnonzero(self._min_exponent(centers, tr_m, d_pred) <= self.PRUNE_EXPONENT * (1.0 + 1e-6))
         if maybe.size == 0:
             return []
-        Q_obj = np.stack([seen[k][0].shape.shape() for k in maybe])
+        shapes = [self._object_shape(seen[k][0].shape) for k in maybe]
+        Q_obj = np.stack([Q for Q, _ in shapes])
         centers, cov = centers[maybe], cov[maybe]
         E = enlarged(Q_obj[:, None], Q_safe, nominal_m - centers)
         M = cov + E
         ok = self._min_exponent(centers, np.trace(M, axis1=-2, axis2=-1), d_pred) <= self.PRUNE_EXPONENT
         terms = []
         for j in np.flatnonzero(ok):
-            det_e = float(np.linalg.det(minkowski_outer(Q_obj[j], Q_safe_ref)))
-            k1_i = c.k1 * det_e ** (1.0 / 6.0) * math.sqrt(det_e)
+            k1_i = shapes[j][1]
+            if k1_i is None:  # the weight depends on the two shapes alone: once per obstacle shape
+                det_e = float(np.linalg.det(minkowski_outer(Q_obj[j], Q_safe_ref)))
+                k1_i = c.k1 * det_e ** (1.0 / 6.0) * math.sqrt(det_e)
+                shape = seen[maybe[j]][0].shape
+                self._bounds[id(shape), "k1"] = (shape, k1_i)
             terms.append(ObstacleTerm(np.ascontiguousarray(centers[j]), M[j], k1_i))
         return terms
+
+    def _object_shape(self, shape: Ellipsoid) -> tuple[np.ndarray, float | None]:
+        """An obstacle's shape matrix unturned and its eq. 27 weight if known (``_obstacle_terms``),
+        kept per ellipsoid object (reports carry their class's ellipsoid every sample)."""
+        hit = self._bounds.get((id(shape), "shape"))
+        if hit is None or hit[0] is not shape:
+            hit = self._bounds[id(shape), "shape"] = (shape, shape.shape())
+        k1 = self._bounds.get((id(shape), "k1"))
+        return hit[1], (k1[1] if k1 is not None and k1[0] is shape else None)
 
     def _peer_terms(self, peers, t_s: float, nominal_m: np.ndarray, Q_safe: np.ndarray, d_pred: np.ndarray
                     ) -> tuple[list[ObstacleTerm], list[str]]:
@@ -533,6 +567,16 @@ class TCU:
             used.append(peers[maybe[j]].uav_id)
         return terms, used
 
+    def _safety_shape(self) -> np.ndarray:
+        """This UAV's safety ellipsoid's shape matrix unturned (read only): the configuration's, so
+        made once rather than every sample."""
+        hit = self._bounds.get("own safety")
+        if hit is None or hit[0] is not self.config.safety:
+            Q = self.config.safety.shape()
+            Q.flags.writeable = False
+            hit = self._bounds["own safety"] = (self.config.safety, Q)
+        return hit[1]
+
     def _trace_bound(self, other: Ellipsoid) -> float:
         """An upper bound of ``tr E`` for ``E = enlarged(Q_other, Q_safe, l)``, any direction ``l``, any yaw.
 
@@ -581,7 +625,7 @@ class TCU:
         y_free, phi = self.internal.responses(c.h_c, c.h_p)
         d_pred = dist.predict(c.h_p, self.ts_s)
         nominal, headings = self._nominal(y_free, phi, d_pred, dist)
-        Q_safe_ref = c.safety.shape()
+        Q_safe_ref = self._safety_shape()
         Q_safe = (np.broadcast_to(Q_safe_ref, (c.h_p, 3, 3)) if c.safety.is_sphere
                   else np.array([c.safety.shape(yaw_offset_rad=h) for h in headings]))
         preds, seen = {}, []

@@ -61,6 +61,10 @@ from scipy.linalg import solve_discrete_are
 
 from flightsim.identification.model import ObjectModel
 
+#: The 5 x 5 identity of the wind filter's update, read only.
+_EYE5 = np.eye(5)
+_EYE5.flags.writeable = False
+
 #: Position updates of the internal model and of the plan's prediction.
 POSITION_UPDATES = ("trapezoid", "euler")
 #: Disturbance models (module docstring).
@@ -79,6 +83,20 @@ def ground_velocity(s: float, theta: float, wind_mps=None) -> np.ndarray:
     return np.array([g * c, g * sn])
 
 
+def _ground_velocities(rows: list, wind_mps=None) -> list[list[float]]:
+    """:func:`ground_velocity` of every ``[s, theta]`` row, on Python floats: the same operations in
+    the same order (IEEE doubles either way, so the same bits) without an array per row."""
+    if wind_mps is None:
+        return [[s * c, s * sn] for s, th in rows for c, sn in ((math.cos(th), math.sin(th)),)]
+    b, wn, we = (float(w) for w in wind_mps)
+    out = []
+    for s, th in rows:
+        c, sn = math.cos(th), math.sin(th)
+        g = s + (b + wn * c + we * sn)
+        out.append([g * c, g * sn])
+    return out
+
+
 def motion_positions(y: np.ndarray, p0_m, ts_s: float, trapezoid: bool, wind_mps=None) -> np.ndarray:
     """Planar positions of the motion equations from outputs ``y`` (n+1, 3) at k..k+n.
 
@@ -86,7 +104,7 @@ def motion_positions(y: np.ndarray, p0_m, ts_s: float, trapezoid: bool, wind_mps
     ``p += ts v(k+tau-1)``; trapezoid: ``p += ts (v(k+tau-1) + v(k+tau)) / 2``). The
     reference of :func:`flightsim.planning._kernels.evaluate`.
     """
-    v = np.array([ground_velocity(r[0], r[1], wind_mps) for r in y])
+    v = np.array(_ground_velocities(np.asarray(y)[:, :2].tolist(), wind_mps))
     step = 0.5 * (v[:-1] + v[1:]) if trapezoid else v[:-1]
     return np.asarray(p0_m, dtype=float)[:2] + ts_s * np.cumsum(step, axis=0)
 
@@ -132,7 +150,16 @@ class DisturbanceEstimate:
         The along-track part (``wind_mps``) depends on the planned headings: the plan's
         motion equations add it (:class:`~flightsim.planning.problem.PlanningProblem`).
         """
-        return np.array([self.additive(t, ts_s) for t in range(1, h_p + 1)]).reshape(h_p, 3)
+        if self.path_m is not None:
+            if len(self.path_m) >= h_p:
+                return np.array(self.path_m[:h_p], dtype=float)
+            return np.array([self.additive(t, ts_s) for t in range(1, h_p + 1)]).reshape(h_p, 3)
+        # additive() for every tau at once, the same operations in the same order per element
+        # ((steps ts) rate, then offset plus it): the same bits, without h_p calls per sample
+        a = self.decay
+        tau = np.arange(1, h_p + 1)
+        steps = tau if a == 1.0 else np.array([(1.0 - a**t) / (1.0 - a) for t in range(1, h_p + 1)])
+        return self.offset_m[None, :] + (steps * ts_s)[:, None] * self.rate_mps[None, :]
 
     @property
     def has_wind(self) -> bool:
@@ -201,7 +228,7 @@ class DisturbanceObserver:
             self._started = True
         else:
             pred = self._A @ self._x
-            self._x = pred + np.outer(self.gain, r - pred[0])
+            self._x = pred + self.gain[:, None] * (r - pred[0])[None, :]  # np.outer's own product
         return DisturbanceEstimate(self._x[0].copy(), self._x[1].copy(), decay=self.decay)
 
 
@@ -278,7 +305,7 @@ class WindObserver:
             S = P[:2, :2] + self.R
             K = P[:, :2] @ np.linalg.inv(S)
             self._x = x + K @ (r[:2] - x[:2])
-            self._P = (np.eye(5) - K[:, :2] @ np.eye(5)[:2]) @ P
+            self._P = (_EYE5 - K[:, :2] @ _EYE5[:2]) @ P
             self._P = 0.5 * (self._P + self._P.T)
         off = np.array([self._x[0], self._x[1], z.offset_m[2]])
         return DisturbanceEstimate(off, np.zeros(3), self._x[2:].copy())
@@ -306,6 +333,7 @@ class InternalModel:
         self.trapezoid = position_update == "trapezoid"
         self._p0 = np.asarray(position_m, dtype=float).copy()
         self._y0 = np.asarray(outputs, dtype=float).copy()
+        self._phis: dict[tuple[int, int], np.ndarray] = {}  # (h_c, h_p) -> Phi (:meth:`_phi`)
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:  # deterministic: seed kept for the component API
@@ -334,19 +362,28 @@ class InternalModel:
 
     def responses(self, h_c: int, h_p: int) -> tuple[np.ndarray, np.ndarray]:
         """``y_free`` (h_p+1, 3) and ``Phi`` (h_p+1, 3, 3 h_c): ``y(k+tau) = y_free + Phi R``."""
-        n_g = self.A.shape[0]
         xf = self.x.copy()
-        S = np.zeros((n_g, 3 * h_c))
         y_free = np.empty((h_p + 1, 3))
-        phi = np.empty((h_p + 1, 3, 3 * h_c))
         for tau in range(h_p + 1):
             y_free[tau] = self.C @ xf
-            phi[tau] = self.C @ S
-            j = min(tau, h_c - 1)
             xf = self.A @ xf
-            S = self.A @ S
-            S[:, 3 * j:3 * j + 3] += self.B
-        return y_free, phi
+        return y_free, self._phi(h_c, h_p).copy()
+
+    def _phi(self, h_c: int, h_p: int) -> np.ndarray:
+        """``Phi`` of :meth:`responses`: G(z)'s forced response, the same every sample (A, B, C
+        are fixed), so computed once per horizon pair (it was half the cost of every sample's call)."""
+        phi = self._phis.get((h_c, h_p))
+        if phi is None:
+            n_g = self.A.shape[0]
+            S = np.zeros((n_g, 3 * h_c))
+            phi = np.empty((h_p + 1, 3, 3 * h_c))
+            for tau in range(h_p + 1):
+                phi[tau] = self.C @ S
+                j = min(tau, h_c - 1)
+                S = self.A @ S
+                S[:, 3 * j:3 * j + 3] += self.B
+            self._phis[h_c, h_p] = phi
+        return phi
 
 
 class MixtureObserver:
@@ -443,10 +480,10 @@ class MixtureObserver:
             U = 0.5 * (H(th0) + H(th1)) if self.trapezoid else H(th0)
             lam = self.memory
             ages = [a + 1 for a in self._ages]
-            rows = np.arange(len(ages))
-            cols = np.asarray(ages) - 1
+            cols = [a - 1 for a in ages]
             for k in self.observers:
-                pred = np.asarray(self._paths[k])[rows, cols]  # each replay's additive part now
+                # each replay's additive part now: the row of its path (not the whole stack of paths)
+                pred = np.array([p[c] for p, c in zip(self._paths[k], cols)], dtype=float).reshape(-1, 3)
                 winds = self._winds[k]
                 if winds is not None:
                     # U @ w one estimate at a time: the batched product rounds differently
