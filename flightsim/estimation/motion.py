@@ -68,6 +68,12 @@ class MotionModel:
         A[self.i_y, self.i_G] = self._CA
         A[self.i_n, self.i_n] = np.eye(2)
         self._A0 = A
+        # What the compiled prediction reads (flightsim.estimation._kernels.predict): contiguous
+        # float64 copies and the index layout, made once so that every call has one signature.
+        self.kernel_args = (A.copy(), np.ascontiguousarray(self.A_G, dtype=float),
+                            np.ascontiguousarray(self.B_G, dtype=float), np.ascontiguousarray(self.C_G, dtype=float),
+                            float(self.ts_s),
+                            np.array([self.i_s, self.i_theta, self.i_z, self.i_x, self.i_yy, ng], dtype=np.int64))
         self._G_in = self._noise_input()  # loop disturbance w (3,) -> omega_G (n_G,)
         self.W_nl, self.W_l = self._covariances()
         # While a manoeuvre is detected the setpoints walk faster (see ObjectEKF).

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flightsim.estimation import _kernels
 from flightsim.estimation.motion import MotionModel
 
 
@@ -43,11 +44,68 @@ class Prediction:
     states: np.ndarray
 
 
+#: Stand-ins for the recursions not asked for (the kernel reads their length only).
+_NONE2 = np.zeros((0, 0))
+_NONE1 = np.zeros(0)
+
+
+def _f64(a, shape: tuple[int, ...], name: str) -> np.ndarray:
+    """``a`` as a C-contiguous float64 array of ``shape`` (the kernel's one signature; it does not
+    check bounds, so a wrong shape must not reach it)."""
+    a = np.ascontiguousarray(a, dtype=float)
+    if a.shape != shape:
+        raise ValueError(f"{name} has shape {a.shape}, expected {shape}")
+    return a
+
+
 def predict_trajectory(motion: MotionModel, x1: np.ndarray, P1: np.ndarray, h_p: int, t0_s: float = 0.0,
                        W_nl: np.ndarray | None = None, W_extra: np.ndarray | None = None,
                        extra_scale: np.ndarray | None = None, P_base: np.ndarray | None = None,
                        W_base: np.ndarray | None = None, mix_scale: np.ndarray | None = None) -> Prediction:
-    """Eqs. (17) and (20) from ``x(k+1|k)`` (shape (n,)) and ``P(k+1|k)`` (shape (n, n)).
+    """Eqs. (17) and (20) from ``x(k+1|k)`` (shape (n,)) and ``P(k+1|k)`` (shape (n, n)), compiled.
+
+    The arithmetic of :func:`predict_trajectory_reference` (same parameters, same results to
+    rounding: the compiled sums run in another order than BLAS's) in one call of
+    :func:`flightsim.estimation._kernels.predict`. A motion model other than
+    :class:`MotionModel` (without its ``kernel_args``: a test's linear model) takes the reference.
+    """
+    kargs = getattr(motion, "kernel_args", None)
+    if kargs is None:
+        return predict_trajectory_reference(motion, x1, P1, h_p, t0_s, W_nl, W_extra, extra_scale, P_base,
+                                            W_base, mix_scale)
+    if h_p < 1:
+        raise ValueError("h_p must be >= 1")
+    n = motion.n
+    W_all = motion.W_nl if W_nl is None else np.asarray(W_nl, dtype=float)
+    if W_all.ndim == 3 and W_all.shape[0] < h_p - 1:
+        raise ValueError(f"W_nl has {W_all.shape[0]} steps, the horizon needs {h_p - 1}")
+    W3 = W_all[None] if W_all.ndim == 2 else W_all
+    W3 = _f64(W3, (W3.shape[0], n, n), "W_nl")
+    if P_base is not None:
+        if W_base is None or mix_scale is None:
+            raise ValueError("P_base needs W_base and mix_scale (the base recursion's noise and the mixture's scale)")
+        Pb, Wb, ms = _f64(P_base, (n, n), "P_base"), _f64(W_base, (n, n), "W_base"), _f64(mix_scale, (h_p,), "mix_scale")
+    else:
+        Pb, Wb, ms = _NONE2, _NONE2, _NONE1
+    if W_extra is not None:
+        We = _f64(W_extra, (n, n), "W_extra")
+        es = np.ones(h_p) if extra_scale is None else _f64(extra_scale, (h_p,), "extra_scale")
+    else:
+        We, es = _NONE2, _NONE1
+    xs, pos, cov = _kernels.predict(*kargs, _f64(x1, (n,), "x1"), _f64(P1, (n, n), "P1"), W3, Pb, Wb, ms,
+                                    We, es, int(h_p))
+    return Prediction(t0_s, pos, cov, xs)
+
+
+def predict_trajectory_reference(motion: MotionModel, x1: np.ndarray, P1: np.ndarray, h_p: int,
+                                 t0_s: float = 0.0, W_nl: np.ndarray | None = None,
+                                 W_extra: np.ndarray | None = None, extra_scale: np.ndarray | None = None,
+                                 P_base: np.ndarray | None = None, W_base: np.ndarray | None = None,
+                                 mix_scale: np.ndarray | None = None) -> Prediction:
+    """Eqs. (17) and (20) from ``x(k+1|k)`` (shape (n,)) and ``P(k+1|k)`` (shape (n, n)), in numpy.
+
+    The reference :func:`predict_trajectory` is checked against (and the path of motion models
+    without a compiled form); about 15 us a step where the compiled one takes about 1.
 
     ``W_nl`` replaces ``motion.W_nl`` of eq. (20): shape (n, n), or (h_p - 1, n, n) for one
     per step (row ``i`` drives ``x(k+i+2|k)`` from ``x(k+i+1|k)``; the IMM's mode-weighted

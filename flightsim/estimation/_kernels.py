@@ -1,0 +1,197 @@
+"""Compiled trajectory prediction (numba): eqs. (16)-(20) in one call per prediction.
+
+:func:`flightsim.estimation.prediction.predict_trajectory` iterates ``f`` (eq. 13), its
+Jacobian (eq. 14) and the covariance recursions ``X <- A X A^T + W`` over ``h_p = 10-20``
+steps on (n, n) matrices with n = 12-15; in numpy nearly all of a step is per-call overhead
+(about 15 us a step, most of a track's time in a mission). :func:`predict` does the same
+arithmetic in one compiled loop and uses the sparsity of ``A_k`` (the identity of the
+setpoints, the ``G(z)`` blocks, ``B_n``: about 40 % of its entries are non-zero).
+The sums run in another order than BLAS's, so the results agree with the numpy recursion
+(:func:`flightsim.estimation.prediction.predict_trajectory_reference`) to rounding, not bit
+for bit (``tests/test_prediction_kernel.py``).
+
+One signature for every model and option: the arrays are float64 and C-contiguous, the
+recursions that are not asked for get empty arrays and a flag (numba compiles once per
+signature, and each compile costs a fresh process a second or more; ``cache=True`` keeps it
+on disk after the first).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def _f(x, out, A_G, B_G, C_G, ts, ng, i_s, i_th, i_x, i_yy):
+    """Eq. (13) without noise into ``out`` (n,): the arithmetic of :meth:`MotionModel.f`, in its order."""
+    for i in range(3):
+        out[i] = x[i]
+    g1 = np.empty(ng)
+    for i in range(ng):
+        ag = 0.0
+        for k in range(ng):
+            ag += A_G[i, k] * x[3 + k]
+        br = 0.0
+        for k in range(3):
+            br += B_G[i, k] * x[k]
+        g1[i] = ag + br
+        out[3 + i] = g1[i]
+    for i in range(3):
+        y = 0.0
+        for k in range(ng):
+            y += C_G[i, k] * g1[k]
+        out[3 + ng + i] = y
+    s, th = x[i_s], x[i_th]
+    out[i_x] = x[i_x] + ts * s * math.cos(th)
+    out[i_yy] = x[i_yy] + ts * s * math.sin(th)
+
+
+@njit(cache=True)
+def _jacobian(x, A, ts, i_s, i_th, i_x, i_yy):
+    """The state-dependent entries of ``A_k`` (``B_n`` of eq. 12) written into ``A`` (n, n) in place."""
+    s, th = x[i_s], x[i_th]
+    c, sn = math.cos(th), math.sin(th)
+    A[i_x, i_s] = ts * c
+    A[i_x, i_th] = -ts * s * sn
+    A[i_yy, i_s] = ts * sn
+    A[i_yy, i_th] = ts * s * c
+
+
+@njit(cache=True)
+def _sandwich(A, cols, ncols, X, W, U, Ut, out):
+    """``out = A X A^T + W`` (n, n) with ``A``'s non-zeros per row in ``cols[i, :ncols[i]]``.
+
+    Both products are row updates ``row += a * row'`` over contiguous rows (vectorised):
+    ``U = A X``, then ``Z = A U^T`` and ``out = Z^T + W`` (``A X A^T = (A (A X)^T)^T``).
+    ``U``, ``Ut`` are (n, n) scratch.
+    """
+    n = X.shape[0]
+    for i in range(n):
+        for j in range(n):
+            U[i, j] = 0.0
+        for q in range(ncols[i]):
+            k = cols[i, q]
+            a = A[i, k]
+            for j in range(n):
+                U[i, j] += a * X[k, j]
+    for i in range(n):
+        for j in range(n):
+            Ut[i, j] = U[j, i]
+    for i in range(n):
+        for j in range(n):
+            U[i, j] = 0.0
+        for q in range(ncols[i]):
+            k = cols[i, q]
+            a = A[i, k]
+            for j in range(n):
+                U[i, j] += a * Ut[k, j]
+    for i in range(n):
+        for j in range(n):
+            out[i, j] = U[j, i] + W[i, j]
+
+
+@njit(cache=True)
+def predict(A0, A_G, B_G, C_G, ts, idx, x1, P1, W, P_base, W_base, mix_scale, W_extra, extra_scale, h_p):
+    """Eqs. (16)-(20) over ``h_p`` steps: predicted states, positions and position covariances.
+
+    Parameters
+    ----------
+    A0 : (n, n)
+        The constant part of ``A_k`` (eq. 14), zeros where ``B_n`` goes (``MotionModel._A0``).
+    A_G, B_G, C_G : (n_G, n_G), (n_G, 3), (3, n_G)
+        ``G(z)`` of eq. (9)-(10).
+    ts : float
+        TCU period [s].
+    idx : (6,) int64
+        ``i_s, i_theta, i_z, i_x, i_yy, n_G`` of the state layout (:class:`MotionModel`).
+    x1 : (n,)
+        ``x(k+1|k)``.
+    P1 : (n, n)
+        ``P(k+1|k)`` [state units^2].
+    W : (T, n, n)
+        ``W_nl`` of eq. (20): ``T = 1`` the same at every step, else row ``i`` drives step
+        ``i + 1`` from step ``i`` (``T >= h_p - 1``).
+    P_base, W_base : (n, n) each, or (0, 0) for no base recursion
+        ``B_1`` and the per-step noise of the mixture component propagated on its own.
+    mix_scale : (h_p,)
+        Factor on ``P - B`` per step (read only with a base recursion).
+    W_extra : (n, n), or (0, 0) for none
+        Per-step noise of the recursion ``H`` from ``H_1 = 0``.
+    extra_scale : (h_p,)
+        Factor on ``H`` per step (read only with ``W_extra``).
+    h_p : int
+        Horizon [samples], >= 1.
+
+    Returns
+    -------
+    xs : (h_p, n)
+        ``x(k+1|k) .. x(k+h_p|k)`` (eq. 17).
+    pos : (h_p, 3)
+        ``S xs`` (eq. 16) [m].
+    cov : (h_p, 3, 3)
+        ``S (B + mix_scale (P - B) + extra_scale H) S^T`` per step [m^2], the terms that are
+        asked for (``S P S^T`` alone without them).
+    """
+    n = x1.shape[0]
+    i_s, i_th, i_z, i_x, i_yy, ng = idx[0], idx[1], idx[2], idx[3], idx[4], idx[5]
+    sel = np.empty(3, np.int64)
+    sel[0], sel[1], sel[2] = i_x, i_yy, i_z
+    has_base = P_base.shape[0] > 0
+    has_extra = W_extra.shape[0] > 0
+    K = 1 + int(has_base) + int(has_extra)
+    # the non-zeros of A_k per row: those of A0 and the four of B_n (whatever their value)
+    A = A0.copy()
+    dyn = np.zeros((n, n), np.bool_)
+    dyn[i_x, i_s] = dyn[i_x, i_th] = dyn[i_yy, i_s] = dyn[i_yy, i_th] = True
+    cols = np.zeros((n, n), np.int64)
+    ncols = np.zeros(n, np.int64)
+    for i in range(n):
+        for k in range(n):
+            if A0[i, k] != 0.0 or dyn[i, k]:
+                cols[i, ncols[i]] = k
+                ncols[i] += 1
+    # the recursions, stacked: 0 = P (eq. 20), then B (base) and H (extra) when asked for
+    X = np.empty((K, n, n))
+    Xn = np.empty((K, n, n))
+    X[0] = P1
+    c = 1
+    kb = kh = -1
+    if has_base:
+        kb = c
+        X[c] = P_base
+        c += 1
+    if has_extra:
+        kh = c
+        X[c] = 0.0
+    U = np.empty((n, n))
+    Ut = np.empty((n, n))
+    xs = np.empty((h_p, n))
+    pos = np.empty((h_p, 3))
+    cov = np.empty((h_p, 3, 3))
+    xs[0] = x1
+    for t in range(h_p):
+        x = xs[t]
+        for a in range(3):
+            pos[t, a] = x[sel[a]]
+            for b in range(3):
+                ia, ib = sel[a], sel[b]
+                v = X[0, ia, ib]
+                if has_base:
+                    bv = X[kb, ia, ib]
+                    v = bv + mix_scale[t] * (v - bv)
+                if has_extra:
+                    v = v + extra_scale[t] * X[kh, ia, ib]
+                cov[t, a, b] = v
+        if t + 1 < h_p:
+            _jacobian(x, A, ts, i_s, i_th, i_x, i_yy)
+            _sandwich(A, cols, ncols, X[0], W[t] if W.shape[0] > 1 else W[0], U, Ut, Xn[0])
+            if has_base:
+                _sandwich(A, cols, ncols, X[kb], W_base, U, Ut, Xn[kb])
+            if has_extra:
+                _sandwich(A, cols, ncols, X[kh], W_extra, U, Ut, Xn[kh])
+            X, Xn = Xn, X
+            _f(x, xs[t + 1], A_G, B_G, C_G, ts, ng, i_s, i_th, i_x, i_yy)
+    return xs, pos, cov

@@ -1,0 +1,158 @@
+"""The compiled trajectory prediction against the numpy recursion it replaces.
+
+:func:`flightsim.estimation.prediction.predict_trajectory` runs eqs. (16)-(20) in one numba
+kernel; :func:`~flightsim.estimation.prediction.predict_trajectory_reference` is the numpy
+recursion (itself checked against the literal sum of eq. 20 in ``tests/test_estimation.py``).
+The kernel sums in another order than BLAS, so the two agree to rounding (1e-12 relative), not
+bit for bit: on every shipped model, random states and covariances, every option the IMM uses
+(per-step ``W_nl``, the hazard recursion ``W_extra`` / ``extra_scale``, the base mode's
+``P_base`` / ``W_base`` / ``mix_scale``) and the IMM's own predictions.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flightsim.estimation import imm as imm_module
+from flightsim.estimation.ekf import Measurement
+from flightsim.estimation.imm import IMMConfig, ObjectIMM
+from flightsim.estimation.motion import MotionModel
+from flightsim.estimation.prediction import predict_trajectory, predict_trajectory_reference
+from flightsim.identification.model import load_model
+
+ROOT = Path(__file__).resolve().parents[1]
+MODELS = ("obstacle", "target", "uav", "c172p")
+RTOL = 1e-12
+
+
+def _motion(name: str) -> MotionModel:
+    return MotionModel(load_model(ROOT / f"identification/{name}.json", ts_s=2.0))
+
+
+def _spd(rng: np.random.Generator, n: int, scale: float) -> np.ndarray:
+    L = rng.standard_normal((n, n))
+    return L @ L.T * scale + np.eye(n) * 1e-3
+
+
+def _state(m: MotionModel, rng: np.random.Generator) -> np.ndarray:
+    """A random state off steady flight: setpoints apart from the outputs, a turn under way."""
+    y = np.array([rng.uniform(10.0, 60.0), rng.uniform(-np.pi, np.pi), rng.uniform(-800.0, -100.0)])
+    r = y + rng.normal(0.0, [2.0, 0.5, 10.0])
+    x = m.state(r, y, rng.uniform(-2000.0, 2000.0, 2))
+    x[m.i_G] += rng.normal(0.0, 0.1, m.n_G)  # the loops in a transient
+    return x
+
+
+def _assert_close(got, ref):
+    """Each array within RTOL of the largest entry of its reference (covariances: of their scale)."""
+    for field in ("states", "position_m", "cov_m2"):
+        a, b = getattr(got, field), getattr(ref, field)
+        assert a.shape == b.shape, field
+        np.testing.assert_allclose(a, b, rtol=0, atol=RTOL * np.max(np.abs(b)), err_msg=field)
+    assert got.t0_s == ref.t0_s
+
+
+def _options(m: MotionModel, rng: np.random.Generator, h_p: int) -> list[dict]:
+    n = m.n
+    W_steps = np.stack([_spd(rng, n, 0.01) for _ in range(h_p + 2)])  # more steps than the horizon needs
+    base = {"P_base": _spd(rng, n, 0.05), "W_base": _spd(rng, n, 0.001), "mix_scale": rng.uniform(1.0, 3.0, h_p)}
+    extra = {"W_extra": _spd(rng, n, 0.02), "extra_scale": rng.uniform(1.0, 4.0, h_p)}
+    return [
+        {},
+        {"W_nl": _spd(rng, n, 0.01)},
+        {"W_nl": W_steps},
+        {"W_nl": W_steps[:max(h_p - 1, 0)]},
+        {"W_extra": extra["W_extra"]},  # extra_scale defaults to ones
+        extra,
+        base,
+        {"W_nl": W_steps, **base},
+        {"W_nl": W_steps, **base, **extra},
+    ]
+
+
+@pytest.mark.parametrize("name", MODELS)
+@pytest.mark.parametrize("h_p", [1, 2, 10, 20])
+def test_kernel_equals_the_numpy_recursion_on_random_states(name, h_p):
+    m = _motion(name)
+    rng = np.random.default_rng(hash((name, h_p)) % 2**32)
+    for _ in range(5):
+        x1 = _state(m, rng)
+        P1 = _spd(rng, m.n, rng.uniform(0.01, 10.0))
+        for opt in _options(m, rng, h_p):
+            got = predict_trajectory(m, x1, P1, h_p, t0_s=4.0, **opt)
+            ref = predict_trajectory_reference(m, x1, P1, h_p, t0_s=4.0, **opt)
+            _assert_close(got, ref)
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_kernel_equals_the_numpy_recursion_inside_the_imm(name):
+    """The IMM's own predictions (its per-step W_nl, hazard and base-mode terms) through a turn."""
+    m = _motion(name)
+    rng = np.random.default_rng(7)
+    r = np.array([25.0, 0.3, -400.0])
+    x0 = m.state(r, r, np.zeros(2))
+    imm = ObjectIMM.from_config(m, IMMConfig(), x0, np.eye(m.n))
+    truth = x0.copy()
+    compared = 0
+    for k in range(30):
+        if k == 12:
+            truth[1] += 1.0  # a heading setpoint change of 1 rad (x_r = [r_s, r_theta, r_z])
+        truth = m.f(truth)
+        imm.update([Measurement(2.0 * k, m.S @ truth + rng.standard_normal(3) * 3.0, np.eye(3) * 9.0)])
+        imm.predict()
+        got = imm.predict_horizon(20, t0_s=2.0 * k)
+        saved = imm_module.predict_trajectory
+        imm_module.predict_trajectory = predict_trajectory_reference
+        try:
+            ref = imm.predict_horizon(20, t0_s=2.0 * k)
+        finally:
+            imm_module.predict_trajectory = saved
+        _assert_close(got, ref)
+        compared += 1
+    assert compared == 30 and max(imm.mode_probabilities) < 1.0
+
+
+def test_wrong_shapes_are_refused_before_the_kernel():
+    """The kernel does not check bounds: a wrong shape must raise, not read past an array."""
+    m = _motion("obstacle")
+    x1 = m.state(np.array([20.0, 0.0, -400.0]), np.array([20.0, 0.0, -400.0]), np.zeros(2))
+    P1 = np.eye(m.n)
+    with pytest.raises(ValueError):
+        predict_trajectory(m, x1[:-1], P1, 5)
+    with pytest.raises(ValueError):
+        predict_trajectory(m, x1, P1[:-1], 5)
+    with pytest.raises(ValueError):
+        predict_trajectory(m, x1, P1, 5, W_nl=np.zeros((3, m.n, m.n)))  # 3 steps for a horizon of 5
+    with pytest.raises(ValueError):
+        predict_trajectory(m, x1, P1, 5, W_extra=np.eye(m.n), extra_scale=np.ones(4))
+    with pytest.raises(ValueError):
+        predict_trajectory(m, x1, P1, 5, P_base=P1, W_base=np.eye(m.n), mix_scale=np.ones(6))
+    with pytest.raises(ValueError):
+        predict_trajectory(m, x1, P1, 5, P_base=P1)
+
+
+def test_a_motion_model_without_a_compiled_form_takes_the_reference():
+    """A duck-typed model (a test's linear one) has no ``kernel_args``: the numpy recursion runs."""
+
+    class Linear:
+        n = 4
+        F = np.array([[1.0, 0, 1, 0], [0, 1, 0, 1], [0, 0, 1, 0], [0, 0, 0, 1]])
+        W_nl = np.eye(4) * 0.1
+        S = np.array([[1.0, 0, 0, 0], [0, 1, 0, 0], [0, 0, 0, 0]])
+
+        def f(self, x):
+            return self.F @ x
+
+        def jacobian(self, x):
+            return self.F
+
+    lin = Linear()
+    x1 = np.array([0.0, 0.0, 1.0, 2.0])
+    got = predict_trajectory(lin, x1, np.eye(4), 4)
+    ref = predict_trajectory_reference(lin, x1, np.eye(4), 4)
+    np.testing.assert_array_equal(got.position_m[:, :2], [[0, 0], [1, 2], [2, 4], [3, 6]])
+    for field in ("states", "position_m", "cov_m2"):
+        np.testing.assert_array_equal(getattr(got, field), getattr(ref, field))
+    # var p by hand, p' = p + v with 0.1 on both per step: 1 -> 2.1 -> 5.3 -> 10.8 (cov p v 1 -> 2.1, var v 1.1 -> 1.2)
+    assert got.cov_m2[3, 0, 0] == pytest.approx(10.8)
