@@ -156,3 +156,18 @@ def test_a_motion_model_without_a_compiled_form_takes_the_reference():
         np.testing.assert_array_equal(getattr(got, field), getattr(ref, field))
     # var p by hand, p' = p + v with 0.1 on both per step: 1 -> 2.1 -> 5.3 -> 10.8 (cov p v 1 -> 2.1, var v 1.1 -> 1.2)
     assert got.cov_m2[3, 0, 0] == pytest.approx(10.8)
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_compiled_f_and_jacobian_equal_numpys(name):
+    """:meth:`MotionModel.f` and ``jacobian`` (compiled, the EKF's and IMM's predict) against their numpy forms."""
+    m = _motion(name)
+    rng = np.random.default_rng(11)
+    for _ in range(50):
+        x = _state(m, rng)
+        ref = m.f_reference(x)
+        np.testing.assert_allclose(m.f(x), ref, rtol=0, atol=RTOL * np.max(np.abs(ref)))
+        np.testing.assert_allclose(m.jacobian(x), m.jacobian_reference(x), rtol=0, atol=RTOL)
+    # a list or an integer array goes through as a float64 array, the same state
+    xi = np.arange(m.n)
+    np.testing.assert_array_equal(m.f(list(xi)), m.f(xi.astype(float)))

@@ -195,3 +195,19 @@ def predict(A0, A_G, B_G, C_G, ts, idx, x1, P1, W, P_base, W_base, mix_scale, W_
             X, Xn = Xn, X
             _f(x, xs[t + 1], A_G, B_G, C_G, ts, ng, i_s, i_th, i_x, i_yy)
     return xs, pos, cov
+
+
+@njit(cache=True)
+def f(x, A_G, B_G, C_G, ts, idx):
+    """Eq. (13) without noise, ``x`` (n,) -> (n,): :meth:`MotionModel.f` compiled (``idx`` as in :func:`predict`)."""
+    out = np.empty_like(x)
+    _f(x, out, A_G, B_G, C_G, ts, idx[5], idx[0], idx[1], idx[3], idx[4])
+    return out
+
+
+@njit(cache=True)
+def jacobian(x, A0, ts, idx):
+    """``A_k`` of eq. (14) at ``x`` (n,), shape (n, n): ``A0`` with ``B_n`` written in (a copy)."""
+    A = A0.copy()
+    _jacobian(x, A, ts, idx[0], idx[1], idx[3], idx[4])
+    return A

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from flightsim.estimation import _kernels
 from flightsim.estimation.noise import NoiseConfig
 from flightsim.identification.model import ObjectModel
 
@@ -121,7 +122,21 @@ class MotionModel:
     # --- state equation ---------------------------------------------------------
 
     def f(self, x: np.ndarray) -> np.ndarray:
-        """Non-linear state equation (13) without noise; ``x`` shape (n,)."""
+        """Non-linear state equation (13) without noise; ``x`` shape (n,) -> (n,).
+
+        Compiled (:func:`flightsim.estimation._kernels.f`, a fifth of the numpy version's time,
+        which is per-call overhead on these sizes); :meth:`f_reference` is the same in numpy.
+        """
+        _, A_G, B_G, C_G, ts, idx = self.kernel_args
+        return _kernels.f(np.ascontiguousarray(x, dtype=np.float64), A_G, B_G, C_G, ts, idx)
+
+    def jacobian(self, x: np.ndarray) -> np.ndarray:
+        """``A_k`` of eq. (14) at ``x`` (n,), shape (n, n): compiled (:meth:`jacobian_reference` in numpy)."""
+        A0, ts, idx = self.kernel_args[0], self.kernel_args[4], self.kernel_args[5]
+        return _kernels.jacobian(np.ascontiguousarray(x, dtype=np.float64), A0, ts, idx)
+
+    def f_reference(self, x: np.ndarray) -> np.ndarray:
+        """Eq. (13) in numpy: what :meth:`f` computes (the same to rounding; the tests' reference)."""
         out = np.empty_like(x)
         r, g = x[self.i_r], x[self.i_G]
         s, th = x[self.i_s], x[self.i_theta]
@@ -133,8 +148,8 @@ class MotionModel:
         out[self.i_yy] = x[self.i_yy] + self.ts_s * s * np.sin(th)
         return out
 
-    def jacobian(self, x: np.ndarray) -> np.ndarray:
-        """``A_k`` of eq. (14) at ``x``: the constant blocks and ``B_n`` of eq. (12)."""
+    def jacobian_reference(self, x: np.ndarray) -> np.ndarray:
+        """``A_k`` of eq. (14) at ``x`` in numpy: the constant blocks and ``B_n`` of eq. (12)."""
         A = self._A0.copy()
         s, th = x[self.i_s], x[self.i_theta]
         c, sn = np.cos(th), np.sin(th)

@@ -58,6 +58,12 @@ def _f64(a, shape: tuple[int, ...], name: str) -> np.ndarray:
     return a
 
 
+def _numpy_model(motion):
+    """``f`` and the Jacobian in numpy (:meth:`MotionModel.f_reference`), or the model's own: the
+    references stay independent of the compiled kernels."""
+    return getattr(motion, "f_reference", motion.f), getattr(motion, "jacobian_reference", motion.jacobian)
+
+
 def predict_trajectory(motion: MotionModel, x1: np.ndarray, P1: np.ndarray, h_p: int, t0_s: float = 0.0,
                        W_nl: np.ndarray | None = None, W_extra: np.ndarray | None = None,
                        extra_scale: np.ndarray | None = None, P_base: np.ndarray | None = None,
@@ -130,6 +136,7 @@ def predict_trajectory_reference(motion: MotionModel, x1: np.ndarray, P1: np.nda
     if W_all.ndim == 3 and W_all.shape[0] < h_p - 1:
         raise ValueError(f"W_nl has {W_all.shape[0]} steps, the horizon needs {h_p - 1}")
     n = motion.n
+    f, jac = _numpy_model(motion)
     xs = np.empty((h_p, n))
     x = np.asarray(x1, dtype=float).copy()
     # The recursions share the Jacobians: stacked as (K, n, n), one batched product per step instead
@@ -159,9 +166,9 @@ def predict_trajectory_reference(motion: MotionModel, x1: np.ndarray, P1: np.nda
         xs[i] = x
         Xs[i] = X
         if i + 1 < h_p:
-            A = motion.jacobian(x)
+            A = jac(x)
             X = A @ X @ A.T + (W_const if Wst is None else Wst[i])
-            x = motion.f(x)
+            x = f(x)
     sel = S @ Xs @ S.T  # eq. (16) on each recursion
     cov = sel[:, 0]
     if P_base is not None:
@@ -179,10 +186,11 @@ def variance_eq20(motion: MotionModel, x1: np.ndarray, P1: np.ndarray, h_p: int)
     O(h_p^2) matrix products; for tests only (use :func:`predict_trajectory`).
     """
     S, W = motion.S, motion.W_nl
+    f, jac = _numpy_model(motion)
     xs = [np.asarray(x1, dtype=float)]
     for _ in range(h_p - 1):
-        xs.append(motion.f(xs[-1]))
-    A = [motion.jacobian(x) for x in xs]  # A[tau] = A_(k+tau), tau = 1 .. h_p-1 used
+        xs.append(f(xs[-1]))
+    A = [jac(x) for x in xs]  # A[tau] = A_(k+tau), tau = 1 .. h_p-1 used
 
     def M(j: int, tau: int) -> np.ndarray:
         # M_(j,tau) = A_(k+tau) A_(k+tau-1) ... A_(k+tau-j+1); A_(k+t) is the Jacobian at x(k+t|k) = xs[t-1]
