@@ -171,3 +171,28 @@ def test_compiled_f_and_jacobian_equal_numpys(name):
     # a list or an integer array goes through as a float64 array, the same state
     xi = np.arange(m.n)
     np.testing.assert_array_equal(m.f(list(xi)), m.f(xi.astype(float)))
+
+
+def test_imm_algebra_kernels_equal_their_numpy_forms():
+    """The IMM's combine (bit for bit), propagate (to rounding), the scalar coverage scale (bit for
+    bit) and the position trace (bit for bit) against the numpy code they replace."""
+    rng = np.random.default_rng(5)
+    for M in (1, 2, 3):
+        for n in (6, 12, 15):
+            w = rng.dirichlet(np.ones(M))
+            xs = [rng.normal(0.0, 100.0, n) for _ in range(M)]
+            Ps = [_spd(rng, n, rng.uniform(0.1, 10.0)) for _ in range(M)]
+            x, P = imm_module.combine(w, xs, Ps)
+            xr, Pr = imm_module.combine_reference(w, xs, Ps)
+            assert x.tobytes() == xr.tobytes() and P.tobytes() == Pr.tobytes()
+            Pi = rng.dirichlet(np.ones(M), size=M)
+            np.testing.assert_allclose(imm_module.propagate(w, Pi, 25), imm_module.propagate_reference(w, Pi, 25),
+                                       rtol=1e-14, atol=1e-15)
+    for p in np.r_[0.0, 0.01, 0.0455, 0.046, rng.uniform(0.0, 1.0, 200), 1.0]:
+        assert imm_module.coverage_scale1(float(p)) == imm_module.coverage_scale(np.array([p]))[0]
+    m = _motion("uav")
+    imm = ObjectIMM.from_config(m, IMMConfig(), m.state(np.array([20.0, 0, -300]), np.array([20.0, 0, -300]),
+                                                        np.zeros(2)), np.eye(m.n))
+    for _ in range(20):
+        P = _spd(rng, m.n, 3.0)
+        assert imm._position_trace(P) == np.trace(m.S @ P @ m.S.T)

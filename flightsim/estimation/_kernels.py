@@ -211,3 +211,49 @@ def jacobian(x, A0, ts, idx):
     A = A0.copy()
     _jacobian(x, A, ts, idx[0], idx[1], idx[3], idx[4])
     return A
+
+
+@njit(cache=True)
+def combine(w, X, P):
+    """Moment-matched mixture of ``M`` modes: mean (n,) and symmetrised covariance (n, n).
+
+    ``w`` (M,) weights, ``X`` (M, n) means, ``P`` (M, n, n) covariances. The elementwise
+    arithmetic of :func:`flightsim.estimation.imm.combine_reference`, term for term in its order
+    (sums from 0, mode by mode), so the same bits.
+    """
+    M, n = X.shape
+    x = np.zeros(n)
+    for j in range(M):
+        for i in range(n):
+            x[i] += w[j] * X[j, i]
+    acc = np.zeros((n, n))
+    d = np.empty(n)
+    for j in range(M):
+        for i in range(n):
+            d[i] = X[j, i] - x[i]
+        for a in range(n):
+            for b in range(n):
+                acc[a, b] += w[j] * (P[j, a, b] + d[a] * d[b])
+    out = np.empty((n, n))
+    for a in range(n):
+        for b in range(n):
+            out[a, b] = 0.5 * (acc[a, b] + acc[b, a])
+    return x, out
+
+
+@njit(cache=True)
+def propagate(c, Pi, steps):
+    """Mode probabilities ``c Pi^t`` for ``t = 0 .. steps - 1``, shape (steps, M); ``c`` (M,), ``Pi`` (M, M)."""
+    M = c.shape[0]
+    out = np.empty((steps, M))
+    p = c.copy()
+    q = np.empty(M)
+    for t in range(steps):
+        out[t] = p
+        for j in range(M):
+            s = 0.0
+            for i in range(M):
+                s += p[i] * Pi[i, j]
+            q[j] = s
+        p[:] = q
+    return out

@@ -77,6 +77,7 @@ import numpy as np
 from scipy.special import ndtri
 from scipy.stats import norm
 
+from flightsim.estimation import _kernels
 from flightsim.estimation.ekf import Measurement, ObjectEKF, UpdateReport, accepted, deepcopy_sharing
 from flightsim.estimation.motion import MotionModel
 from flightsim.estimation.prediction import Prediction, predict_trajectory
@@ -295,7 +296,17 @@ def entry_covariances(motion: MotionModel, entry: list[tuple[float, float, float
 # --- the IMM's probability algebra (steps 2-4), on plain arrays ---------------------
 
 def combine(w: np.ndarray, xs: list[np.ndarray], Ps: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """Moment-matched mixture: mean (n,) and covariance (n, n) of modes with weights ``w`` (M,)."""
+    """Moment-matched mixture: mean (n,) and covariance (n, n) of modes with weights ``w`` (M,).
+
+    Compiled (:func:`flightsim.estimation._kernels.combine`): the arithmetic of
+    :func:`combine_reference` term for term, the same bits in a fifth of the time.
+    """
+    return _kernels.combine(np.ascontiguousarray(w, dtype=np.float64), np.array(xs, dtype=np.float64),
+                            np.array(Ps, dtype=np.float64))
+
+
+def combine_reference(w: np.ndarray, xs: list[np.ndarray], Ps: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`combine` in numpy (the tests' reference)."""
     x = sum(wi * xi for wi, xi in zip(w, xs))
     P = 0  # summed from 0 as sum() does (the same bits, signed zeros included)
     for wi, xi, Pi in zip(w, xs, Ps):
@@ -369,6 +380,16 @@ def coverage_scale(p: np.ndarray, coverage: float = HAZARD_COVERAGE) -> np.ndarr
     return out
 
 
+def coverage_scale1(p: float, coverage: float = HAZARD_COVERAGE) -> float:
+    """:func:`coverage_scale` of one probability ``p`` on Python floats (the same bits; the array
+    path's checks and masks cost 10 us, on every IMM prediction)."""
+    if not p > 1.0 - coverage:
+        return 1.0
+    q = 1.0 - (1.0 - coverage) / p
+    z = float(ndtri(0.5 * (1.0 + q)))
+    return max(1.0, z * z / (4.0 * p))  # z**2 of an array is z * z (np.square)
+
+
 def hazard_scale(rate: float, h_p: int, coverage: float = HAZARD_COVERAGE) -> np.ndarray:
     """Factor on the variance of the setpoint changes still to come, per ``tau = 1 .. h_p``, shape (h_p,).
 
@@ -386,7 +407,17 @@ def hazard_scale(rate: float, h_p: int, coverage: float = HAZARD_COVERAGE) -> np
 
 
 def propagate(c: np.ndarray, Pi: np.ndarray, steps: int) -> np.ndarray:
-    """Mode probabilities ``c Pi^t`` for ``t = 0 .. steps - 1``, shape (steps, M)."""
+    """Mode probabilities ``c Pi^t`` for ``t = 0 .. steps - 1``, shape (steps, M).
+
+    Compiled (:func:`flightsim.estimation._kernels.propagate`; :func:`propagate_reference` in
+    numpy, the same to rounding): 20 vector-matrix products of size 2 are all call overhead.
+    """
+    return _kernels.propagate(np.ascontiguousarray(c, dtype=np.float64), np.ascontiguousarray(Pi, dtype=np.float64),
+                              int(steps))
+
+
+def propagate_reference(c: np.ndarray, Pi: np.ndarray, steps: int) -> np.ndarray:
+    """:func:`propagate` in numpy (the tests' reference)."""
     out = np.empty((steps, len(c)))
     p = np.asarray(c, dtype=float)
     for t in range(steps):
@@ -425,7 +456,7 @@ class ObjectIMM:
     #: What a copy shares with the original (:func:`~flightsim.estimation.ekf.deepcopy_sharing`):
     #: the modes' motion models and the matrices fixed at construction, and the cache of hazard
     #: scales (a function of ``h_p`` and those constants alone).
-    _SHARED = frozenset(("modes", "motion", "Pi", "names", "_W_nl", "_entry", "_hazard", "_scales"))
+    _SHARED = frozenset(("modes", "motion", "Pi", "names", "_W_nl", "_entry", "_hazard", "_scales", "_sel"))
 
     def __init__(self, modes: list[MotionModel], transition: np.ndarray, x0: np.ndarray, P0: np.ndarray,
                  c0: np.ndarray, names: tuple[str, ...] | None = None,
@@ -458,6 +489,11 @@ class ObjectIMM:
             self._hazard[self.motion.i_r, self.motion.i_r] = np.diag(np.asarray(hazard, dtype=float))
         self._scales: dict[int, np.ndarray] = {}
         self._mode_coverage = mode_coverage
+        # S of eq. 16 as the state indices it selects, if it is a selection (MotionModel's is):
+        # the trace of S P S^T is then three diagonal entries (_position_trace)
+        S = np.asarray(self.motion.S)
+        rows = np.argmax(S, axis=1)
+        self._sel = tuple(int(i) for i in rows) if np.array_equal(S, np.eye(S.shape[1])[rows]) else None
         self._set_prior()
         self.x_filt, self.P_filt = self.x_prior.copy(), self.P_prior.copy()
 
@@ -488,9 +524,19 @@ class ObjectIMM:
         if self._gater.consecutive_rejections > 0:
             self._gater.set_prior(self._x_prior, self._P_prior)
             return
-        S = self.motion.S
-        j = int(np.argmax([np.trace(S @ f.P_prior @ S.T) for f in self.filters]))
+        j = int(np.argmax([self._position_trace(f.P_prior) for f in self.filters]))
         self._gater.set_prior(self.filters[j].x_prior, self.filters[j].P_prior)
+
+    def _position_trace(self, P: np.ndarray) -> float:
+        """``trace(S P S^T)`` [m^2] of an (n, n) covariance: the same bits as the matrix products
+        (a selection's products are exact, and the diagonal is summed in the same order)."""
+        if self._sel is None:
+            S = self.motion.S
+            return float(np.trace(S @ P @ S.T))
+        t = P[self._sel[0], self._sel[0]]
+        for i in self._sel[1:]:
+            t = t + P[i, i]
+        return float(t)
 
     @property
     def x_prior(self) -> np.ndarray:
@@ -581,10 +627,9 @@ class ObjectIMM:
         W = np.einsum("tm,mij->tij", all_probs[1:], self._W_nl)  # tau = 2 .. h_p
         base = {}
         if self._mode_coverage and len(self.filters) > 1:
-            S = self.motion.S
-            b = int(np.argmin([np.trace(S @ f.P_prior @ S.T) for f in self.filters]))
+            b = int(np.argmin([self._position_trace(f.P_prior) for f in self.filters]))
             base = {"P_base": self.filters[b].P_prior, "W_base": self._W_nl[b],
-                    "mix_scale": np.repeat(coverage_scale(1.0 - all_probs[:1, b], self._coverage), h_p)}
+                    "mix_scale": np.full(h_p, coverage_scale1(1.0 - float(all_probs[0, b]), self._coverage))}
         if self._hazard is None:
             return predict_trajectory(self.motion, self.x_prior, self.P_prior, h_p, t0_s=t0_s, W_nl=W, **base)
         scale = self._scales.get(h_p)
