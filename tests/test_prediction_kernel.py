@@ -196,3 +196,21 @@ def test_imm_algebra_kernels_equal_their_numpy_forms():
     for _ in range(20):
         P = _spd(rng, m.n, 3.0)
         assert imm._position_trace(P) == np.trace(m.S @ P @ m.S.T)
+
+
+def test_gauss_loglik_equals_numpys_and_refuses_what_is_not_positive_definite():
+    from flightsim.estimation import _kernels
+    from flightsim.estimation.ekf import loglik_reference
+
+    rng = np.random.default_rng(2)
+    for m in (3, 4, 6, 7, 9):
+        for _ in range(30):
+            scale = rng.uniform(0.1, 100.0)
+            S = _spd(rng, m, scale) + np.eye(m) * scale  # an innovation covariance: H P H^T + R, R >= sigma^2 I
+            nu = rng.normal(0.0, 10.0, m)
+            ref = loglik_reference(S, nu)
+            assert _kernels.gauss_loglik(S, nu) == pytest.approx(ref, rel=1e-12, abs=1e-12)
+    assert np.isnan(_kernels.gauss_loglik(-np.eye(3), np.ones(3)))
+    # and the EKF still raises as numpy's cholesky does on such an S (through the reference)
+    with pytest.raises(np.linalg.LinAlgError):
+        loglik_reference(-np.eye(3), np.ones(3))

@@ -257,3 +257,37 @@ def propagate(c, Pi, steps):
             q[j] = s
         p[:] = q
     return out
+
+
+@njit(cache=True)
+def gauss_loglik(S, nu):
+    """``log N(nu; 0, S)`` of an innovation ``nu`` (m,) with covariance ``S`` (m, m), positive definite.
+
+    Through the Cholesky factor ``S = L L^T``: ``-a.a / 2 - sum log L_ii - m log(2 pi) / 2`` with
+    ``L a = nu`` (what :meth:`ObjectEKF.apply_stacked` computed with numpy's cholesky and solve,
+    the same to rounding). Returns NaN if ``S`` is not positive definite.
+    """
+    m = nu.shape[0]
+    L = np.zeros((m, m))
+    for i in range(m):
+        for j in range(i + 1):
+            s = S[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            if i == j:
+                if not s > 0.0:
+                    return np.nan
+                L[i, i] = math.sqrt(s)
+            else:
+                L[i, j] = s / L[j, j]
+    aa = 0.0
+    logdet = 0.0
+    a = np.empty(m)
+    for i in range(m):
+        s = nu[i]
+        for k in range(i):
+            s -= L[i, k] * a[k]
+        a[i] = s / L[i, i]
+        aa += a[i] * a[i]
+        logdet += math.log(L[i, i])
+    return -0.5 * aa - logdet - 0.5 * m * math.log(2.0 * math.pi)

@@ -25,12 +25,14 @@ from __future__ import annotations
 
 import copy
 import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
 from scipy.stats import chi2
 
+from flightsim.estimation import _kernels
 from flightsim.estimation.motion import MotionModel
 
 
@@ -87,6 +89,15 @@ def fuse(measurements: list[Measurement]) -> tuple[np.ndarray, np.ndarray]:
     cov = np.linalg.inv(info)
     pos = cov @ sum(np.linalg.solve(m.cov_m2, m.position_m) for m in measurements)
     return pos, cov
+
+
+def loglik_reference(S: np.ndarray, nu: np.ndarray) -> float:
+    """``log N(nu; 0, S)`` in numpy (what :func:`flightsim.estimation._kernels.gauss_loglik`
+    computes; the tests' reference): ``nu`` (m,), ``S`` (m, m); raises ``LinAlgError`` if ``S`` is
+    not positive definite."""
+    L = np.linalg.cholesky(S)
+    a = np.linalg.solve(L, nu)
+    return -0.5 * float(a @ a) - float(np.sum(np.log(np.diag(L)))) - 0.5 * len(nu) * np.log(2.0 * np.pi)
 
 
 def straight_line_nis(a: tuple, b: tuple, c: tuple, accel_mps2: float) -> float:
@@ -387,10 +398,11 @@ class ObjectEKF:
         self._kf.P = 0.5 * (self._kf.P + self._kf.P.T)
         nu = self._kf.y.reshape(-1)
         S = self._kf.S
-        # log N(nu; 0, S) through a Cholesky factor: S is positive definite (R is)
-        L = np.linalg.cholesky(S)
-        a = np.linalg.solve(L, nu)
-        loglik = -0.5 * float(a @ a) - float(np.sum(np.log(np.diag(L)))) - 0.5 * len(nu) * np.log(2.0 * np.pi)
+        # log N(nu; 0, S) through a Cholesky factor: S is positive definite (R is); compiled, as the
+        # three numpy calls it replaces (loglik_reference) cost 15 us, twice per IMM update
+        loglik = _kernels.gauss_loglik(S, nu)
+        if math.isnan(loglik):  # not positive definite: numpy's cholesky says so
+            loglik = loglik_reference(S, nu)
         self.x_filt = self.x_prior.copy()
         self.P_filt = self.P_prior.copy()
         return loglik
