@@ -212,8 +212,8 @@ class ObjectEKF:
     """
 
     #: What a copy shares with the original (:func:`deepcopy_sharing`): the motion model, and the
-    #: rejected and the last used measurement, which are replaced, never written in place.
-    _SHARED = frozenset(("motion", "_suspect", "_last_used"))
+    #: rejected and the last used measurements and their fusion, which are replaced, never written in place.
+    _SHARED = frozenset(("motion", "_suspect", "_used", "_fused"))
 
     def __init__(self, motion: MotionModel, x0: np.ndarray, P0: np.ndarray, detector: bool = True,
                  gate: bool = True) -> None:
@@ -238,7 +238,8 @@ class ObjectEKF:
         self._maneuver_threshold = chi2_quantile(n.maneuver_probability, 3.0 * (1 + a) / (1 - a)) / (1 + a)
         self.maneuvering = False
         self._suspect: Measurement | None = None  # last sample's rejected measurement
-        self._last_used: tuple[float, np.ndarray, np.ndarray] | None = None  # (t, fused position, cov)
+        self._used: tuple[Measurement, ...] | None = None  # the last sample's accepted measurements
+        self._fused: tuple[float, np.ndarray, np.ndarray] | None = None  # their _last_used, once read
         self.x_filt = self.x_prior.copy()
         self.P_filt = self.P_prior.copy()
 
@@ -347,8 +348,22 @@ class ObjectEKF:
         return nis, rejected, reopened
 
     def note_used(self, used: list[Measurement]) -> None:
-        """Remember the fused position of the accepted measurements (for :meth:`_agrees`)."""
-        self._last_used = (used[0].t_s, *fuse(used))
+        """Remember the accepted measurements, whose fused position :meth:`_agrees` reads (:attr:`_last_used`)."""
+        self._used = tuple(used)
+        self._fused = None
+
+    @property
+    def _last_used(self) -> tuple[float, np.ndarray, np.ndarray] | None:
+        """``(t [s], fused position (3,) [m], its covariance (3, 3) [m^2])`` of the last accepted measurements.
+
+        Fused when first read: only the gate's reopening test reads it, after a rejection, and
+        fusing on every update (two inverses and a solve) was a fifth of an EKF update's time.
+        """
+        if self._used is None:
+            return None
+        if self._fused is None:
+            self._fused = (self._used[0].t_s, *fuse(list(self._used)))
+        return self._fused
 
     def update(self, measurements: list[Measurement], R_extra: np.ndarray | None = None) -> UpdateReport:
         """Gate, fuse and apply this sample's measurements; sets ``x_filt``, ``P_filt`` (``x(k|k)``).
