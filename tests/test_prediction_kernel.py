@@ -214,3 +214,25 @@ def test_gauss_loglik_equals_numpys_and_refuses_what_is_not_positive_definite():
     # and the EKF still raises as numpy's cholesky does on such an S (through the reference)
     with pytest.raises(np.linalg.LinAlgError):
         loglik_reference(-np.eye(3), np.ones(3))
+
+
+def test_mix_equals_its_numpy_form_bit_for_bit():
+    """The IMM's mixing (compiled) against mix_reference, with and without entry jumps and with a mode of
+    zero prior probability."""
+    rng = np.random.default_rng(9)
+    n = 12
+    for M in (1, 2, 3):
+        for trial in range(10):
+            mu = rng.dirichlet(np.ones(M))
+            Pi = rng.dirichlet(np.ones(M), size=M)
+            if trial == 0 and M > 1:
+                Pi[:, -1] = 0.0  # nobody enters the last mode: c = 0, it mixes evenly
+                Pi /= Pi.sum(axis=1, keepdims=True)
+            xs = [rng.normal(0.0, 50.0, n) for _ in range(M)]
+            Ps = [_spd(rng, n, 1.0) for _ in range(M)]
+            for entry in (None, [None] * M, [_spd(rng, n, 0.5) if j % 2 else None for j in range(M)]):
+                c, x0s, P0s = imm_module.mix(mu, Pi, xs, Ps, entry)
+                cr, x0r, P0r = imm_module.mix_reference(mu, Pi, xs, Ps, entry)
+                assert c.tobytes() == cr.tobytes()
+                for a, b in zip(x0s + P0s, x0r + P0r, strict=True):
+                    assert a.tobytes() == b.tobytes()

@@ -291,3 +291,32 @@ def gauss_loglik(S, nu):
         aa += a[i] * a[i]
         logdet += math.log(L[i, i])
     return -0.5 * aa - logdet - 0.5 * m * math.log(2.0 * math.pi)
+
+
+@njit(cache=True)
+def mix(mu, Pi, c, X, P, J, has_J):
+    """The IMM's mixing (step 4) given ``c = mu Pi``: each mode's mixed ``x0_j`` (M, n) and ``P0_j`` (M, n, n).
+
+    ``mu`` (M,) posterior mode probabilities, ``Pi`` (M, M) transitions, ``X`` (M, n) and ``P``
+    (M, n, n) the modes' ``x_j(k|k)``, ``P_j(k|k)``; ``J`` (M, n, n) the entry jump of each mode
+    where ``has_J`` (M,) is set, added to the other modes' ``P_i`` in mode ``j``'s mixture. The
+    elementwise arithmetic of :func:`flightsim.estimation.imm.mix_reference` in its order (the same
+    bits; ``c`` comes from numpy, whose vector-matrix product may fuse).
+    """
+    M, n = X.shape
+    x0s = np.empty((M, n))
+    P0s = np.empty((M, n, n))
+    w = np.empty(M)
+    Pj = np.empty((M, n, n))
+    for j in range(M):
+        for i in range(M):
+            # mu_(i|j) = Pi[i, j] mu_i / c_j; a mode of zero prior probability mixes evenly
+            w[i] = Pi[i, j] * mu[i] / c[j] if c[j] > 0 else 1.0 / M
+            if has_J[j] and i != j:
+                for a in range(n):
+                    for b in range(n):
+                        Pj[i, a, b] = P[i, a, b] + J[j, a, b]
+            else:
+                Pj[i] = P[i]
+        x0s[j], P0s[j] = combine(w, X, Pj)
+    return x0s, P0s

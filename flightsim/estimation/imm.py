@@ -333,6 +333,25 @@ def mix(mu: np.ndarray, Pi: np.ndarray, xs: list[np.ndarray], Ps: list[np.ndarra
     c : (M,) ``P(mode j at k+1 | Z^k)``
     x0s, P0s : per mode, the mixed ``x0_j`` and ``P0_j``
     """
+    mu = np.ascontiguousarray(mu, dtype=np.float64)
+    Pi = np.ascontiguousarray(Pi, dtype=np.float64)
+    c = mu @ Pi
+    X = np.array(xs, dtype=np.float64)
+    P = np.array(Ps, dtype=np.float64)
+    J = np.zeros((len(mu),) + P.shape[1:])
+    has_J = np.zeros(len(mu), dtype=np.bool_)
+    for j, e in enumerate(entry or ()):
+        if e is not None:
+            J[j], has_J[j] = e, True
+    # compiled: the elementwise arithmetic of mix_reference in its order, the same bits
+    x0s, P0s = _kernels.mix(mu, Pi, c, X, P, J, has_J)
+    return c, list(x0s), list(P0s)
+
+
+def mix_reference(mu: np.ndarray, Pi: np.ndarray, xs: list[np.ndarray], Ps: list[np.ndarray],
+                  entry: list[np.ndarray | None] | None = None
+                  ) -> tuple[np.ndarray, list[np.ndarray], list[np.ndarray]]:
+    """:func:`mix` in numpy (the tests' reference)."""
     c = mu @ Pi
     # mu_(i|j) = Pi[i, j] mu_i / c_j; a mode of zero prior probability mixes evenly (it is unused)
     W = Pi * mu[:, None]
@@ -340,7 +359,7 @@ def mix(mu: np.ndarray, Pi: np.ndarray, xs: list[np.ndarray], Ps: list[np.ndarra
     x0s, P0s = [], []
     for j in range(len(mu)):
         J = None if entry is None else entry[j]
-        x0, P0 = combine(W[:, j], xs, Ps if J is None else [P if i == j else P + J for i, P in enumerate(Ps)])
+        x0, P0 = combine_reference(W[:, j], xs, Ps if J is None else [P if i == j else P + J for i, P in enumerate(Ps)])
         x0s.append(x0)
         P0s.append(P0)
     return c, x0s, P0s
