@@ -61,36 +61,42 @@ def _jacobian(x, A, ts, i_s, i_th, i_x, i_yy):
 
 
 @njit(cache=True)
-def _sandwich(A, cols, ncols, X, W, U, Ut, out):
-    """``out = A X A^T + W`` (n, n) with ``A``'s non-zeros per row in ``cols[i, :ncols[i]]``.
+def _sandwich(A, cols, ncols, X, W, U, Ut, out, K):
+    """``out_q = A X_q A^T + W_q`` for the ``K`` (n, n) blocks side by side in ``X`` (n, K n).
 
-    Both products are row updates ``row += a * row'`` over contiguous rows (vectorised):
-    ``U = A X``, then ``Z = A U^T`` and ``out = Z^T + W`` (``A X A^T = (A (A X)^T)^T``).
-    ``U``, ``Ut`` are (n, n) scratch.
+    ``A``'s non-zeros per row are ``cols[i, :ncols[i]]``. Both products are row updates
+    ``row += a * row'`` over whole rows of all blocks at once (vectorised, one pass over ``A``
+    for every recursion): ``U = A X``, then ``Z = A U_q^T`` per block and ``out_q = Z_q^T + W_q``
+    (``A X A^T = (A (A X)^T)^T``). ``W`` is (n, K n) like ``X``; ``U``, ``Ut`` are scratch of its shape.
     """
     n = X.shape[0]
+    Kn = K * n
     for i in range(n):
-        for j in range(n):
+        for j in range(Kn):
             U[i, j] = 0.0
         for q in range(ncols[i]):
             k = cols[i, q]
             a = A[i, k]
-            for j in range(n):
+            for j in range(Kn):
                 U[i, j] += a * X[k, j]
+    for b in range(K):
+        o = b * n
+        for k in range(n):
+            for j in range(n):
+                Ut[k, o + j] = U[j, o + k]
     for i in range(n):
-        for j in range(n):
-            Ut[i, j] = U[j, i]
-    for i in range(n):
-        for j in range(n):
+        for j in range(Kn):
             U[i, j] = 0.0
         for q in range(ncols[i]):
             k = cols[i, q]
             a = A[i, k]
-            for j in range(n):
+            for j in range(Kn):
                 U[i, j] += a * Ut[k, j]
-    for i in range(n):
-        for j in range(n):
-            out[i, j] = U[j, i] + W[i, j]
+    for b in range(K):
+        o = b * n
+        for i in range(n):
+            for j in range(n):
+                out[i, o + j] = U[j, o + i] + W[i, o + j]
 
 
 @njit(cache=True)
@@ -153,21 +159,26 @@ def predict(A0, A_G, B_G, C_G, ts, idx, x1, P1, W, P_base, W_base, mix_scale, W_
             if A0[i, k] != 0.0 or dyn[i, k]:
                 cols[i, ncols[i]] = k
                 ncols[i] += 1
-    # the recursions, stacked: 0 = P (eq. 20), then B (base) and H (extra) when asked for
-    X = np.empty((K, n, n))
-    Xn = np.empty((K, n, n))
-    X[0] = P1
+    # the recursions side by side, (n, K n): block 0 = P (eq. 20), then B (base) and H (extra) if asked for
+    Kn = K * n
+    X = np.zeros((n, Kn))
+    Xn = np.empty((n, Kn))
+    Wall = np.zeros((n, Kn))
+    X[:, :n] = P1
+    Wall[:, :n] = W[0]
     c = 1
     kb = kh = -1
     if has_base:
-        kb = c
-        X[c] = P_base
+        kb = c * n
+        X[:, kb:kb + n] = P_base
+        Wall[:, kb:kb + n] = W_base
         c += 1
     if has_extra:
-        kh = c
-        X[c] = 0.0
-    U = np.empty((n, n))
-    Ut = np.empty((n, n))
+        kh = c * n  # H_1 = 0
+        Wall[:, kh:kh + n] = W_extra
+    per_step = W.shape[0] > 1
+    U = np.empty((n, Kn))
+    Ut = np.empty((n, Kn))
     xs = np.empty((h_p, n))
     pos = np.empty((h_p, 3))
     cov = np.empty((h_p, 3, 3))
@@ -178,20 +189,18 @@ def predict(A0, A_G, B_G, C_G, ts, idx, x1, P1, W, P_base, W_base, mix_scale, W_
             pos[t, a] = x[sel[a]]
             for b in range(3):
                 ia, ib = sel[a], sel[b]
-                v = X[0, ia, ib]
+                v = X[ia, ib]
                 if has_base:
-                    bv = X[kb, ia, ib]
+                    bv = X[ia, kb + ib]
                     v = bv + mix_scale[t] * (v - bv)
                 if has_extra:
-                    v = v + extra_scale[t] * X[kh, ia, ib]
+                    v = v + extra_scale[t] * X[ia, kh + ib]
                 cov[t, a, b] = v
         if t + 1 < h_p:
             _jacobian(x, A, ts, i_s, i_th, i_x, i_yy)
-            _sandwich(A, cols, ncols, X[0], W[t] if W.shape[0] > 1 else W[0], U, Ut, Xn[0])
-            if has_base:
-                _sandwich(A, cols, ncols, X[kb], W_base, U, Ut, Xn[kb])
-            if has_extra:
-                _sandwich(A, cols, ncols, X[kh], W_extra, U, Ut, Xn[kh])
+            if per_step:
+                Wall[:, :n] = W[t]
+            _sandwich(A, cols, ncols, X, Wall, U, Ut, Xn, K)
             X, Xn = Xn, X
             _f(x, xs[t + 1], A_G, B_G, C_G, ts, ng, i_s, i_th, i_x, i_yy)
     return xs, pos, cov
