@@ -159,15 +159,14 @@ def test_a_motion_model_without_a_compiled_form_takes_the_reference():
 
 
 @pytest.mark.parametrize("name", MODELS)
-def test_compiled_f_and_jacobian_equal_numpys(name):
-    """:meth:`MotionModel.f` and ``jacobian`` (compiled, the EKF's and IMM's predict) against their numpy forms."""
+def test_compiled_f_equals_numpys(name):
+    """:meth:`MotionModel.f` (compiled, the EKF's and IMM's predict) against its numpy form."""
     m = _motion(name)
     rng = np.random.default_rng(11)
     for _ in range(50):
         x = _state(m, rng)
         ref = m.f_reference(x)
         np.testing.assert_allclose(m.f(x), ref, rtol=0, atol=RTOL * np.max(np.abs(ref)))
-        np.testing.assert_allclose(m.jacobian(x), m.jacobian_reference(x), rtol=0, atol=RTOL)
     # a list or an integer array goes through as a float64 array, the same state
     xi = np.arange(m.n)
     np.testing.assert_array_equal(m.f(list(xi)), m.f(xi.astype(float)))

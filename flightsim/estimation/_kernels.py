@@ -215,14 +215,6 @@ def f(x, A_G, B_G, C_G, ts, idx):
 
 
 @njit(cache=True)
-def jacobian(x, A0, ts, idx):
-    """``A_k`` of eq. (14) at ``x`` (n,), shape (n, n): ``A0`` with ``B_n`` written in (a copy)."""
-    A = A0.copy()
-    _jacobian(x, A, ts, idx[0], idx[1], idx[3], idx[4])
-    return A
-
-
-@njit(cache=True)
 def combine(w, X, P):
     """Moment-matched mixture of ``M`` modes: mean (n,) and symmetrised covariance (n, n).
 

@@ -130,11 +130,6 @@ class MotionModel:
         _, A_G, B_G, C_G, ts, idx = self.kernel_args
         return _kernels.f(np.ascontiguousarray(x, dtype=np.float64), A_G, B_G, C_G, ts, idx)
 
-    def jacobian(self, x: np.ndarray) -> np.ndarray:
-        """``A_k`` of eq. (14) at ``x`` (n,), shape (n, n): compiled (:meth:`jacobian_reference` in numpy)."""
-        A0, ts, idx = self.kernel_args[0], self.kernel_args[4], self.kernel_args[5]
-        return _kernels.jacobian(np.ascontiguousarray(x, dtype=np.float64), A0, ts, idx)
-
     def f_reference(self, x: np.ndarray) -> np.ndarray:
         """Eq. (13) in numpy: what :meth:`f` computes (the same to rounding; the tests' reference)."""
         out = np.empty_like(x)
@@ -148,8 +143,12 @@ class MotionModel:
         out[self.i_yy] = x[self.i_yy] + self.ts_s * s * np.sin(th)
         return out
 
-    def jacobian_reference(self, x: np.ndarray) -> np.ndarray:
-        """``A_k`` of eq. (14) at ``x`` in numpy: the constant blocks and ``B_n`` of eq. (12)."""
+    def jacobian(self, x: np.ndarray) -> np.ndarray:
+        """``A_k`` of eq. (14) at ``x`` (n,), shape (n, n): the constant blocks and ``B_n`` of eq. (12).
+
+        In numpy: a copy and four entries, which a compiled call would make only 0.3 us faster, less
+        than loading its kernel costs a short mission (the prediction kernel computes its own).
+        """
         A = self._A0.copy()
         s, th = x[self.i_s], x[self.i_theta]
         c, sn = np.cos(th), np.sin(th)
@@ -216,3 +215,4 @@ class MotionModel:
         dc = np.array([ch.dc_gain for ch in self.model.channels])
         T = np.linalg.solve(np.eye(self.n_G) - self.A_G, self.B_G)
         return T / dc
+

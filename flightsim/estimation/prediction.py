@@ -59,9 +59,9 @@ def _f64(a, shape: tuple[int, ...], name: str) -> np.ndarray:
 
 
 def _numpy_model(motion):
-    """``f`` and the Jacobian in numpy (:meth:`MotionModel.f_reference`), or the model's own: the
-    references stay independent of the compiled kernels."""
-    return getattr(motion, "f_reference", motion.f), getattr(motion, "jacobian_reference", motion.jacobian)
+    """``f`` and the Jacobian in numpy (:meth:`MotionModel.f_reference`; the Jacobian is numpy's
+    already), or the model's own: the references stay independent of the compiled kernels."""
+    return getattr(motion, "f_reference", motion.f), motion.jacobian
 
 
 def predict_trajectory(motion: MotionModel, x1: np.ndarray, P1: np.ndarray, h_p: int, t0_s: float = 0.0,
