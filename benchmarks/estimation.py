@@ -2,13 +2,17 @@
 
 Prints, per model (obstacle: 12 states, uav: 13, c172p: 15), the time of
 
-* ``update``: gate + filterpy ``ExtendedKalmanFilter.update`` (Joseph form) for one
-  position measurement, and the ``predict`` to ``x(k+1|k)``;
-* ``prediction``: eqs. (17) and (20) over ``h_p = 20`` (recursion);
+* ``update``: gate + the EKF update (Joseph form; filterpy's algebra, done in-house by
+  :class:`flightsim.estimation.ekf._EKFCore`) for one position measurement, its mode
+  log-likelihood, and the ``predict`` to ``x(k+1|k)``;
+* ``prediction``: eqs. (17) and (20) over ``h_p = 20`` (the compiled recursion,
+  :func:`~flightsim.estimation.prediction.predict_trajectory`);
+* ``numpy recursion``: the same in numpy (:func:`~flightsim.estimation.prediction.predict_trajectory_reference`);
 * ``eq20 literal``: the printed sum of products, for comparison;
 
-and, as the in-run baseline for filterpy's share, the same update written directly
-in numpy (Joseph form), so ``filterpy/numpy`` says what filterpy's generality costs.
+and, as the in-run baseline for the EKF's bookkeeping, the bare update written directly
+in numpy (Joseph form, no gate, no likelihood), so ``EKF/bare numpy`` says what the
+gate, the likelihood and the manoeuvre detector cost on top of the algebra.
 
 Then the IMM (:mod:`flightsim.estimation.imm`, default two modes): gate on the
 mixture, one update per mode, mixing (with the entry jump), one predict per mode, and the
@@ -16,7 +20,8 @@ mixture, one update per mode, mixing (with the entry jump), one predict per mode
 second recursion of the setpoint changes still to come (:func:`~flightsim.estimation.imm.hazard_scale`);
 the last line
 is the IMM's time per object over the single EKF's (update + predict + prediction).
-BLAS is limited to one thread, as in a mission run.
+BLAS is limited to one thread, as in a mission run. Each model is run once before it is
+timed, so that loading (or, on a fresh clone, compiling) the numba kernels is not counted.
 
     python benchmarks/estimation.py [--repeat 2000]
 """
@@ -34,7 +39,7 @@ from threadpoolctl import threadpool_limits
 from flightsim.estimation.ekf import Measurement, ObjectEKF
 from flightsim.estimation.imm import IMMConfig, ObjectIMM
 from flightsim.estimation.motion import MotionModel
-from flightsim.estimation.prediction import predict_trajectory, variance_eq20
+from flightsim.estimation.prediction import predict_trajectory, predict_trajectory_reference, variance_eq20
 from flightsim.identification.model import load_model
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -57,6 +62,11 @@ def bench(name: str, repeat: int) -> tuple[float, float]:
     R = np.eye(3) * 4.0
     rng = np.random.default_rng(0)
     zs = [m.S @ x0 + rng.standard_normal(3) for _ in range(repeat)]
+    # warm-up: the kernels' first calls load them from numba's cache (or compile them)
+    warm = ObjectIMM.from_config(m, IMMConfig(), x0, P0)
+    warm.update([Measurement(0.0, zs[0], R)])
+    warm.predict()
+    warm.predict_horizon(20)
     ekf = ObjectEKF(m, x0, P0)
 
     t = time.perf_counter()
@@ -69,6 +79,12 @@ def bench(name: str, repeat: int) -> tuple[float, float]:
     for _ in range(repeat):
         predict_trajectory(m, ekf.x_prior, ekf.P_prior, 20)
     t_pred = (time.perf_counter() - t) / repeat
+
+    n_ref = max(1, repeat // 5)
+    t = time.perf_counter()
+    for _ in range(n_ref):
+        predict_trajectory_reference(m, ekf.x_prior, ekf.P_prior, 20)
+    t_ref = (time.perf_counter() - t) / n_ref
 
     n_lit = max(1, repeat // 20)
     t = time.perf_counter()
@@ -85,8 +101,9 @@ def bench(name: str, repeat: int) -> tuple[float, float]:
     t_np = (time.perf_counter() - t) / repeat
 
     print(f"{name:9s} n={m.n:2d}  update+predict {t_upd * 1e6:7.1f} us  prediction h_p=20 {t_pred * 1e6:7.1f} us  "
-          f"total {(t_upd + t_pred) * 1e6:7.1f} us  | eq20 literal {t_lit * 1e6:8.1f} us  "
-          f"| numpy update+predict {t_np * 1e6:6.1f} us, filterpy/numpy {t_upd / t_np:.2f}")
+          f"total {(t_upd + t_pred) * 1e6:7.1f} us  | numpy recursion {t_ref * 1e6:6.1f} us  "
+          f"eq20 literal {t_lit * 1e6:8.1f} us  | bare numpy update+predict {t_np * 1e6:6.1f} us, "
+          f"EKF/bare numpy {t_upd / t_np:.2f}")
 
     imm = ObjectIMM.from_config(m, IMMConfig(), x0, P0)
     t = time.perf_counter()
