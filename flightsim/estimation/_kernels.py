@@ -1,19 +1,27 @@
-"""Compiled trajectory prediction (numba): eqs. (16)-(20) in one call per prediction.
+"""Compiled estimator kernels (numba): the trajectory prediction of eqs. (16)-(20) in one call, and
+the small per-sample algebra of the EKF and the IMM.
 
 :func:`flightsim.estimation.prediction.predict_trajectory` iterates ``f`` (eq. 13), its
 Jacobian (eq. 14) and the covariance recursions ``X <- A X A^T + W`` over ``h_p = 10-20``
 steps on (n, n) matrices with n = 12-15; in numpy nearly all of a step is per-call overhead
 (about 15 us a step, most of a track's time in a mission). :func:`predict` does the same
 arithmetic in one compiled loop and uses the sparsity of ``A_k`` (the identity of the
-setpoints, the ``G(z)`` blocks, ``B_n``: about 40 % of its entries are non-zero).
-The sums run in another order than BLAS's, so the results agree with the numpy recursion
+setpoints, the ``G(z)`` blocks, ``B_n``: 40-50 % of its entries are non-zero). Its sums run
+in another order than BLAS's, so it agrees with the numpy recursion
 (:func:`flightsim.estimation.prediction.predict_trajectory_reference`) to rounding, not bit
 for bit (``tests/test_prediction_kernel.py``).
 
-One signature for every model and option: the arrays are float64 and C-contiguous, the
-recursions that are not asked for get empty arrays and a flag (numba compiles once per
-signature, and each compile costs a fresh process a second or more; ``cache=True`` keeps it
-on disk after the first).
+The others replace numpy code of a few microseconds of arithmetic behind ten of call overhead:
+``f`` of eq. (13) (:meth:`MotionModel.f`, to rounding), the IMM's :func:`combine` and
+:func:`mix` (elementwise in the numpy code's order: the same bits), :func:`propagate` and the
+mode likelihood :func:`gauss_loglik` (to rounding); each has its numpy form kept as the tests'
+reference. Loading a cached kernel costs a fresh process 4-20 ms, so only those that repay it
+in a short mission are compiled (the Jacobian alone is not).
+
+One signature per kernel: the arrays are float64 and C-contiguous (the callers make them so),
+and the recursions :func:`predict` is not asked for get empty arrays (numba compiles once per
+signature, and each compile costs a fresh clone a second or more; ``cache=True`` keeps it on
+disk after the first).
 """
 
 from __future__ import annotations

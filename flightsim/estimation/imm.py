@@ -52,8 +52,8 @@ other than the least uncertain one is scaled by :func:`coverage_scale` of their
 probability at ``k+1`` (``IMMConfig.mode_coverage``): the spread widens as fast as the
 manoeuvre probability rises, and in straight flight (a few per cent) stays as it was.
 Running eqs. (16)-(20) per mode and combining
-would cost one prediction per mode (the prediction is 2/3 of the estimator's time, see
-``benchmarks/estimation.py``) and would freeze each mode over the horizon, which is the
+would cost one prediction per mode (the prediction is a fifth to a quarter of the IMM's
+time since it is compiled, two thirds before; ``benchmarks/estimation.py``) and would freeze each mode over the horizon, which is the
 opposite of what the object does.
 
 **What it cannot do.** Eq. 11 reads the heading of the sample before, so in the model a

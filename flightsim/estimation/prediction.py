@@ -10,6 +10,9 @@ From the EKF's ``x(k+1|k)``, ``P(k+1|k)``:
   exactly eq. (20) with ``M_(j,tau) = A_(k+tau) ... A_(k+tau-j+1)``, but costs
   O(h_p) products instead of O(h_p^2) (:func:`variance_eq20` is the literal sum,
   kept for the test that shows both agree).
+
+:func:`predict_trajectory` runs the recursion compiled (:mod:`flightsim.estimation._kernels`);
+:func:`predict_trajectory_reference` is the same in numpy, the reference of its tests.
 """
 
 from __future__ import annotations
