@@ -196,6 +196,53 @@ def test_plan_log_errors_per_tau():
     assert e["rms"] == [1.0, 1.0, 1.0] and e["n"] == [6, 5, 4]
 
 
+
+def test_plan_log_rows_are_the_csv_writers_of_each_cell(tmp_path):
+    """plans.csv's hand-formatted lines: what csv.writer writes from one f"{v:.3f}" per cell, empty
+    cells where a value is not finite, the id quoted where the CSV rules say, -0.000 kept."""
+    import csv
+    import io
+
+    class Rec(_Rec):
+        def __init__(self, uav_m, dist, setp, replay=()):
+            super().__init__(uav_m, replay)
+            self.disturbance_m, self.setpoints_plan = dist, setp
+
+    rng = np.random.default_rng(5)
+    h = 4
+    out = io.StringIO()
+    log = PlanLog(out, 2.0)
+    uids = ("u1", 'odd, "id"')
+    expect = io.StringIO()
+    w = csv.writer(expect, lineterminator="\n")
+    recs = {}
+    for uid in uids:
+        pred = rng.normal(0.0, 3000.0, (h, 3))
+        pred[1, 2] = -0.0
+        dist = rng.normal(0.0, 2.0, (h, 3))
+        dist[2, 1] = math.inf
+        setp = np.column_stack([rng.uniform(15, 30, h), rng.uniform(-9.0, 9.0, h), rng.uniform(-500, -100, h)])
+        setp[3, 1] = math.nan
+        recs[uid] = (pred, dist, setp)
+        log.add(uid, 0.0, Rec(pred, dist, setp))
+    reached = {uid: rng.normal(0.0, 3000.0, 3).round(3) for uid in uids}
+    log.reached(2.0, reached)  # tau 1 reached; the rest stays empty, replays unknown
+    log.close()
+
+    def f(v):
+        return "" if not math.isfinite(v) else f"{v:.3f}"
+
+    for uid in uids:
+        pred, dist, setp = recs[uid]
+        for i in range(h):
+            hd = setp[i, 1]
+            head = "" if not math.isfinite(hd) else f"{math.degrees(math.atan2(math.sin(hd), math.cos(hd))):.3f}"
+            rch = reached[uid] if i == 0 else [math.nan] * 3
+            w.writerow([uid, "0.000", str(i + 1), *map(f, pred[i]), *map(f, dist[i]), f(setp[i, 0]), head,
+                        f(setp[i, 2]), "", "", "", *map(f, rch)])
+    assert out.getvalue() == expect.getvalue()
+    assert ",-0.000," in out.getvalue() and '"odd, ""id"""' in out.getvalue()
+
 def _with(text: str, **subs) -> str:
     for old, new in subs.items():
         text = text.replace(old, new)

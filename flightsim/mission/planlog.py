@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flightsim.mission.runfolder import csv_cells
+
 PLAN_COLUMNS = ("uav_id", "t_s", "tau", "x_m", "y_m", "z_m", "dist_x_m", "dist_y_m", "dist_z_m", "r_speed_mps",
                 "r_heading_deg", "r_z_m", "replay_x_m", "replay_y_m", "replay_z_m", "reached_x_m", "reached_y_m",
                 "reached_z_m")
@@ -34,6 +36,16 @@ def _wrap_deg(a_rad: float) -> float:
 def _norm(d: np.ndarray) -> float:
     """``float(np.linalg.norm(d))`` of a 3-vector, to the last bit (the same ``sqrt(d.dot(d))``) without its overhead."""
     return math.sqrt(d.dot(d))
+
+
+def _triple(v: list[float]) -> str:
+    """Three cells of ``plans.csv``: each value to the millimetre, empty where it is not finite."""
+    a, b, c = v
+    # "%" rather than f-strings (UP031): the same text, and for three values in one call about half
+    # the cost of three format specifiers (these rows are most of the plan log's time).
+    if math.isfinite(a) and math.isfinite(b) and math.isfinite(c):
+        return "%.3f,%.3f,%.3f" % (a, b, c)  # noqa: UP031
+    return ",".join(f"{x:.3f}" if math.isfinite(x) else "" for x in v)
 
 
 def _key(t_s: float) -> int:
@@ -56,14 +68,18 @@ class PlanLog:
 
     Parameters
     ----------
-    writer : csv writer or None
-        ``plans.csv`` (None: statistics only).
+    out : text stream or None
+        ``plans.csv``, its header written (:meth:`RunFolder.text
+        <flightsim.mission.runfolder.RunFolder.text>`): the rows are formatted here as the CSV
+        writer would write them, one write per sample. None: statistics only.
     ts_s : float
         TCU period [s].
     """
 
-    def __init__(self, writer, ts_s: float) -> None:
-        self._w = writer
+    def __init__(self, out, ts_s: float) -> None:
+        self._out = out
+        #: Per UAV, its id cell of plans.csv with its comma (see _rows).
+        self._uid_cells: dict[str, str] = {}
         self.ts_s = ts_s
         self._pending: dict[str, dict[int, _Pending]] = {}
         #: Per UAV, per tau: lists of 3-D errors [m] (as planned, replay).
@@ -105,31 +121,34 @@ class PlanLog:
 
     def _flush(self, t_s: float | None) -> None:
         """Write every plan whose last position is reached (all of them when ``t_s`` is None)."""
+        lines = []
         for uid, pend in self._pending.items():
             done = [k for k, p in pend.items() if t_s is None or p.t_s + p.pred_m.shape[0] * self.ts_s <= t_s + 1e-6]
             for k in sorted(done):
                 p = pend.pop(k)
-                if self._w is not None:
-                    self._w.writerows(self._rows(uid, p))
+                if self._out is not None:
+                    cell = self._uid_cells.get(uid)
+                    if cell is None:
+                        cell = self._uid_cells[uid] = csv_cells(uid)
+                    self._rows(cell, p, lines)
+        if lines:
+            self._out.write("".join(lines))
 
     def close(self) -> None:
         """The run ended: write the plans still waiting (their unreached positions empty)."""
         self._flush(None)
 
     @staticmethod
-    def _rows(uid: str, p: _Pending) -> list[list[str]]:
-        def f(v):
-            return "" if not math.isfinite(v) else f"{v:.3f}"
-
-        rows = []
+    def _rows(uid_cell: str, p: _Pending, lines: list[str]) -> None:
+        """Append the plan's rows to ``lines``: ``\\n``-terminated, as the CSV writer writes them (the
+        numbers need no quoting; ``uid_cell`` is the id's cell and its comma, :func:`csv_cells`)."""
         t = f"{p.t_s:.3f}"
         # Python floats (tolist) format as numpy's do, at a fraction of the cost per value.
         for i, (pred, dist, s, rep, rch) in enumerate(zip(p.pred_m.tolist(), p.dist_m.tolist(), p.setp.tolist(),
                                                          p.replay_m.tolist(), p.reached_m.tolist())):
-            rows.append([uid, t, str(i + 1), *map(f, pred), *map(f, dist),
-                         f(s[0]), "" if not math.isfinite(s[1]) else f"{_wrap_deg(s[1]):.3f}", f(s[2]),
-                         *map(f, rep), *map(f, rch)])
-        return rows
+            s = [s[0], _wrap_deg(s[1]) if math.isfinite(s[1]) else s[1], s[2]]
+            lines.append(f"{uid_cell}{t},{i + 1},{_triple(pred)},{_triple(dist)},{_triple(s)},{_triple(rep)},"
+                         f"{_triple(rch)}\n")
 
     def errors(self) -> dict:
         """``summary.json`` ``plan_error_m``: per UAV and kind, ``rms``/``p95``/``max`` lists indexed by tau - 1."""

@@ -163,7 +163,8 @@ class MissionLog:
         self._events = folder.writer("events.csv", EVENT_COLUMNS)
         self._pred = folder.writer("predictions.csv", PREDICTION_COLUMNS)
         self._meas = folder.writer("measurements.csv", MEASUREMENT_COLUMNS)
-        self.plans = folder.writer("plans.csv", PLAN_COLUMNS)
+        #: plans.csv, its rows formatted by the plan log (see PlanLog._rows).
+        self.plans = folder.text("plans.csv", PLAN_COLUMNS)
         self._folder = folder
         #: (id of an estimate, id of its motion model) -> (the estimate, its rows), this sample's.
         self._rows_cache: dict = {}
