@@ -181,6 +181,50 @@ def test_track_starts_from_three_samples_coasts_and_is_dropped():
     assert tr.dropped and e is None  # 12 s > max_gap_s = 10 s without an update
 
 
+
+@pytest.mark.parametrize("estimator", ["imm", "ekf"])
+def test_estimate_lines_are_the_csv_writers_of_one_format_per_cell(estimator):
+    """The output rows formatted a row at a time are what csv.writer writes from one f-string per
+    cell (headings wrapped, NIS the largest finite one, mode cells empty for a single model)."""
+    import io
+
+    from flightsim.estimation.imm import MODE_NAMES
+    from flightsim.estimation.trackfile import estimate_lines, estimate_rows
+
+    _, zs, _ = fly_obstacle(seed=4, n=8)
+    tr = Track(obstacle_motion(measurement_m=SIGMA_M), estimator=estimator)
+    m = tr.motion
+    checked = 0
+    for k in range(8):
+        est = tr.step(k * TS, [meas(k * TS, zs[k], SIGMA_M)], h_p=5)
+        if est is None:
+            continue
+        X = np.vstack([est.x_filt[None, :], est.prediction.states])
+        cov = np.concatenate([(m.S @ est.P_filt @ m.S.T)[None], est.prediction.cov_m2])
+        nis = [v for v in est.report.nis if math.isfinite(v)]
+        probs = dict(zip(est.mode_names, est.mode_probabilities)) if len(est.mode_names) > 1 else {}
+
+        def wrap(a):
+            d = math.degrees(math.atan2(math.sin(a), math.cos(a)))
+            return 180.0 if d == -180.0 else d
+
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        for tau in range(len(X)):
+            x = X[tau]
+            w.writerow([f"{est.t_s:.6f}", str(tau), *(f"{v:.6f}" for v in m.S @ x),
+                        *(f"{math.sqrt(max(cov[tau][i, i], 0.0)):.6f}" for i in range(3)),
+                        f"{x[m.i_r.start]:.6f}", f"{wrap(x[m.i_r.start + 1]):.6f}",
+                        f"{x[m.i_r.start + 2]:.6f}", f"{x[m.i_s]:.6f}", f"{wrap(x[m.i_theta]):.6f}",
+                        f"{max(nis):.6g}" if nis else "", str(sum(est.report.rejected)),
+                        *(f"{probs[n]:.6f}" if n in probs else "" for n in MODE_NAMES)])
+        lines = estimate_lines(tr, est)
+        assert "".join(lines) == buf.getvalue()
+        assert estimate_rows(tr, est) == list(csv.reader(io.StringIO(buf.getvalue())))
+        assert all(c == "" for c in estimate_rows(tr, est)[0][-len(MODE_NAMES):]) == (estimator == "ekf")
+        checked += 1
+    assert checked >= 5
+
 # --- flightsim track ---------------------------------------------------------------
 
 def _write_meas(path, zs, times, sigma=None):

@@ -213,13 +213,23 @@ def _wrap_deg(a_rad: float) -> float:
 
 
 def estimate_rows(track: Track, est: Estimate) -> list[list[str]]:
-    """The output rows of one sample (``tau = 0..h_p``)."""
+    """The output rows of one sample (``tau = 0..h_p``): the cells of :func:`estimate_lines`."""
+    return [line[:-1].split(",") for line in estimate_lines(track, est)]
+
+
+def estimate_lines(track: Track, est: Estimate) -> list[str]:
+    """The output rows of one sample (``tau = 0..h_p``) as ``\\n``-terminated CSV lines.
+
+    What the CSV writer writes from :func:`estimate_rows` (no cell is quoted: numbers and empty
+    cells only), so a caller may write them as they are, after cells of its own.
+    """
     m = track.motion
     nis = [v for v in est.report.nis if math.isfinite(v)]
     nis_s = f"{max(nis):.6g}" if nis else ""
     rej = str(sum(est.report.rejected))
     probs = dict(zip(est.mode_names, est.mode_probabilities)) if len(est.mode_names) > 1 else {}
-    modes = [f"{probs[n]:.6f}" if n in probs else "" for n in MODE_NAMES]
+    # the cells every row of the sample ends with, joined once
+    tail = ",".join([nis_s, rej, *(f"{probs[n]:.6f}" if n in probs else "" for n in MODE_NAMES)])
     # Every sample tau = 0..h_p at once: S selects state components (one 1 per row), so S @ x is
     # exactly x's entries whatever the order of the products, and the rows read Python floats
     # (tolist), which format as numpy's do at a fraction of the cost.
@@ -230,12 +240,10 @@ def estimate_rows(track: Track, est: Estimate) -> list[list[str]]:
     r0 = m.i_r.start
     rest = X[:, [r0, r0 + 1, r0 + 2, m.i_s, m.i_theta]].tolist()
     t = f"{est.t_s:.6f}"
-    rows = []
-    for tau, (p, s, (rs, rth, rz, sp, th)) in enumerate(zip(pos, sd, rest)):
-        rows.append([t, str(tau), f"{p[0]:.6f}", f"{p[1]:.6f}", f"{p[2]:.6f}", f"{s[0]:.6f}", f"{s[1]:.6f}",
-                     f"{s[2]:.6f}", f"{rs:.6f}", f"{_wrap_deg(rth):.6f}", f"{rz:.6f}", f"{sp:.6f}",
-                     f"{_wrap_deg(th):.6f}", nis_s, rej, *modes])
-    return rows
+    # One "%" per row (UP031): the text of one f"{v:.6f}" per cell at about two thirds of the cost.
+    return ["%s,%d,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%s\n"  # noqa: UP031
+            % (t, tau, p[0], p[1], p[2], s[0], s[1], s[2], rs, _wrap_deg(rth), rz, sp, _wrap_deg(th), tail)
+            for tau, (p, s, (rs, rth, rz, sp, th)) in enumerate(zip(pos, sd, rest))]
 
 
 def run_track(samples: list[list[Measurement]], track: Track, horizon: int, out_csv: str | Path) -> dict:

@@ -47,7 +47,7 @@ from flightsim.estimation.ekf import Measurement
 from flightsim.estimation.motion import MotionModel
 from flightsim.estimation.noise import NoiseConfig
 from flightsim.estimation.track import Track
-from flightsim.estimation.trackfile import PRED_COLUMNS, estimate_rows
+from flightsim.estimation.trackfile import PRED_COLUMNS, estimate_lines
 from flightsim.estimation.trackpool import TrackPool, make_key
 from flightsim.flight.autopilot import Setpoints
 from flightsim.flight.vehicle import FLYING, Vehicle
@@ -161,13 +161,16 @@ class MissionLog:
         #: trajectories.csv, its rows formatted by hand (one write per log instant: see Mission._traj_text).
         self._traj = folder.text("trajectories.csv", TRAJ_COLUMNS)
         self._events = folder.writer("events.csv", EVENT_COLUMNS)
-        self._pred = folder.writer("predictions.csv", PREDICTION_COLUMNS)
+        #: predictions.csv, its rows formatted by trackfile.estimate_lines (see predictions()).
+        self._pred = folder.text("predictions.csv", PREDICTION_COLUMNS)
         self._meas = folder.writer("measurements.csv", MEASUREMENT_COLUMNS)
         #: plans.csv, its rows formatted by the plan log (see PlanLog._rows).
         self.plans = folder.text("plans.csv", PLAN_COLUMNS)
         self._folder = folder
-        #: (id of an estimate, id of its motion model) -> (the estimate, its rows), this sample's.
+        #: (id of an estimate, id of its motion model) -> (the estimate, its lines), this sample's.
         self._rows_cache: dict = {}
+        #: (UAV id, object id) -> their cells of predictions.csv with their commas (csv_cells).
+        self._pred_cells: dict = {}
 
     def event(self, t_s: float, event: str, oid: str, other: str) -> None:
         self._events.writerow([f"{t_s:.3f}", event, oid, other])
@@ -193,15 +196,19 @@ class MissionLog:
         The TCUs of a group share their estimates (the track pool): each shared one is formatted
         once per sample and its rows reused for every TCU holding it.
         """
-        cache = self._rows_cache
-        rows = []
+        cache, cells = self._rows_cache, self._pred_cells
+        parts = []
         for oid, (tr, est) in sorted(estimates.items()):
             key = (id(est), id(tr.motion))
             hit = cache.get(key)
             if hit is None or hit[0] is not est:
-                hit = cache[key] = (est, estimate_rows(tr, est))
-            rows.extend([uav_id, oid, *r] for r in hit[1])
-        self._pred.writerows(rows)
+                hit = cache[key] = (est, estimate_lines(tr, est))
+            pre = cells.get((uav_id, oid))
+            if pre is None:
+                pre = cells[uav_id, oid] = csv_cells(uav_id, oid)
+            parts.extend(pre + line for line in hit[1])
+        if parts:
+            self._pred.write("".join(parts))
 
 
 @contextmanager
