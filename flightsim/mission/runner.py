@@ -919,14 +919,15 @@ class Mission:
         t = f"{self.t_s:.3f}"
         ust, ost = self._states()
         lines = []
+        # One "%" per line (UP031): the text of one f"{v:.3f}" per cell at about two thirds of the cost.
         for a, s, pre in zip(self.uavs, ust, self._traj_cells):
             r0, r1, r2 = a.setpoints.tolist()  # Python floats: they format as numpy's do, faster
-            lines.append(f"{t},{pre}{s.x_m:.3f},{s.y_m:.3f},{s.z_m:.3f},{s.speed_xy_mps:.3f},"
-                         f"{math.degrees(s.heading_rad):.3f},{r0:.3f},{_wrap_deg(r1):.3f},{r2:.3f},"
-                         f"{s.airspeed_mps:.3f},{math.degrees(s.roll_rad):.3f}\n")
+            lines.append("%s,%s%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f\n"  # noqa: UP031
+                         % (t, pre, s.x_m, s.y_m, s.z_m, s.speed_xy_mps, math.degrees(s.heading_rad), r0,
+                            _wrap_deg(r1), r2, s.airspeed_mps, math.degrees(s.roll_rad)))
         for (pos, spd, hd), pre in zip(ost, self._traj_cells[len(ust):]):
             x, y, z = pos.tolist()
-            lines.append(f"{t},{pre}{x:.3f},{y:.3f},{z:.3f},{spd:.3f},{_wrap_deg(hd):.3f},,,,,\n")
+            lines.append("%s,%s%.3f,%.3f,%.3f,%.3f,%.3f,,,,,\n" % (t, pre, x, y, z, spd, _wrap_deg(hd)))  # noqa: UP031
         return "".join(lines)
 
     def _reached(self) -> None:
