@@ -136,6 +136,39 @@ def test_ground_contact_ends_the_run_and_keeps_rows(tmp_path, monkeypatch):
     assert -4.5 < float(rows[-1]["z_m"]) < -3.5  # the CG is about 4 m up when the skid touches
 
 
+
+def test_ground_contact_stops_at_the_step_the_gear_force_appears(tmp_path, monkeypatch):
+    """Vehicle.advance reads the gear force only below its clearance height: the gear force is zero
+    above it all the way down, and the run stops at the very step a check of both every step stops."""
+    import math
+
+    from flightsim.flight.autopilot import Setpoints
+    from flightsim.flight.vehicle import GROUND_CONTACT, Vehicle
+
+    text = (aircraft.PROJECT_AIRCRAFT / "uav" / "uav.xml").read_text()
+    text = text.replace("<x> 1.20 </x> <y> 0.0 </y> <z> -0.15 </z>", "<x> 1.20 </x> <y> 0.0 </y> <z> -4.0 </z>", 1)
+    monkeypatch.setenv(aircraft.SEARCH_ENV, str(_airframe(tmp_path, "lowskid", text.replace('name="uav"',
+                                                                                            'name="lowskid"'))))
+    v, ref = (Vehicle("lowskid", [0.0, 0.0, -20.0], 0.0, 22.0, seed=1) for _ in range(2))
+    # the skid hangs 4 m (13 ft) below the CG: the clearance is beyond it
+    assert 4.0 / 0.3048 < v._clear_ft < 2.0 * 4.2 / 0.3048 + 10.0
+    for a in (v, ref):
+        a.set_setpoints(Setpoints(22.0, 0.0, -2.0))
+    run = ref._fdm.run
+    steps = 0
+    while True:  # the reference: both read every step
+        run()
+        steps += 1
+        gear, agl = ref["forces/fbz-gear-lbs"], ref["position/h-agl-ft"]
+        assert gear == 0.0 or agl <= v._clear_ft
+        if gear != 0.0 or not agl > 0.0:
+            break
+        assert steps < 120 * 60
+    assert gear != 0.0 and math.isfinite(agl)
+    while v.advance(7) == "flying":
+        pass
+    assert v.status == GROUND_CONTACT and v.t_s == ref.t_s and v.state() == ref.state()
+
 def test_cli_steptest_writes_csv_and_plot(tmp_path):
     plan = write_plan(tmp_path, duration=20.0, steps="[[step]]\nt_s = 2.0\nspeed_mps = 25.0\n")
     out, png = tmp_path / "o.csv", tmp_path / "o.png"

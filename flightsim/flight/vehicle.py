@@ -26,6 +26,7 @@ from __future__ import annotations
 import gc
 import math
 import sys
+import warnings
 from dataclasses import dataclass
 
 import jsbsim
@@ -60,6 +61,7 @@ _STATE_PROPS = (
     "velocities/v-north-fps", "velocities/v-east-fps", "velocities/v-down-fps",
     "velocities/vt-fps", "attitude/phi-rad", "attitude/theta-rad", "attitude/psi-rad",
     "fcs/throttle-cmd-norm", "forces/fbz-gear-lbs", "aero/beta-rad",
+    "inertia/cg-x-in", "inertia/cg-y-in", "inertia/cg-z-in",
 )
 #: What :meth:`Vehicle.state` reads, in its order.
 _STATE_READ = ("simulation/sim-time-sec", "position/lat-geod-rad", "position/long-gc-rad", "position/h-sl-ft",
@@ -308,10 +310,31 @@ class Vehicle:
             fdm[f"ap/trim/{axis}"] = fdm[f"fcs/{axis}-cmd-norm"]
         fdm["ap/trim/theta-rad"] = fdm["attitude/theta-rad"]
         self.status = FLYING
+        self._clear_ft = self._gear_clear_ft()
         self.set_setpoints(Setpoints(speed, heading, pos[2]))
         fdm["ap/engaged"] = 1.0
         if w is not None:
             self._start_weather(seed)
+
+    def _gear_clear_ft(self) -> float:
+        """Height above ground [ft] of the CG above which no contact point can touch the ground.
+
+        A contact point is at most ``reach``, its distance from the CG, nearer the ground than
+        the CG is (the height above the ellipsoid changes by at most the distance moved, to
+        within r^2 / R ~ 1e-6 ft at these reaches). JSBSim's gear force is non-zero only when a
+        contact point is below the ground, so above this height it is zero (see :meth:`advance`).
+        Twice the reach and 10 ft more: the CG a JSBSim aircraft moves as it burns fuel (inches)
+        stays far inside that, and the mission flies far above it.
+        """
+        fdm = self._fdm
+        cg = np.array([fdm["inertia/cg-x-in"], fdm["inertia/cg-y-in"], fdm["inertia/cg-z-in"]])
+        gr = fdm.get_ground_reactions()
+        with warnings.catch_warnings():  # jsbsim 1.3 returns locations as np.matrix, which numpy frowns on
+            warnings.simplefilter("ignore", PendingDeprecationWarning)
+            locs = [np.asarray(gr.get_gear_unit(i).get_location(), dtype=float).ravel()
+                    for i in range(gr.get_num_gear_units())]
+        reach_in = max((float(np.linalg.norm(loc - cg)) for loc in locs), default=0.0)  # structural frame, inches
+        return 2.0 * reach_in / 12.0 + 10.0
 
     # -- weather and mismatch ---------------------------------------------------------
     def _calm_weather_props(self) -> None:
@@ -529,20 +552,24 @@ class Vehicle:
         run = self._fdm.run
         gear = self._node["forces/fbz-gear-lbs"].get_double_value
         agl = self._node["position/h-agl-ft"].get_double_value
+        clear = self._clear_ft
         w = self.weather
         # In weather, the wind follows the altitude and the gusts the time, step by step.
         update = None if w is None or not (w.varies_with_altitude or w.gusts) else self._update_weather
+        # Every step: ground contact (a gear force) or the ground passed or NaN ("not >" catches
+        # it). Above _clear_ft no contact point can touch the ground, so the gear force is zero
+        # there: one property read a step instead of two, and the same step stops the run.
         if update is None:  # the same loop without the weather's call: this is JSBSim's own inner loop
             for _ in range(n_steps):
                 run()
-                if gear() != 0.0 or not agl() > 0.0:  # "not >" also catches NaN
+                if not agl() > clear and (gear() != 0.0 or not agl() > 0.0):
                     self.status = NON_FINITE if not math.isfinite(agl()) else GROUND_CONTACT
                     break
             return self.status
         for _ in range(n_steps):
             update()
             run()
-            if gear() != 0.0 or not agl() > 0.0:
+            if not agl() > clear and (gear() != 0.0 or not agl() > 0.0):
                 self.status = NON_FINITE if not math.isfinite(agl()) else GROUND_CONTACT
                 break
         return self.status
