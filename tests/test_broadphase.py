@@ -131,6 +131,46 @@ def test_a_model_objects_setpoints_change_only_by_replacing_them():
     assert a.kinematics()[1:] == b.kinematics()[1:] and a.kinematics()[1] > 12.0
 
 
+
+@pytest.mark.parametrize("truth", ["obstacle-truth", "target-truth"])
+def test_a_model_objects_steps_are_the_matrix_products_bit_for_bit(truth):
+    # step_n and the outputs compute one-state channels on Python floats: the numbers must be those
+    # of the plain matrix arithmetic (A^n x + S_n r, C A^k x + C S_k r, C x, the trapezoid), bit for bit.
+    from flightsim.identification.model import load_model
+    from flightsim.mission.objects import ModelObject, discretize
+
+    m = load_model(data_root() / f"identification/{truth}.json", ts_s=2.0)
+    system = discretize([c.continuous for c in m.channels], 1 / 120)
+    o = ModelObject(None, [10.0, -20.0, -400.0], [12.0, 0.3, -400.0], dt_s=1 / 120, system=system)
+    A, B, C = system
+    x = [np.linalg.solve(np.eye(a.shape[0]) - a, b * r) for a, b, r in zip(A, B, o.r)]
+    xy = np.array([10.0, -20.0])
+    rng = np.random.default_rng(3)
+    assert [a.shape for a in A] == [(1, 1), (2, 2), (1, 1)]  # the float path is taken
+    for k in range(300):
+        if k % 23 == 0:
+            r = [0.0, -0.0, 0.0] if k == 46 else [rng.uniform(0, 16), rng.uniform(-9, 9), rng.uniform(-500, -100)]
+            o.set_setpoints(r)
+        n = int(rng.integers(1, 14))
+        ys = []
+        for i, (a, b, c) in enumerate(zip(A, B, C)):
+            Ak, Sk, CA, CS = np.eye(a.shape[0]), np.zeros(a.shape[0]), [], []
+            for k in range(n + 1):  # C A^k, C S_k for k = 0..n, and A^n, S_n
+                CA.append(c @ Ak)
+                CS.append(c @ Sk)
+                if k < n:
+                    Sk, Ak = a @ Sk + b, a @ Ak
+            ys.append(np.array(CA) @ x[i] + np.array(CS) * float(o.r[i]))
+            x[i] = Ak @ x[i] + Sk * float(o.r[i])
+        s, th = ys[0], ys[1]
+        v = np.column_stack([s * np.cos(th), s * np.sin(th)])
+        xy = xy + 0.5 * (1 / 120) * np.sum(v[:-1] + v[1:], axis=0)
+        o.step_n(n)
+        pos, speed, heading = o.kinematics()
+        assert pos.tolist() == [*xy.tolist(), float(C[2] @ x[2])]
+        assert (speed, heading) == (float(C[0] @ x[0]), float(C[1] @ x[1]))
+        assert [xi.tolist() for xi in o._x] == [xi.tolist() for xi in x]
+
 def test_a_stationary_objects_speed_is_a_positive_zero():
     # The outputs are ``C @ x`` (a sum started at +0): ``C.dot(x)`` of a one-state channel keeps the
     # product's sign, and the trajectories would print a stationary object's speed as -0.000.

@@ -57,6 +57,11 @@ class ModelObject:
         self._r_terms: tuple | None = None  # (setpoints, n, their terms): see step_n()
         self._p0 = np.asarray(position_m, dtype=float).copy()
         self._r0 = np.asarray(setpoints, dtype=float).copy()
+        #: Per channel, its C as a Python float for a one-state channel (None: a matrix product).
+        #: ``C @ x`` of one state is ``0.0 + c x`` (a sum started at +0), which Python floats compute
+        #: for a fraction of numpy's per-call cost; the speed and altitude channels of the shipped
+        #: truth models have one state each.
+        self._c1 = [float(C[0]) if C.shape == (1,) else None for C in self._C]
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:  # deterministic: seed kept for the component API
@@ -65,7 +70,7 @@ class ModelObject:
         self._x = []
         for A, B, r in zip(self._A, self._B, self.r):
             self._x.append(np.linalg.solve(np.eye(A.shape[0]) - A, B * r))  # settled on r
-        self._xy = self._p0[:2].copy()
+        self._xy = self._p0[:2].tolist()  # Python floats: see step_n
         self._y = None
 
     def _outputs(self) -> tuple[float, float, float]:
@@ -76,8 +81,7 @@ class ModelObject:
         """
         y = self._y
         if y is None:
-            (C0, C1, C2), (x0, x1, x2) = self._C, self._x
-            y = self._y = (C0 @ x0, C1 @ x1, C2 @ x2)
+            y = self._y = tuple(C @ x if c is None else 0.0 + c * x.item() for C, c, x in zip(self._C, self._c1, self._x))
         return y
 
     def set_setpoints(self, setpoints) -> None:
@@ -139,29 +143,48 @@ class ModelObject:
         plan = self._plans.get(n)
         if plan is None:
             (CA0, _, An0, _), (CA1, _, An1, _), (_, _, An2, _) = self._powers(n)
-            # (n + 1, 2) buffer of the ground velocities, and the trapezoid's factor
-            plan = self._plans[n] = (CA0, CA1, An0, An1, An2, np.empty((n + 1, 2)), 0.5 * self.dt_s)
-        CA0, CA1, An0, An1, An2, v, half_dt = plan
+            # A^n of a one-state channel as a Python float (None: a matrix product), the (n + 1, 2)
+            # buffer of the ground velocities, and the trapezoid's factor
+            a0, a2 = (float(A[0, 0]) if A.shape == (1, 1) else None for A in (An0, An2))
+            plan = self._plans[n] = (CA0, CA1, An0, An1, An2, a0, a2, np.empty((n + 1, 2)), 0.5 * self.dt_s)
+        CA0, CA1, An0, An1, An2, a0, a2, v, half_dt = plan
         x = self._x
         # the setpoints' terms, the same products every interval until the setpoints change (they
         # change only by replacing ``r``, which is read-only: see set_setpoints)
         terms = self._r_terms
         if terms is None or terms[0] is not self.r or terms[1] != n:
             r = self.r
-            terms = self._r_terms = (r, n, self._setpoint_terms(n, (float(r[0]), float(r[1]), float(r[2]))))
+            ys0, ys1, xs0, xs1, xs2 = self._setpoint_terms(n, (float(r[0]), float(r[1]), float(r[2])))
+            # a one-state channel's term as a Python float: the (1,) array's number
+            terms = self._r_terms = (r, n, (ys0, ys1, xs0 if a0 is None else xs0.item(), xs1,
+                                            xs2 if a2 is None else xs2.item()))
         ys0, ys1, xs0, xs1, xs2 = terms[2]
         # speed and heading along the interval (the position integrates them); z only at its end
         s = CA0 @ x[0] + ys0
         th = CA1 @ x[1] + ys1
-        x[0] = An0 @ x[0] + xs0
+        # A^n x + S_n r; for one state A^n @ x is 0.0 + a x (numpy's sum starts at +0), then the
+        # term is added: Python floats give the arrays' numbers, written into the (1,) state in
+        # place (an object's states are its own: reset makes them, nothing else holds them)
+        if a0 is None:
+            x[0] = An0 @ x[0] + xs0
+        else:
+            x0 = x[0]
+            x0[0] = (0.0 + a0 * x0.item()) + xs0
         x[1] = An1 @ x[1] + xs1
-        x[2] = An2 @ x[2] + xs2
+        if a2 is None:
+            x[2] = An2 @ x[2] + xs2
+        else:
+            x2 = x[2]
+            x2[0] = (0.0 + a2 * x2.item()) + xs2
         self._y = None
         # (n + 1, 2) ground velocities, summed down the rows (np.add.reduce: what sum(axis=0) calls):
         # filled in place, as column_stack would, without its per-call overhead.
         np.multiply(s, np.cos(th), out=v[:, 0])
         np.multiply(s, np.sin(th), out=v[:, 1])
-        self._xy = self._xy + half_dt * np.add.reduce(v[:-1] + v[1:], axis=0)
+        # xy + dt / 2 * sum on Python floats: numpy's elementwise products and sums, number for number
+        sx, sy = np.add.reduce(v[:-1] + v[1:], axis=0).tolist()
+        px, py = self._xy
+        self._xy = [px + half_dt * sx, py + half_dt * sy]
         self.t_s += n * self.dt_s
 
     def state(self) -> ObjectState:
@@ -172,7 +195,7 @@ class ModelObject:
         """Position [m], speed [m/s] and heading [rad] now: what :meth:`state` holds of them, without
         the record (the mission reads them at every log instant)."""
         speed, heading, z = self._outputs()
-        x, y = self._xy.tolist()
+        x, y = self._xy
         return np.array([x, y, z]), float(speed), float(heading)
 
 
