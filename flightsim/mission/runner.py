@@ -293,6 +293,8 @@ class Mission:
         self.targets = [o for o in self.objects if o.kind == "target"]
         #: Per UAV then object, its id and kind cells of trajectories.csv (see _traj_text).
         self._traj_cells = [csv_cells(u.id, "uav") for u in sc.uavs] + [csv_cells(o.id, o.kind) for o in self.objects]
+        #: Per UAV, (its setpoints array, their cells of trajectories.csv): see _traj_text.
+        self._sp_cells: list[tuple[np.ndarray, str] | None] = [None] * len(sc.uavs)
         #: The objects that step themselves (a fleet's members move with their fleet).
         self._stepped = [o for o in self.objects if o.fleet is None]
         #: The earliest scheduled setpoint change of any object [s] (inf: none left).
@@ -565,6 +567,7 @@ class Mission:
             lo_z, hi_z = a.spec.z_range_m
             sp = np.array([min(max(rec.setpoints[0], lo_s), hi_s), rec.setpoints[1],
                            min(max(rec.setpoints[2], lo_z), hi_z)])
+            sp.flags.writeable = False  # replaced, never changed in place: _traj_text formats it once
             a.setpoints = sp
             a.vehicle.set_setpoints(Setpoints(*sp))
 
@@ -919,12 +922,18 @@ class Mission:
         t = f"{self.t_s:.3f}"
         ust, ost = self._states()
         lines = []
+        sp_cells = self._sp_cells
         # One "%" per line (UP031): the text of one f"{v:.3f}" per cell at about two thirds of the cost.
-        for a, s, pre in zip(self.uavs, ust, self._traj_cells):
-            r0, r1, r2 = a.setpoints.tolist()  # Python floats: they format as numpy's do, faster
-            lines.append("%s,%s%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f\n"  # noqa: UP031
-                         % (t, pre, s.x_m, s.y_m, s.z_m, s.speed_xy_mps, math.degrees(s.heading_rad), r0,
-                            _wrap_deg(r1), r2, s.airspeed_mps, math.degrees(s.roll_rad)))
+        for k, (a, s, pre) in enumerate(zip(self.uavs, ust, self._traj_cells)):
+            # The setpoint cells change only when a sample gives the UAV a new setpoints array:
+            # formatted once per array (held here, so its identity cannot be reused meanwhile).
+            hit = sp_cells[k]
+            if hit is None or hit[0] is not a.setpoints:
+                r0, r1, r2 = a.setpoints.tolist()  # Python floats: they format as numpy's do, faster
+                hit = sp_cells[k] = (a.setpoints, "%.3f,%.3f,%.3f" % (r0, _wrap_deg(r1), r2))  # noqa: UP031
+            lines.append("%s,%s%.3f,%.3f,%.3f,%.3f,%.3f,%s,%.3f,%.3f\n"  # noqa: UP031
+                         % (t, pre, s.x_m, s.y_m, s.z_m, s.speed_xy_mps, math.degrees(s.heading_rad), hit[1],
+                            s.airspeed_mps, math.degrees(s.roll_rad)))
         for (pos, spd, hd), pre in zip(ost, self._traj_cells[len(ust):]):
             x, y, z = pos.tolist()
             lines.append("%s,%s%.3f,%.3f,%.3f,%.3f,%.3f,,,,,\n" % (t, pre, x, y, z, spd, _wrap_deg(hd)))  # noqa: UP031
