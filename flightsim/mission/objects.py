@@ -81,7 +81,9 @@ class ModelObject:
         """
         y = self._y
         if y is None:
-            y = self._y = tuple(C @ x if c is None else 0.0 + c * x.item() for C, c, x in zip(self._C, self._c1, self._x))
+            (C0, C1, C2), (c0, c1, c2), (x0, x1, x2) = self._C, self._c1, self._x
+            y = self._y = (C0 @ x0 if c0 is None else 0.0 + c0 * x0.item(), C1 @ x1 if c1 is None else 0.0 + c1 * x1.item(),
+                           C2 @ x2 if c2 is None else 0.0 + c2 * x2.item())
         return y
 
     def set_setpoints(self, setpoints) -> None:
