@@ -47,7 +47,7 @@ from flightsim.estimation.ekf import Measurement
 from flightsim.estimation.motion import MotionModel
 from flightsim.estimation.noise import NoiseConfig
 from flightsim.estimation.track import Track
-from flightsim.estimation.trackfile import PRED_COLUMNS, estimate_rows
+from flightsim.estimation.trackfile import PRED_COLUMNS, estimate_lines
 from flightsim.estimation.trackpool import TrackPool, make_key
 from flightsim.flight.autopilot import Setpoints
 from flightsim.flight.vehicle import FLYING, Vehicle
@@ -161,12 +161,16 @@ class MissionLog:
         #: trajectories.csv, its rows formatted by hand (one write per log instant: see Mission._traj_text).
         self._traj = folder.text("trajectories.csv", TRAJ_COLUMNS)
         self._events = folder.writer("events.csv", EVENT_COLUMNS)
-        self._pred = folder.writer("predictions.csv", PREDICTION_COLUMNS)
+        #: predictions.csv, its rows formatted by trackfile.estimate_lines (see predictions()).
+        self._pred = folder.text("predictions.csv", PREDICTION_COLUMNS)
         self._meas = folder.writer("measurements.csv", MEASUREMENT_COLUMNS)
-        self.plans = folder.writer("plans.csv", PLAN_COLUMNS)
+        #: plans.csv, its rows formatted by the plan log (see PlanLog._rows).
+        self.plans = folder.text("plans.csv", PLAN_COLUMNS)
         self._folder = folder
-        #: (id of an estimate, id of its motion model) -> (the estimate, its rows), this sample's.
+        #: (id of an estimate, id of its motion model) -> (the estimate, its lines), this sample's.
         self._rows_cache: dict = {}
+        #: (UAV id, object id) -> their cells of predictions.csv with their commas (csv_cells).
+        self._pred_cells: dict = {}
 
     def event(self, t_s: float, event: str, oid: str, other: str) -> None:
         self._events.writerow([f"{t_s:.3f}", event, oid, other])
@@ -192,15 +196,19 @@ class MissionLog:
         The TCUs of a group share their estimates (the track pool): each shared one is formatted
         once per sample and its rows reused for every TCU holding it.
         """
-        cache = self._rows_cache
-        rows = []
+        cache, cells = self._rows_cache, self._pred_cells
+        parts = []
         for oid, (tr, est) in sorted(estimates.items()):
             key = (id(est), id(tr.motion))
             hit = cache.get(key)
             if hit is None or hit[0] is not est:
-                hit = cache[key] = (est, estimate_rows(tr, est))
-            rows.extend([uav_id, oid, *r] for r in hit[1])
-        self._pred.writerows(rows)
+                hit = cache[key] = (est, estimate_lines(tr, est))
+            pre = cells.get((uav_id, oid))
+            if pre is None:
+                pre = cells[uav_id, oid] = csv_cells(uav_id, oid)
+            parts.extend(pre + line for line in hit[1])
+        if parts:
+            self._pred.write("".join(parts))
 
 
 @contextmanager
@@ -285,6 +293,8 @@ class Mission:
         self.targets = [o for o in self.objects if o.kind == "target"]
         #: Per UAV then object, its id and kind cells of trajectories.csv (see _traj_text).
         self._traj_cells = [csv_cells(u.id, "uav") for u in sc.uavs] + [csv_cells(o.id, o.kind) for o in self.objects]
+        #: Per UAV, (its setpoints array, their cells of trajectories.csv): see _traj_text.
+        self._sp_cells: list[tuple[np.ndarray, str] | None] = [None] * len(sc.uavs)
         #: The objects that step themselves (a fleet's members move with their fleet).
         self._stepped = [o for o in self.objects if o.fleet is None]
         #: The earliest scheduled setpoint change of any object [s] (inf: none left).
@@ -557,6 +567,7 @@ class Mission:
             lo_z, hi_z = a.spec.z_range_m
             sp = np.array([min(max(rec.setpoints[0], lo_s), hi_s), rec.setpoints[1],
                            min(max(rec.setpoints[2], lo_z), hi_z)])
+            sp.flags.writeable = False  # replaced, never changed in place: _traj_text formats it once
             a.setpoints = sp
             a.vehicle.set_setpoints(Setpoints(*sp))
 
@@ -911,14 +922,21 @@ class Mission:
         t = f"{self.t_s:.3f}"
         ust, ost = self._states()
         lines = []
-        for a, s, pre in zip(self.uavs, ust, self._traj_cells):
-            r0, r1, r2 = a.setpoints.tolist()  # Python floats: they format as numpy's do, faster
-            lines.append(f"{t},{pre}{s.x_m:.3f},{s.y_m:.3f},{s.z_m:.3f},{s.speed_xy_mps:.3f},"
-                         f"{math.degrees(s.heading_rad):.3f},{r0:.3f},{_wrap_deg(r1):.3f},{r2:.3f},"
-                         f"{s.airspeed_mps:.3f},{math.degrees(s.roll_rad):.3f}\n")
+        sp_cells = self._sp_cells
+        # One "%" per line (UP031): the text of one f"{v:.3f}" per cell at about two thirds of the cost.
+        for k, (a, s, pre) in enumerate(zip(self.uavs, ust, self._traj_cells)):
+            # The setpoint cells change only when a sample gives the UAV a new setpoints array:
+            # formatted once per array (held here, so its identity cannot be reused meanwhile).
+            hit = sp_cells[k]
+            if hit is None or hit[0] is not a.setpoints:
+                r0, r1, r2 = a.setpoints.tolist()  # Python floats: they format as numpy's do, faster
+                hit = sp_cells[k] = (a.setpoints, "%.3f,%.3f,%.3f" % (r0, _wrap_deg(r1), r2))  # noqa: UP031
+            lines.append("%s,%s%.3f,%.3f,%.3f,%.3f,%.3f,%s,%.3f,%.3f\n"  # noqa: UP031
+                         % (t, pre, s.x_m, s.y_m, s.z_m, s.speed_xy_mps, math.degrees(s.heading_rad), hit[1],
+                            s.airspeed_mps, math.degrees(s.roll_rad)))
         for (pos, spd, hd), pre in zip(ost, self._traj_cells[len(ust):]):
             x, y, z = pos.tolist()
-            lines.append(f"{t},{pre}{x:.3f},{y:.3f},{z:.3f},{spd:.3f},{_wrap_deg(hd):.3f},,,,,\n")
+            lines.append("%s,%s%.3f,%.3f,%.3f,%.3f,%.3f,,,,,\n" % (t, pre, x, y, z, spd, _wrap_deg(hd)))  # noqa: UP031
         return "".join(lines)
 
     def _reached(self) -> None:
