@@ -9,7 +9,7 @@
 Prints both wall times, where the mission's time goes (one more run with JSBSim, the TCUs and
 inside them their tracks, planner and disturbance observer, the mission manager, the truth objects,
 the contact checks, the logging and the sensing timed apart, in CPU seconds: what is left is the
-mission loop's own) and last ``mission ratio R`` (target R <= 2.0).
+mission loop's own) and last ``mission ratio R`` (issue 13: R <= 3.0 on the way to 2.0).
 
     python benchmarks/mission.py [--repeat 3]
 """
