@@ -69,6 +69,20 @@ def _jacobian(x, A, ts, i_s, i_th, i_x, i_yy):
 
 
 @njit(cache=True)
+def _sparse_product(A, cols, ncols, X, out):
+    """``out = A X`` (n, m) with ``A``'s non-zeros per row ``cols[i, :ncols[i]]``: row updates
+    ``out_i += a_ik X_k`` in the order of ``cols``."""
+    for i in range(X.shape[0]):
+        for j in range(X.shape[1]):
+            out[i, j] = 0.0
+        for q in range(ncols[i]):
+            k = cols[i, q]
+            a = A[i, k]
+            for j in range(X.shape[1]):
+                out[i, j] += a * X[k, j]
+
+
+@njit(cache=True)
 def _sandwich(A, cols, ncols, X, W, U, Ut, out, K):
     """``out_q = A X_q A^T + W_q`` for the ``K`` (n, n) blocks side by side in ``X`` (n, K n).
 
@@ -78,28 +92,13 @@ def _sandwich(A, cols, ncols, X, W, U, Ut, out, K):
     (``A X A^T = (A (A X)^T)^T``). ``W`` is (n, K n) like ``X``; ``U``, ``Ut`` are scratch of its shape.
     """
     n = X.shape[0]
-    Kn = K * n
-    for i in range(n):
-        for j in range(Kn):
-            U[i, j] = 0.0
-        for q in range(ncols[i]):
-            k = cols[i, q]
-            a = A[i, k]
-            for j in range(Kn):
-                U[i, j] += a * X[k, j]
+    _sparse_product(A, cols, ncols, X, U)
     for b in range(K):
         o = b * n
         for k in range(n):
             for j in range(n):
                 Ut[k, o + j] = U[j, o + k]
-    for i in range(n):
-        for j in range(Kn):
-            U[i, j] = 0.0
-        for q in range(ncols[i]):
-            k = cols[i, q]
-            a = A[i, k]
-            for j in range(Kn):
-                U[i, j] += a * Ut[k, j]
+    _sparse_product(A, cols, ncols, Ut, U)
     for b in range(K):
         o = b * n
         for i in range(n):

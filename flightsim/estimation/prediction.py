@@ -67,6 +67,16 @@ def _numpy_model(motion):
     return getattr(motion, "f_reference", motion.f), motion.jacobian
 
 
+def _horizon_noise(motion, h_p: int, W_nl) -> np.ndarray:
+    """``W_nl`` for eq. (20), checked against the horizon: (n, n) or (>= h_p - 1, n, n)."""
+    if h_p < 1:
+        raise ValueError("h_p must be >= 1")
+    W_all = motion.W_nl if W_nl is None else np.asarray(W_nl, dtype=float)
+    if W_all.ndim == 3 and W_all.shape[0] < h_p - 1:
+        raise ValueError(f"W_nl has {W_all.shape[0]} steps, the horizon needs {h_p - 1}")
+    return W_all
+
+
 def predict_trajectory(motion: MotionModel, x1: np.ndarray, P1: np.ndarray, h_p: int, t0_s: float = 0.0,
                        W_nl: np.ndarray | None = None, W_extra: np.ndarray | None = None,
                        extra_scale: np.ndarray | None = None, P_base: np.ndarray | None = None,
@@ -82,12 +92,8 @@ def predict_trajectory(motion: MotionModel, x1: np.ndarray, P1: np.ndarray, h_p:
     if kargs is None:
         return predict_trajectory_reference(motion, x1, P1, h_p, t0_s, W_nl, W_extra, extra_scale, P_base,
                                             W_base, mix_scale)
-    if h_p < 1:
-        raise ValueError("h_p must be >= 1")
+    W_all = _horizon_noise(motion, h_p, W_nl)
     n = motion.n
-    W_all = motion.W_nl if W_nl is None else np.asarray(W_nl, dtype=float)
-    if W_all.ndim == 3 and W_all.shape[0] < h_p - 1:
-        raise ValueError(f"W_nl has {W_all.shape[0]} steps, the horizon needs {h_p - 1}")
     W3 = W_all[None] if W_all.ndim == 2 else W_all
     W3 = _f64(W3, (W3.shape[0], n, n), "W_nl")
     if P_base is not None:
@@ -132,12 +138,8 @@ def predict_trajectory_reference(motion: MotionModel, x1: np.ndarray, P1: np.nda
     ``sigma^2 = S (B_tau + mix_scale[tau-1] (P_tau - B_tau) + extra_scale[tau-1] H_tau) S^T``
     (:func:`flightsim.estimation.imm.coverage_scale`).
     """
-    if h_p < 1:
-        raise ValueError("h_p must be >= 1")
+    W_all = _horizon_noise(motion, h_p, W_nl)
     S = motion.S
-    W_all = motion.W_nl if W_nl is None else np.asarray(W_nl, dtype=float)
-    if W_all.ndim == 3 and W_all.shape[0] < h_p - 1:
-        raise ValueError(f"W_nl has {W_all.shape[0]} steps, the horizon needs {h_p - 1}")
     n = motion.n
     f, jac = _numpy_model(motion)
     xs = np.empty((h_p, n))
