@@ -5,7 +5,8 @@ Each fleet is generated: N UAVs spread over a 4 km start line heading north to o
 (spheres, prolate and oblate ellipsoids of 40-90 m semi-axes) and orientation, moving at
 8-16 m/s across the UAVs' path (half of them turning once), 120 s simulated, cooperation
 on, 2 m noise. Reported per (N, M): milliseconds of mission-loop wall time per
-UAV-simulated-second (``Mission.run`` only; building the FDMs is start-up), collisions with
+UAV-simulated-second (``Mission.run`` only; building the FDMs is start-up, and an untimed flight
+first loads the compiled kernels), collisions with
 obstacles, and planner fallbacks.
 
 Then the shape ratio: one fleet flown with its rotated ellipsoids and again with spheres of the
@@ -151,6 +152,10 @@ def main() -> None:
     ap.add_argument("--shape-case", type=int, nargs=2, default=[8, 16], metavar=("N", "M"),
                     help="fleet flown twice, with ellipsoids and with equal-volume spheres")
     args = ap.parse_args()
+    # One untimed flight first: the process loads its compiled kernels (numba's cache) on their
+    # first calls, ~0.1 s once, which would otherwise be charged to the first, smallest fleet's
+    # per-UAV-second cost and so to the ratio's denominator.
+    measure(min(args.n), min(args.m), args.seed, min(args.duration_s, 20.0))
     res = {}
     print(f"{'N':>3} {'M':>3}  {'ms/UAV-s':>9}  {'coll':>4}  {'uav-coll':>8}  {'fallbk':>6}  {'p95 ms':>7}  wall s")
     for n in args.n:
