@@ -77,3 +77,29 @@ def test_reset_restores_the_initial_trim(vehicles):
     b = fly(v, Setpoints(25.0, 1.0, -420.0), 5.0)
     assert b[-1].x_m == pytest.approx(a[-1].x_m, abs=1e-6)
     assert b[-1].roll_rad == pytest.approx(a[-1].roll_rad, abs=1e-9)
+
+
+def test_advance_recording_gives_the_states_of_advancing_in_bursts():
+    # Flying one vehicle ahead of the rest (the mission's fly-ahead) must see the states that
+    # advancing it burst by burst would: the same steps, the same numbers.
+    from flightsim.flight.vehicle import Vehicle
+
+    a, b = (Vehicle("uav", [0.0, 0.0, -400.0], 0.0, 22.0, seed=1) for _ in range(2))
+    for v in (a, b):
+        v.set_setpoints(Setpoints(24.0, 0.6, -420.0))
+    rec = a.advance_recording(120, 12)
+    ref = []
+    for _ in range(10):
+        b.advance(12)
+        ref.append(b.state())
+    assert rec == ref and len(rec) == 10
+
+
+def test_ground_out_of_reach_needs_the_height_of_a_dive():
+    from flightsim.flight.vehicle import Vehicle
+
+    high = Vehicle("uav", [0.0, 0.0, -400.0], 0.0, 22.0, seed=1)
+    low = Vehicle("uav", [0.0, 0.0, -30.0], 0.0, 22.0, seed=1)
+    assert high.ground_out_of_reach(1.0) and high.ground_out_of_reach(2.0)
+    assert not high.ground_out_of_reach(8.0)  # 22 m/s and 3 g for 8 s: 1.1 km
+    assert not low.ground_out_of_reach(1.0)  # 30 m against 22 m + 15 m and the gear's clearance

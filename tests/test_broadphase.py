@@ -1,5 +1,6 @@
 """The mission's broad phase changes no result: clearances and contacts against a brute-force pass."""
 
+import math
 import sys
 from pathlib import Path
 
@@ -243,3 +244,80 @@ def test_a_small_instants_floats_are_the_arrays_numbers(monkeypatch):
         arr, ref = m._inst_arrays(inst), m._arrays_of(ust, ost)
         for a, b in zip(arr, ref):
             assert a.shape == b.shape and a.tobytes() == np.ascontiguousarray(b).tobytes()
+
+
+def _contact_scenario(tmp_path):
+    """Two UAVs 30 m apart turned towards each other (10 m spheres), an obstacle in the way and a
+    target: a UAV-UAV contact, a collision and an interception in one small run; a third UAV
+    2 km away, which nothing comes near."""
+    from test_mission import BASE, OBSTACLE
+
+    one = BASE[BASE.index("[[uav]]"):BASE.index("[[target]]")]
+    uav2 = one.replace('"uav1"', '"uav2"').replace("position_m = [0.0, 0.0, -400.0]", "position_m = [0.0, 30.0, -400.0]"
+                                                   ).replace("heading_deg = 0.0", "heading_deg = -25.0")
+    uav3 = one.replace('"uav1"', '"uav3"').replace("position_m = [0.0, 0.0, -400.0]", "position_m = [0.0, 2000.0, -400.0]")
+    text = BASE.format(duration=40.0, target_x=700.0, obstacle=OBSTACLE.format(x=304.0), planner="[planner]\nk1 = 0.0\n")
+    p = tmp_path / "small.toml"
+    p.write_text(text.replace("[[target]]", uav2 + uav3 + "[[target]]", 1))
+    return load_scenario(p)
+
+
+@pytest.mark.parametrize("case", ["contacts", "fleet"])
+def test_flying_uavs_ahead_gives_the_files_of_flying_them_interval_by_interval(tmp_path, monkeypatch, case):
+    # UAVs nothing can come near are flown through a block in one call, their log instants
+    # recorded; the others interval by interval with fine steps. Flown both ways the files must be
+    # byte for byte the same: on a run with every kind of contact, and on a fleet of rotated
+    # ellipsoids (array checks) whose UAVs fly ahead most of the time.
+    import json
+
+    from flightsim.flight.vehicle import Vehicle
+
+    sc = (_contact_scenario(tmp_path) if case == "contacts"
+          else load_scenario(data_root() / "scenarios" / "fleet-test.toml", fleet_scenario(4, 6, seed=3, duration_s=30.0)))
+    calls = []
+    rec = Vehicle.advance_recording
+    monkeypatch.setattr(Vehicle, "advance_recording", lambda self, *a: calls.append(a) or rec(self, *a))
+    outs = {}
+    for ahead in (True, False):
+        monkeypatch.setattr(Mission, "FLY_AHEAD", ahead)
+        calls.clear()
+        outs[ahead] = tmp_path / f"run{ahead}"
+        Mission(sc).run(outs[ahead], progress=False)
+        n_blocks = len(calls)
+        if ahead:
+            flown_ahead = n_blocks
+    assert n_blocks == 0 and flown_ahead > 0
+    a, b = outs.values()
+    if case == "contacts":
+        events = pd.read_csv(a / "events.csv", keep_default_na=False)
+        assert {"uav_collision", "collision", "intercept"} <= set(events.event)
+    for f in ("trajectories.csv", "events.csv", "predictions.csv", "measurements.csv", "plans.csv"):
+        assert (a / f).read_bytes() == (b / f).read_bytes(), f
+    sa, sb = (json.loads((d / "summary.json").read_text()) for d in (a, b))
+    for s in (sa, sb):
+        s.pop("wall_time_s")
+        s.pop("planner")
+    assert sa == sb
+
+
+def test_uavs_side_by_side_fly_ahead_and_closing_ones_do_not(monkeypatch):
+    # The fly-ahead test bounds a UAV pair's closing by its relative velocity and the UAVs'
+    # acceleration: side by side 60 m apart at the same velocity they cannot meet within 1 s; head
+    # on at 22 m/s each they can; and an object in reach makes its UAV busy.
+    from flightsim.flight.vehicle import VehicleState
+
+    m = Mission(load_scenario(data_root() / "scenarios" / "fleet-test.toml", fleet_scenario(3, 1, seed=1)))
+
+    def state(x, y, vn, ve):
+        return VehicleState(0.0, x, y, -400.0, vn, ve, 0.0, math.hypot(vn, ve), math.atan2(ve, vn), 22.0, 0.0, 0.0,
+                            0.0, 0.5)
+
+    far_obj = [(np.array([1e5, 1e5, -400.0]), 10.0, 0.0)] * len(m.objects)
+    for ust, ost, want in (
+            ([state(0, 0, 22, 0), state(0, 60, 22, 0), state(0, 120, 22, 0)], far_obj, [False] * 3),
+            ([state(0, 0, 22, 0), state(60, 0, -22, 0), state(0, 500, 22, 0)], far_obj, [True, True, False]),
+            ([state(0, 0, 22, 0), state(0, 500, 22, 0), state(0, 1000, 22, 0)],
+             [(np.array([0.0, 560.0, -400.0]), 10.0, 0.0)] + far_obj[1:], [False, True, False])):
+        monkeypatch.setattr(m, "_read_states", lambda ust=ust, ost=ost: (ust, ost))
+        m.t_s += 1.0
+        assert m._busy(1.0) == want

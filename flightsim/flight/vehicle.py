@@ -574,6 +574,38 @@ class Vehicle:
                 break
         return self.status
 
+    def advance_recording(self, n_steps: int, every: int) -> list[VehicleState]:
+        """:meth:`advance` ``n_steps`` in bursts of ``every`` steps, the state after each burst.
+
+        One vehicle flown a long stretch on its own keeps JSBSim's working set in the caches,
+        where vehicles taking turns every few steps evict each other's (and the mission's Python
+        work between the turns evicts them all). The states are those :meth:`state` gives at
+        the same steps.
+
+        Returns
+        -------
+        list of VehicleState
+            ``n_steps // every`` states, fewer if the vehicle stopped flying (:attr:`status` says why).
+        """
+        out = []
+        for _ in range(n_steps // every):
+            if self.advance(every) != FLYING:
+                break
+            out.append(self.state())
+        return out
+
+    def ground_out_of_reach(self, duration_s: float) -> bool:
+        """Whether no contact point can reach the ground within ``duration_s``, whatever the autopilot does.
+
+        The CG would have to fall below the gear clearance height (see :meth:`_gear_clear_ft`): a
+        fall from the current speed at 3 g downward the whole time (a dive beyond any the autopilot's
+        bank and pitch limits allow) covers ``v T + 1.5 g T^2``.
+        """
+        agl_m = self._node["position/h-agl-ft"].get_double_value() * M_PER_FT
+        v = self._node["velocities/vt-fps"].get_double_value() * M_PER_FT
+        fall = abs(v) * duration_s + 1.5 * 9.80665 * duration_s**2
+        return agl_m - self._clear_ft * M_PER_FT > fall  # False for NaN
+
     @property
     def t_s(self) -> float:
         return self._node["simulation/sim-time-sec"].get_double_value()

@@ -21,7 +21,9 @@ the truth objects move (drifting with the wind when asked). Interception (a UAV'
 ellipsoid meets a target), collision (it meets an obstacle) and UAV-UAV contact are checked
 at every FDM step whenever the two could be in contact within the next log interval; far
 apart, the interval is integrated in one call, which cannot miss a contact because the gap
-cannot close that fast.
+cannot close that fast. A UAV that nothing can come near for a while is flown through that
+stretch on its own, its log instants recorded (``Mission._fly_sample``): the same states at the
+same instants, with JSBSim's working set kept in the caches.
 
 Rows are written as the run goes; the summary is written however the run ends.
 """
@@ -370,6 +372,15 @@ class Mission:
         self._uu_l = [(i, j, float(self._r_uu[i, j])) for i, j in zip(*(k.tolist() for k in self._uu_ij))]
         self._uav_contact: set[tuple[int, int]] = set()
         self.uav_collisions = 0
+        #: UAV index -> its states at this sample's log instants, for the UAVs flown through the sample
+        #: ahead of the rest (_fly_sample); empty between samples.
+        self._flown_ahead: dict[int, list] = {}
+        self._ahead_t0_s, self._ahead_n = 0.0, 0
+        #: The UAVs flown with the objects, log interval by log interval (all but those flown ahead).
+        self._all_uavs = list(self.uavs)
+        self._flown = self._all_uavs
+        #: Per UAV, the bound of its acceleration the fly-ahead test assumes (see _busy) [m/s^2].
+        self._a_uav = np.array([9.80665 * (math.tan(u.bank_limit_rad) + 1.0) for u in sc.uavs])
         self._Q_uav = np.array([u.safety.shape() for u in sc.uavs]).reshape(-1, 3, 3)
         self._Q_obj = np.array([o.Q for o in self.objects]).reshape(-1, 3, 3)
         self._w_obj = np.array([o.body.w for o in self.objects]).reshape(-1, 3)
@@ -401,7 +412,17 @@ class Mission:
         return inst.ust, inst.ost
 
     def _read_states(self) -> tuple[list, list]:
-        return [a.vehicle.state() for a in self.uavs], [o.state() for o in self.objects]
+        ost = [o.state() for o in self.objects]
+        if not self._flown_ahead:
+            return [a.vehicle.state() for a in self.uavs], ost
+        # The UAVs flown through the sample ahead (see _fly_sample) are read from their records: at
+        # a log instant, the state there; between log instants (fine steps, where none of their
+        # pairs is checked) the next log instant's.
+        k = min(math.ceil((self.t_s - self._ahead_t0_s) / self.sc.log_dt_s - 1e-6), self._ahead_n) - 1
+        if k < 0:  # the sample's first instant is read before any UAV is flown ahead
+            raise RuntimeError(f"states at t = {self.t_s:g} s read after UAVs were flown ahead")
+        ahead = self._flown_ahead
+        return [a.vehicle.state() if i not in ahead else ahead[i][k] for i, a in enumerate(self.uavs)], ost
 
     def _instant(self) -> _Instant:
         """This instant's states, positions, distances and gaps (see :class:`_Instant`), computed
@@ -864,13 +885,24 @@ class Mission:
         dt = 1.0 / rate
         done = 0
         near = self._near(n_steps * dt)
+        if near is not None and self._flown_ahead:
+            # The sample's broad phase put every pair of a UAV flown ahead apart for the whole sample
+            # (_fly_sample): its pairs need no fine steps, and its states between log instants are not
+            # there to check.
+            rows = list(self._flown_ahead)
+            near = (near[0].copy(), near[1].copy())
+            near[0][rows] = False
+            near[1][rows] = False
+            near[1][:, rows] = False
+            if not (near[0].any() or near[1].any()):
+                near = None
         fine = near is not None
         while done < n_steps:
             # Split at the next scheduled setpoint change of any object.
             nxt = self._next_change_s
             to_change = max(1, math.ceil((nxt - self.t_s) / dt - 1e-9)) if math.isfinite(nxt) else n_steps
             chunk = 1 if fine else min(n_steps - done, to_change)
-            for a in self.uavs:
+            for a in self._flown:
                 st = a.vehicle.advance(chunk)
                 if st != FLYING:
                     self._event(self.t_s + chunk * dt, "vehicle_failure", a.spec.id, st)
@@ -898,6 +930,109 @@ class Mission:
                 self._contacts(t, near[0])
                 self._uav_contacts(t, near[1])
         return FLYING
+
+    #: UAVs are flown ahead of the rest (see :meth:`_fly_sample`) in blocks of at most this long [s];
+    #: FLY_AHEAD False flies every UAV interval by interval (the same results: the tests compare).
+    AHEAD_BLOCK_S = 1.0
+    FLY_AHEAD = True
+
+    def _fly_sample(self, steps_ts: int, steps_log: int) -> str:
+        """Fly from one TCU sample to the next: log instants, contact checks, fine steps where near.
+
+        The sample is flown in blocks of log intervals (:attr:`AHEAD_BLOCK_S`). A UAV that nothing
+        could come near within a block (:meth:`_busy`) and that cannot reach the ground in it is
+        flown through the block first, in one
+        :meth:`~flightsim.flight.vehicle.Vehicle.advance_recording` (its setpoints are fixed until
+        the next sample and nothing else acts on it), its states at the log instants recorded; the
+        others are flown with the objects, log interval by log interval, with fine steps where a
+        pair is near. The checks and logs read the same states at the same instants as if every
+        UAV had been flown interval by interval: one JSBSim aircraft flown a long stretch alone
+        keeps its working set in the caches, where aircraft taking turns every few steps (and the
+        mission's Python work between the turns) evict each other's. (A UAV flown ahead is seen at
+        the log instants only: at the fine steps of other pairs its record is the next log
+        instant's, so its peak bank is that of its log instants.)
+
+        Returns a vehicle status other than flying, or FLYING. A UAV flown ahead that stops flying
+        ends the run in the log interval it stopped in, the others flown ahead having flown to
+        the block's end (only a non-finite state can do that: the ground is out of its reach).
+        """
+        dt = 1.0 / self.sc.fdm_rate_hz
+        n_log = steps_ts // steps_log
+        per = max(k for k in range(1, n_log + 1) if n_log % k == 0 and k * steps_log * dt <= max(
+            self.AHEAD_BLOCK_S, steps_log * dt) + 1e-9)
+        self._log_instant()
+        try:
+            for b in range(n_log // per):
+                if b:
+                    self._log_instant()
+                busy = self._busy(per * steps_log * dt) if self.FLY_AHEAD else [True] * len(self.uavs)
+                ahead: dict[int, list] = {}
+                failed = None
+                for i, a in enumerate(self.uavs):
+                    if busy[i] or not a.vehicle.ground_out_of_reach(per * steps_log * dt):
+                        continue
+                    rec = ahead[i] = a.vehicle.advance_recording(per * steps_log, steps_log)
+                    if len(rec) < per:
+                        failed = (len(rec), a)
+                        break
+                self._flown_ahead, self._ahead_t0_s, self._ahead_n = ahead, self.t_s, per
+                self._flown = [a for i, a in enumerate(self.uavs) if i not in ahead]
+                for k in range(per):
+                    if k:
+                        self._log_instant()
+                    if failed is not None and k == failed[0]:
+                        st = failed[1].vehicle.status
+                        self._event(self.t_s + steps_log * dt, "vehicle_failure", failed[1].spec.id, st)
+                        return st
+                    st = self._advance(steps_log)
+                    if st != FLYING:
+                        return st
+                self._flown_ahead, self._flown = {}, self._all_uavs
+        finally:
+            self._flown_ahead, self._flown = {}, self._all_uavs
+        return FLYING
+
+    def _busy(self, horizon_s: float) -> list[bool]:
+        """Per UAV, whether another UAV or an object could come near it within ``horizon_s``.
+
+        UAV-object pairs by :meth:`_near`'s bound (speeds grow by at most 10 m/s each); UAV pairs
+        by their relative motion: within ``T`` the relative position departs from its straight-line
+        extrapolation by at most ``(a_i + a_j) T^2 / 2``, with ``a = g (tan(bank limit) + 1)``
+        per UAV (the coordinated turn's acceleration at the bank limit, plus 1 g for speed and
+        climb changes and gusts). So UAVs flying side by side, 60 m apart, are not near each other
+        for the next second, where their speeds alone would say they are.
+        """
+        inst = self._instant()
+        n = len(self.uavs)
+        busy = [False] * n
+        arr = None
+        if self.objects:
+            v_u = [math.sqrt(s.vn_mps**2 + s.ve_mps**2 + s.vd_mps**2) for s in inst.ust]
+            v_o = [st[1] for st in inst.ost]
+            reach = (max(v_u) + max(v_o) + 20.0) * horizon_s + 1.0
+            small = inst.small
+            if small is not None:
+                far = all(g > reach for row in small[2] for g in row)
+            else:
+                arr = self._inst_arrays(inst)
+                far = bool(arr.gap.min() > reach)
+            if not far:
+                arr = self._inst_arrays(inst)
+                near = arr.gap <= (np.array(v_u)[:, None] + np.array(v_o)[None, :] + 20.0) * horizon_s + 1.0
+                near &= ~self._settled
+                busy = near.any(axis=1).tolist()
+        if n > 1:
+            arr = self._inst_arrays(inst) if arr is None else arr
+            v = np.array([(s.vn_mps, s.ve_mps, s.vd_mps) for s in inst.ust])
+            dv = v[:, None, :] - v[None, :, :]
+            v_rel = np.sqrt(np.sum(dv * dv, axis=2))
+            a = self._a_uav
+            reach_uu = v_rel * horizon_s + 0.5 * (a[:, None] + a[None, :]) * horizon_s**2 + 1.0
+            near_uu = ((arr.duu - self._r_uu) <= reach_uu) & self._uu_pairs
+            if near_uu.any():
+                b_uu = near_uu.any(axis=0) | near_uu.any(axis=1)
+                busy = [x or bool(y) for x, y in zip(busy, b_uu)]
+        return busy
 
     # --- logging and the whole run ---------------------------------------------------
 
@@ -991,11 +1126,8 @@ class Mission:
                     for _ in range(n_samples):
                         self._reached()
                         self._sample()
-                        for _ in range(steps_ts // steps_log):
-                            self._log_instant()
-                            if self._advance(steps_log) != FLYING:
-                                status = "failed"
-                                break
+                        if self._fly_sample(steps_ts, steps_log) != FLYING:
+                            status = "failed"
                         folder.flush()
                         bar.update(round(self.t_s - bar.n, 3))
                         if status == "failed":
