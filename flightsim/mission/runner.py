@@ -884,7 +884,8 @@ class Mission:
         rate = self.sc.fdm_rate_hz
         dt = 1.0 / rate
         done = 0
-        near = self._near(n_steps * dt)
+        # Every UAV flown ahead: the block's broad phase put every pair apart (see below).
+        near = self._near(n_steps * dt) if len(self._flown_ahead) < len(self.uavs) else None
         if near is not None and self._flown_ahead:
             # The sample's broad phase put every pair of a UAV flown ahead apart for the whole sample
             # (_fly_sample): its pairs need no fine steps, and its states between log instants are not
