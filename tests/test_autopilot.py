@@ -84,15 +84,17 @@ def test_advance_recording_gives_the_states_of_advancing_in_bursts():
     # advancing it burst by burst would: the same steps, the same numbers.
     from flightsim.flight.vehicle import Vehicle
 
-    a, b = (Vehicle("uav", [0.0, 0.0, -400.0], 0.0, 22.0, seed=1) for _ in range(2))
-    for v in (a, b):
-        v.set_setpoints(Setpoints(24.0, 0.6, -420.0))
-    rec = a.advance_recording(120, 12)
-    ref = []
-    for _ in range(10):
-        b.advance(12)
-        ref.append(b.state())
-    assert rec == ref and len(rec) == 10
+    for z in (-400.0, -30.0):  # the ground out of reach (no ground check needed), and not
+        a, b = (Vehicle("uav", [0.0, 0.0, z], 0.0, 22.0, seed=1) for _ in range(2))
+        assert a.ground_out_of_reach(1.0) == (z < -100.0)
+        for v in (a, b):
+            v.set_setpoints(Setpoints(24.0, 0.6, z - 20.0))
+        rec = a.advance_recording(120, 12)
+        ref = []
+        for _ in range(10):
+            b.advance(12)
+            ref.append(b.state())
+        assert rec == ref and len(rec) == 10
 
 
 def test_ground_out_of_reach_needs_the_height_of_a_dive():

@@ -580,7 +580,9 @@ class Vehicle:
         One vehicle flown a long stretch on its own keeps JSBSim's working set in the caches,
         where vehicles taking turns every few steps evict each other's (and the mission's Python
         work between the turns evicts them all). The states are those :meth:`state` gives at
-        the same steps.
+        the same steps. With the ground out of reach for the whole stretch
+        (:meth:`ground_out_of_reach`) the steps need no ground check: a non-finite state stops
+        the stretch at the end of its burst rather than at its step.
 
         Returns
         -------
@@ -588,8 +590,31 @@ class Vehicle:
             ``n_steps // every`` states, fewer if the vehicle stopped flying (:attr:`status` says why).
         """
         out = []
+        if self.status != FLYING:
+            return out
+        if not self.ground_out_of_reach(n_steps / self.rate_hz):
+            for _ in range(n_steps // every):
+                if self.advance(every) != FLYING:
+                    break
+                out.append(self.state())
+            return out
+        # The ground out of reach all the way: no contact point can touch it, so no step needs
+        # :meth:`advance`'s ground check; a non-finite state (which stays so) is caught at the end
+        # of its burst.
+        run = self._fdm.run
+        agl = self._node["position/h-agl-ft"].get_double_value
+        w = self.weather
+        update = None if w is None or not (w.varies_with_altitude or w.gusts) else self._update_weather
         for _ in range(n_steps // every):
-            if self.advance(every) != FLYING:
+            if update is None:
+                for _ in range(every):
+                    run()
+            else:
+                for _ in range(every):
+                    update()
+                    run()
+            if not math.isfinite(agl()):
+                self.status = NON_FINITE
                 break
             out.append(self.state())
         return out
