@@ -46,6 +46,7 @@ from flightsim.resources import data_root
 #: share a label. What no label covers is the mission loop's own (its states and bookkeeping).
 _TIMED = (
     (Vehicle, "advance", "JSBSim stepping (Vehicle.advance)"),
+    (Vehicle, "advance_recording", "JSBSim stepping (Vehicle.advance)"),  # a UAV flown ahead, its log states read
     (TCU, "step", "TCU.step (planning, its tracks)"),
     (Mission, "_manage", "mission manager (target tracks)"),
     (TrackPool, "step", "tracks (IMM/EKF, in the pool)"),
