@@ -56,11 +56,13 @@ def test_shared_then_diverging_tracks_equal_private_ones():
     assert not pool._tracks and not pool._refs
 
 
+@pytest.mark.parametrize("how", ["deepcopy", "fork"])
 @pytest.mark.parametrize("options", [{}, {"estimator": "detector"}, {"bias": BiasConfig()}])
-def test_a_copied_track_and_its_original_step_apart_as_private_tracks_do(options):
-    """The pool's copy shares a track's models and constants (Track.__deepcopy__): after the copy,
-    the copy and the original each step bit for bit as a private track with the same history,
-    through rejected outliers and a reopened gate (the one place a filter writes its P in place)."""
+def test_a_copied_track_and_its_original_step_apart_as_private_tracks_do(options, how):
+    """A deep copy shares a track's models and constants (Track.__deepcopy__), the pool's fork its
+    arrays too (Track.fork): after the copy, the copy and the original each step bit for bit as a
+    private track with the same history, through rejected outliers and a reopened gate (which
+    widens P: on a copy of it, or the fork's original would see it)."""
     motion = _motion()
     rng = np.random.default_rng(11)
     R = np.eye(3) * 4.0
@@ -76,7 +78,7 @@ def test_a_copied_track_and_its_original_step_apart_as_private_tracks_do(options
     shared = Track(motion, "o", **options)
     for ms in history:
         shared.step(ms[0].t_s, ms, 10)
-    tracks = {"x": shared, "y": copy.deepcopy(shared)}
+    tracks = {"x": shared, "y": copy.deepcopy(shared) if how == "deepcopy" else shared.fork()}
     private = {u: Track(motion, "o", **options) for u in tracks}
     for u in tracks:
         for ms in history:
@@ -95,6 +97,51 @@ def test_a_copied_track_and_its_original_step_apart_as_private_tracks_do(options
                 reopened[u] += est.report.reopened
     assert tracks["x"].ekf.rejected_total > tracks["y"].ekf.rejected_total > 0 and min(reopened.values()) > 0
     assert tracks["x"].motion is tracks["y"].motion
+
+
+def _state(obj, seen=None) -> list:
+    """Everything an object holds, recursively, as comparable values (arrays as their bytes)."""
+    seen = set() if seen is None else seen
+    if isinstance(obj, np.ndarray):
+        return [obj.dtype.str, obj.shape, obj.tobytes()]
+    if obj is None or isinstance(obj, (bool, int, float, str)):
+        return [obj]
+    if id(obj) in seen:
+        return ["seen"]
+    seen.add(id(obj))
+    if isinstance(obj, dict):
+        return [[k, _state(v, seen)] for k, v in obj.items()]
+    if isinstance(obj, (list, tuple, set, frozenset)):
+        return [type(obj).__name__] + [_state(v, seen) for v in (sorted(obj) if isinstance(obj, (set, frozenset)) else obj)]
+    names = list(getattr(obj, "__dict__", {})) + [n for c in type(obj).__mro__ for n in getattr(c, "__slots__", ())]
+    return [type(obj).__name__] + [[n, _state(getattr(obj, n), seen)] for n in names if hasattr(obj, n)]
+
+
+@pytest.mark.parametrize("options", [{}, {"estimator": "detector"}, {"bias": BiasConfig()}])
+def test_stepping_a_fork_leaves_its_original_as_it_was(options):
+    """The pool forks a shared track on every sample (the first TCU to step it steps a fork): the
+    fork shares the original's arrays, so a step must replace them, not write them, or the TCUs
+    still holding the original would step a changed one. Forked on every sample through outliers
+    (two sources, one with a burst of them) and a turn that reopens the gate."""
+    motion = _motion()
+    rng = np.random.default_rng(11)
+    R = np.eye(3) * 4.0
+    tr = Track(motion, "o", **options)
+    rejected = reopened = 0
+    for k in range(40):
+        t = 2.0 * k
+        truth = np.array([16.0 * t, 5.0 * t + (0.0 if t < 40 else 10.0 * (t - 40) ** 1.5), -400.0])
+        ms = [Measurement(t, truth + rng.normal(0, 2, 3) + (200.0 if k in (13, 14) else 0.0), R, "a"),
+              Measurement(t, truth + rng.normal(0, 2, 3), R, "b")]
+        before = _state(tr)
+        fork = tr.fork()
+        est = fork.step(t, ms[:1] if 12 <= k < 16 else ms, 10)
+        assert _state(tr) == before, k
+        if est is not None:
+            rejected += sum(est.report.rejected)
+            reopened += est.report.reopened
+        tr = fork
+    assert rejected > 0 and reopened > 0
 
 
 def test_a_fleet_flies_byte_identically_with_and_without_the_pool(tmp_path):

@@ -165,13 +165,21 @@ class _EKFCore:
         self._I = np.eye(motion.n)
 
     def __deepcopy__(self, memo: dict) -> _EKFCore:
-        # The state is x and P (replaced, never written in place, except P by the gate's
-        # reopening, which a copy must not share); F, Q, y, S and the identity are only read
-        # or rebound, and the motion model is never written (:func:`deepcopy_sharing`).
+        # The state is x and P (deep-copied: a deep copy owns its state, :meth:`fork` shares it);
+        # F, Q, y, S and the identity are only read or rebound, and the motion model is never
+        # written (:func:`deepcopy_sharing`).
         new = _EKFCore.__new__(_EKFCore)
         new.motion, new.F, new.Q, new.y, new.S, new._I = self.motion, self.F, self.Q, self.y, self.S, self._I
         new.x = copy.deepcopy(self.x, memo)  # through the memo: whatever else refers to them stays so
         new.P = copy.deepcopy(self.P, memo)
+        return new
+
+    def fork(self) -> _EKFCore:
+        """A copy sharing every array with the original: a step replaces ``x``, ``P``, ``F``, ``Q``,
+        ``y`` and ``S``, never writes them in place (:meth:`ObjectEKF.fork`)."""
+        new = _EKFCore.__new__(_EKFCore)
+        new.motion, new.F, new.Q, new.y, new.S, new._I = self.motion, self.F, self.Q, self.y, self.S, self._I
+        new.x, new.P = self.x, self.P
         return new
 
     def predict(self) -> None:
@@ -245,6 +253,21 @@ class ObjectEKF:
 
     def __deepcopy__(self, memo: dict) -> ObjectEKF:
         return deepcopy_sharing(self, memo, self._SHARED)
+
+    def fork(self) -> ObjectEKF:
+        """A copy that steps on its own, sharing the original's arrays and measurements.
+
+        What the track pool steps when two TCUs' histories part (:meth:`Track.fork`): a filter
+        replaces its arrays on every step (``x``, ``P``, ``x_filt``, ``P_filt``, and its gate's
+        rejected and used measurements), never writes them in place, so the two share them until
+        either steps, and step bit for bit as two deep copies would (``tests/test_trackpool.py``);
+        a fifth of a deep copy's cost, which copies every array through ``copy.deepcopy``.
+        """
+        new = ObjectEKF.__new__(ObjectEKF)
+        new.__dict__.update(self.__dict__)
+        new._kf = self._kf.fork()
+        new._gates = dict(self._gates)
+        return new
 
     @property
     def x_prior(self) -> np.ndarray:
@@ -333,7 +356,10 @@ class ObjectEKF:
             agree = self._suspect is not None and self._agrees(self._suspect, measurements[best])
             if agree or self.consecutive_rejections > self.motion.noise.gate_open_after:
                 i_r = self.motion.i_r
-                self._kf.P[i_r, i_r] *= self.motion.noise.reopen_inflation
+                # on a copy: a forked filter shares its P with the original (:meth:`fork`)
+                P = self._kf.P.copy()
+                P[i_r, i_r] *= self.motion.noise.reopen_inflation
+                self._kf.P = P
                 rejected[best] = False
                 nis = [self.nis(m, b) for m, b in zip(measurements, blocks)]
                 reopened = True

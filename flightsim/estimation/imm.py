@@ -529,6 +529,16 @@ class ObjectIMM:
     def __deepcopy__(self, memo: dict) -> ObjectIMM:
         return deepcopy_sharing(self, memo, self._SHARED)
 
+    def fork(self) -> ObjectIMM:
+        """A copy that steps on its own, sharing the original's arrays (:meth:`ObjectEKF.fork`): the
+        mode probabilities, priors and the combined estimate are replaced on every step, never
+        written in place, and the modes' filters and the gate are forked."""
+        new = ObjectIMM.__new__(ObjectIMM)
+        new.__dict__.update(self.__dict__)
+        new.filters = [f.fork() for f in self.filters]
+        new._gater = self._gater.fork()
+        return new
+
     def _set_prior(self) -> None:
         self._x_prior, self._P_prior = combine(self.mu, [f.x_prior for f in self.filters],
                                                [f.P_prior for f in self.filters])

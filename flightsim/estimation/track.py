@@ -45,6 +45,7 @@ first-detection start gives the planner an obstacle at the sample it is first se
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 
@@ -189,6 +190,26 @@ class Track:
 
     def __deepcopy__(self, memo: dict) -> Track:
         return deepcopy_sharing(self, memo, self._SHARED)
+
+    def fork(self) -> Track:
+        """A copy that steps on its own: what the track pool steps when two TCUs' histories part.
+
+        It shares the original's arrays, which a step replaces rather than writes
+        (:meth:`~flightsim.estimation.ekf.ObjectEKF.fork`), and copies what a step changes in
+        place: the start window, the discarded times and the bias filter (deep-copied). The two
+        then step bit for bit as two deep copies would, for the cost of a few objects (a deep
+        copy goes through ``copy.deepcopy`` for every array: ~40 us a track, on every sample
+        of a track shared by several TCUs, as the first of them to step copies it).
+        """
+        new = Track.__new__(Track)
+        new.__dict__.update(self.__dict__)
+        if self.ekf is not None:
+            new.ekf = self.ekf.fork()
+        new._window = list(self._window)
+        new.discarded = list(self.discarded)
+        if self.bias is not None:
+            new.bias = copy.deepcopy(self.bias)
+        return new
 
     @property
     def initialized(self) -> bool:

@@ -21,7 +21,6 @@ shared result is, bit for bit, the one each would have computed alone.
 
 from __future__ import annotations
 
-import copy
 import itertools
 from collections.abc import Callable
 
@@ -90,8 +89,8 @@ class TrackPool:
             tr = make()
         else:
             tr = self._tracks[key]
-            if self._refs[key] > 1:  # others hold it still: step a copy (sharing the models, Track.__deepcopy__)
-                tr = copy.deepcopy(tr)
+            if self._refs[key] > 1:  # others hold it still: step a copy (sharing its arrays, Track.fork)
+                tr = tr.fork()
             self.release(key)
         est = tr.step(t_s, list(measurements), h_p)
         self.computed += 1
