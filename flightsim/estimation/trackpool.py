@@ -33,7 +33,8 @@ def make_key(object_id: str, object_class: str, motion: MotionModel, options: di
     """What identifies a new track (the ``make_key`` of :meth:`TrackPool.step`): object, class, the
     very motion model and the track options. Every caller that should share a new track builds it
     here (the TCUs and the mission manager), so that equal tracks get equal keys."""
-    return (object_id, object_class, id(motion), repr(sorted(options.items())))
+    # every TCU calls this on every sample, mostly with no options: their repr without the sort
+    return (object_id, object_class, id(motion), repr(sorted(options.items())) if options else "[]")
 
 
 class TrackPool:
@@ -77,14 +78,15 @@ class TrackPool:
         if t_s != self._t:
             self._memo.clear()
             self._t = t_s
-        sig = (key, make_key if key is None else (), t_s, h_p, tuple(id(m) for m in measurements))
+        # map(id, ...): a group's TCUs present each obstacle's measurements, a dozen or more, on every
+        # sample, and a generator costs a call per measurement
+        sig = (key, make_key if key is None else (), t_s, h_p, tuple(map(id, measurements)))
         hit = self._memo.get(sig)
-        if hit is not None:
-            new, est = hit
-            self._refs[new] += 1
+        if hit is not None:  # the common case by far: all but the first TCU of a group
+            self._refs[hit[0]] += 1
             self.release(key)
             self.shared += 1
-            return new, est
+            return hit
         if key is None:
             tr = make()
         else:
@@ -92,7 +94,7 @@ class TrackPool:
             if self._refs[key] > 1:  # others hold it still: step a copy (sharing its arrays, Track.fork)
                 tr = tr.fork()
             self.release(key)
-        est = tr.step(t_s, list(measurements), h_p)
+        est = tr.step(t_s, measurements, h_p)  # Track.step copies the list it is given
         self.computed += 1
         new = next(self._ids)
         self._tracks[new] = tr
