@@ -70,3 +70,28 @@ def test_predict_and_update_equal_filterpys_bit_for_bit(name, course):
         ekf.predict()
         assert ekf.x_prior.tobytes() == ref.x.reshape(-1).tobytes()
         assert ekf.P_prior.tobytes() == ref.P.tobytes()
+
+
+@pytest.mark.parametrize("course", [False, True])
+def test_the_gates_nis_of_several_measurements_are_each_ones_bit_for_bit(course):
+    # the gate solves the position-only measurements' S nu' = nu in one call (ObjectEKF._nis_all):
+    # each NIS must be what nis() gives the measurement alone, with and without a bias block
+    m = MotionModel(load_model(ROOT / "identification/obstacle.json", ts_s=2.0))
+    rng = np.random.default_rng(8)
+    r = np.array([20.0, 0.4, -300.0])
+    for trial in range(40):
+        L = rng.standard_normal((m.n, m.n))
+        ekf = ObjectEKF(m, m.state(r, r, rng.standard_normal(2) * 100.0), L @ L.T * 10.0 ** rng.uniform(-2, 2))
+        k = 1 + trial % 12
+        ms = []
+        for i in range(k):
+            G = rng.standard_normal((3, 3))
+            ms.append(Measurement(0.0, m.S @ ekf.x_prior + rng.standard_normal(3) * 10.0 ** rng.uniform(-1, 2),
+                                  G @ G.T + np.eye(3) * rng.uniform(0.1, 9.0), f"u{i}",
+                                  heading_rad=0.3 if course and i == k - 1 else None))
+        blocks = [None] * k
+        if trial % 2:
+            blocks = [None if i % 3 == 0 else np.diag(rng.uniform(0.0, 4.0, 3)) for i in range(k)]
+        got = ekf._nis_all(ms, blocks)
+        assert got == [ekf.nis(x, b) for x, b in zip(ms, blocks)]
+        assert all(type(v) is float for v in got)

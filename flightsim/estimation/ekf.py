@@ -318,6 +318,25 @@ class ObjectEKF:
         S = H @ self.P_prior @ H.T + R
         return float(nu @ np.linalg.solve(S, nu))
 
+    def _nis_all(self, measurements: list[Measurement], blocks: list[np.ndarray | None]) -> list[float]:
+        """:meth:`nis` of each measurement (``blocks``: each one's ``R_extra`` or None), bit for bit.
+
+        Position-only measurements (all but a cooperative object's reports) share ``H = C``, so
+        ``H x`` and ``H P H^T`` are made once and the ``S nu' = nu`` solved in one call (numpy's
+        solve is LAPACK's on each matrix alike): a group's dozen measurements of an obstacle cost
+        a dozen of each before, most of its update.
+        """
+        if not measurements or any(m.heading_rad is not None for m in measurements):
+            return [self.nis(m, b) for m, b in zip(measurements, blocks)]
+        C = self.motion.C
+        nu = np.array([m.position_m for m in measurements], dtype=float) - C @ self.x_prior
+        R = np.array([m.cov_m2 for m in measurements], dtype=float)
+        for r, b in zip(R, blocks):
+            if b is not None:
+                r += b
+        sol = np.linalg.solve(C @ self.P_prior @ C.T + R, nu[:, :, None])
+        return [float(v @ w[:, 0]) for v, w in zip(nu, sol)]
+
     def _agrees(self, prev: Measurement, cur: Measurement) -> bool:
         """Whether the last used, ``prev`` and ``cur`` positions lie on a smooth path.
 
@@ -342,7 +361,7 @@ class ObjectEKF:
         """
         blocks = [None if R_extra is None else R_extra[3 * i:3 * i + 3, 3 * i:3 * i + 3]
                   for i in range(len(measurements))]
-        nis = [self.nis(m, b) for m, b in zip(measurements, blocks)]
+        nis = self._nis_all(measurements, blocks)
         dofs = [3 if m.heading_rad is None else 4 for m in measurements]
         rejected = [self.gating and v > self._gate_for(k) for v, k in zip(nis, dofs)]
         reopened = False
@@ -361,7 +380,7 @@ class ObjectEKF:
                 P[i_r, i_r] *= self.motion.noise.reopen_inflation
                 self._kf.P = P
                 rejected[best] = False
-                nis = [self.nis(m, b) for m, b in zip(measurements, blocks)]
+                nis = self._nis_all(measurements, blocks)
                 reopened = True
                 self.consecutive_rejections = 0
                 self._suspect = None
