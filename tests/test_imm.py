@@ -9,6 +9,7 @@ import pytest
 from filterpy.kalman import IMMEstimator, KalmanFilter
 from threadpoolctl import threadpool_limits
 
+from flightsim.estimation import imm as imm_module
 from flightsim.estimation import truthsim
 from flightsim.estimation.bias import BiasConfig, SensorBiasFilter
 from flightsim.estimation.consistency import matched_monte_carlo_imm
@@ -99,6 +100,19 @@ def test_imm_mixing_equals_filterpys_imm_estimator_on_a_linear_case():
 
 
 # --- prediction over the horizon ---------------------------------------------------
+
+def test_the_mode_choices_on_floats_are_numpys_argmax_and_argmin():
+    # the gate's mode (largest position trace) and the coverage's base mode (smallest) are picked on
+    # Python floats: the same index as numpy's, first of ties, a NaN as numpy counts it
+    nan = math.nan
+    cases = [[1.0], [2.0, 1.0], [1.0, 2.0], [3.0, 3.0], [1.0, 3.0, 3.0, 0.5], [nan, 1.0], [1.0, nan],
+             [1.0, nan, nan], [nan, nan], [-0.0, 0.0], [0.0, -0.0], [math.inf, 1.0], [-math.inf, nan]]
+    rng = np.random.default_rng(0)
+    cases += [list(rng.integers(0, 3, 4).astype(float)) for _ in range(50)]
+    for v in cases:
+        assert imm_module._argmax(v) == int(np.argmax(v)), v
+        assert imm_module._argmin(v) == int(np.argmin(v)), v
+
 
 def test_horizon_variance_uses_the_propagated_mode_probabilities():
     m = motion()

@@ -333,19 +333,51 @@ def mix(mu: np.ndarray, Pi: np.ndarray, xs: list[np.ndarray], Ps: list[np.ndarra
     c : (M,) ``P(mode j at k+1 | Z^k)``
     x0s, P0s : per mode, the mixed ``x0_j`` and ``P0_j``
     """
-    mu = np.ascontiguousarray(mu, dtype=np.float64)
-    Pi = np.ascontiguousarray(Pi, dtype=np.float64)
-    c = mu @ Pi
-    X = np.array(xs, dtype=np.float64)
-    P = np.array(Ps, dtype=np.float64)
-    J = np.zeros((len(mu),) + P.shape[1:])
-    has_J = np.zeros(len(mu), dtype=np.bool_)
+    c, x0s, P0s = mix_stacked(mu, Pi, xs, Ps, *entry_stack(entry, len(mu), np.shape(Ps[0])[0]))
+    return c, list(x0s), list(P0s)
+
+
+def entry_stack(entry: list[np.ndarray | None] | None, M: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`mix`'s ``entry`` as the compiled mixing reads it: the jumps (M, n, n), zero where a mode
+    has none, and which modes have one (M,) (made once per IMM: :meth:`ObjectIMM.predict`)."""
+    J = np.zeros((M, n, n))
+    has_J = np.zeros(M, dtype=np.bool_)
     for j, e in enumerate(entry or ()):
         if e is not None:
             J[j], has_J[j] = e, True
+    return J, has_J
+
+
+def mix_stacked(mu: np.ndarray, Pi: np.ndarray, xs: list[np.ndarray], Ps: list[np.ndarray], J: np.ndarray,
+                has_J: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`mix` with the entry jumps of :func:`entry_stack`; ``x0s`` (M, n) and ``P0s`` (M, n, n) as arrays."""
+    mu = np.ascontiguousarray(mu, dtype=np.float64)
+    Pi = np.ascontiguousarray(Pi, dtype=np.float64)
+    c = mu @ Pi
     # compiled: the elementwise arithmetic of mix_reference in its order, the same bits
-    x0s, P0s = _kernels.mix(mu, Pi, c, X, P, J, has_J)
-    return c, list(x0s), list(P0s)
+    x0s, P0s = _kernels.mix(mu, Pi, c, np.array(xs, dtype=np.float64), np.array(Ps, dtype=np.float64), J, has_J)
+    return c, x0s, P0s
+
+
+def _argmax(values: list[float]) -> int:
+    """``np.argmax`` of a short list of floats (the first of the largest; a NaN, as in numpy, counts
+    as the largest) without making an array of it, a few microseconds on every IMM sample."""
+    best = 0
+    for i in range(1, len(values)):
+        v, b = values[i], values[best]
+        if not math.isnan(b) and (v > b or math.isnan(v)):
+            best = i
+    return best
+
+
+def _argmin(values: list[float]) -> int:
+    """``np.argmin`` of a short list of floats, as :func:`_argmax` (a NaN counts as the smallest)."""
+    best = 0
+    for i in range(1, len(values)):
+        v, b = values[i], values[best]
+        if not math.isnan(b) and (v < b or math.isnan(v)):
+            best = i
+    return best
 
 
 def mix_reference(mu: np.ndarray, Pi: np.ndarray, xs: list[np.ndarray], Ps: list[np.ndarray],
@@ -475,7 +507,8 @@ class ObjectIMM:
     #: What a copy shares with the original (:func:`~flightsim.estimation.ekf.deepcopy_sharing`):
     #: the modes' motion models and the matrices fixed at construction, and the cache of hazard
     #: scales (a function of ``h_p`` and those constants alone).
-    _SHARED = frozenset(("modes", "motion", "Pi", "names", "_W_nl", "_entry", "_hazard", "_scales", "_sel"))
+    _SHARED = frozenset(("modes", "motion", "Pi", "names", "_W_nl", "_entry", "_entry_J", "_entry_has", "_hazard",
+                         "_scales", "_sel"))
 
     def __init__(self, modes: list[MotionModel], transition: np.ndarray, x0: np.ndarray, P0: np.ndarray,
                  c0: np.ndarray, names: tuple[str, ...] | None = None,
@@ -498,6 +531,7 @@ class ObjectIMM:
             self._W_nl[j][self.motion.i_r, self.motion.i_r] += np.diag(np.square(extra))
         # the setpoint jump of a switch into each mode (IMMMode entry_*)
         self._entry = entry_covariances(self.motion, entry, entry_steps)
+        self._entry_J, self._entry_has = entry_stack(self._entry, len(self.modes), self.motion.n)
         # the setpoint changes still to come (IMMConfig.hazard_walk): the same in every mode, in a
         # recursion of its own so that its share can be scaled to a coverage (predict_horizon)
         self._hazard = None
@@ -553,7 +587,7 @@ class ObjectIMM:
         if self._gater.consecutive_rejections > 0:
             self._gater.set_prior(self._x_prior, self._P_prior)
             return
-        j = int(np.argmax([self._position_trace(f.P_prior) for f in self.filters]))
+        j = _argmax([self._position_trace(f.P_prior) for f in self.filters])
         self._gater.set_prior(self.filters[j].x_prior, self.filters[j].P_prior)
 
     def _position_trace(self, P: np.ndarray) -> float:
@@ -582,7 +616,7 @@ class ObjectIMM:
 
     @property
     def mode_probabilities(self) -> tuple[float, ...]:
-        return tuple(float(v) for v in self.mu)
+        return tuple(self.mu.tolist())
 
     def nis(self, m: Measurement, R_extra: np.ndarray | None = None) -> float:
         """NIS of ``m`` against the gate's prior (the most uncertain mode's)."""
@@ -615,8 +649,8 @@ class ObjectIMM:
 
     def predict(self) -> None:
         """Steps 4-5: mix, predict each mode (eqs. 13, 14), combine the prior with ``c``."""
-        c, x0s, P0s = mix(self.mu, self.Pi, [f.x_prior for f in self.filters], [f.P_prior for f in self.filters],
-                          self._entry)
+        c, x0s, P0s = mix_stacked(self.mu, self.Pi, [f.x_prior for f in self.filters],
+                                  [f.P_prior for f in self.filters], self._entry_J, self._entry_has)
         for f, x0, P0 in zip(self.filters, x0s, P0s):
             f.set_prior(x0, P0)
             f.predict()
@@ -656,7 +690,7 @@ class ObjectIMM:
         W = np.einsum("tm,mij->tij", all_probs[1:], self._W_nl)  # tau = 2 .. h_p
         base = {}
         if self._mode_coverage and len(self.filters) > 1:
-            b = int(np.argmin([self._position_trace(f.P_prior) for f in self.filters]))
+            b = _argmin([self._position_trace(f.P_prior) for f in self.filters])
             base = {"P_base": self.filters[b].P_prior, "W_base": self._W_nl[b],
                     "mix_scale": np.full(h_p, coverage_scale1(1.0 - float(all_probs[0, b]), self._coverage))}
         if self._hazard is None:

@@ -175,6 +175,7 @@ class Track:
         self.object_id = object_id
         self.estimator = estimator
         self.imm_config = imm or IMMConfig()
+        self._mode_names = tuple(md.name for md in self.imm_config.modes)
         self.start = start
         self.start_prior = start_prior or StartPrior()
         self.bias = bias if isinstance(bias, SensorBiasFilter) or bias is None else SensorBiasFilter(bias)
@@ -286,7 +287,7 @@ class Track:
 
     def _modes(self) -> tuple[tuple[float, ...], tuple[str, ...]]:
         if self.estimator == "imm":
-            names = tuple(md.name for md in self.imm_config.modes)
+            names = self._mode_names
             if isinstance(self.ekf, ObjectIMM):
                 return self.ekf.mode_probabilities, names
             return tuple(float(v) for v in self.imm_config.initial_probabilities), names
