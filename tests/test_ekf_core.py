@@ -95,3 +95,26 @@ def test_the_gates_nis_of_several_measurements_are_each_ones_bit_for_bit(course)
         got = ekf._nis_all(ms, blocks)
         assert got == [ekf.nis(x, b) for x, b in zip(ms, blocks)]
         assert all(type(v) is float for v in got)
+
+
+def test_stacked_rows_of_position_measurements_are_the_block_rows_of_each():
+    # the filterpy tests take stacked() as given: it must be each measurement's rows (eq. 15) one under
+    # the other, R block-diagonal, whichever path builds them (position-only, or with a course report)
+    m = MotionModel(load_model(ROOT / "identification/obstacle.json", ts_s=2.0))
+    ekf = ObjectEKF(m, np.zeros(m.n), np.eye(m.n))
+    rng = np.random.default_rng(2)
+    for k in range(1, 7):
+        for course in (False, True):
+            ms = [Measurement(0.0, rng.standard_normal(3) * 100.0, np.diag(rng.uniform(1.0, 9.0, 3)), f"u{i}",
+                              heading_rad=0.5 if course and i == 0 else None) for i in range(k)]
+            z, H, R, mask = ekf.stacked(ms)
+            rows = [ekf._rows(x) for x in ms]
+            sizes = [len(r[0]) for r in rows]
+            assert z.shape == (sum(sizes), 1) and z.reshape(-1).tobytes() == np.concatenate([r[0] for r in rows]).tobytes()
+            assert H.flags.c_contiguous and H.tobytes() == np.vstack([r[1] for r in rows]).tobytes()
+            assert mask.tolist() == np.concatenate([r[3] for r in rows]).tolist()
+            at = np.cumsum([0] + sizes)
+            for i, r in enumerate(rows):
+                blk = R[at[i]:at[i + 1]]
+                assert blk[:, at[i]:at[i + 1]].tobytes() == np.asarray(r[2], dtype=float).tobytes()
+                assert not np.delete(blk, np.s_[at[i]:at[i + 1]], axis=1).any()

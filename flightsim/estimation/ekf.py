@@ -80,7 +80,7 @@ class UpdateReport:
 
     @property
     def used(self) -> int:
-        return sum(not r for r in self.rejected)
+        return self.rejected.count(False)
 
 
 def fuse(measurements: list[Measurement]) -> tuple[np.ndarray, np.ndarray]:
@@ -293,7 +293,7 @@ class ObjectEKF:
     @staticmethod
     def _residual(z, hx, mask):
         nu = np.asarray(z, dtype=float) - np.asarray(hx, dtype=float)
-        if mask.any():  # only a course residual is wrapped (most measurements carry none)
+        if np.count_nonzero(mask):  # only a course residual is wrapped (most measurements carry none)
             nu[mask] = _wrap(nu[mask])
         return nu
 
@@ -326,8 +326,8 @@ class ObjectEKF:
         solve is LAPACK's on each matrix alike): a group's dozen measurements of an obstacle cost
         a dozen of each before, most of its update.
         """
-        if not measurements or any(m.heading_rad is not None for m in measurements):
-            return [self.nis(m, b) for m, b in zip(measurements, blocks)]
+        if len(measurements) < 2 or any(m.heading_rad is not None for m in measurements):
+            return [self.nis(m, b) for m, b in zip(measurements, blocks)]  # one: nis() is the quicker
         C = self.motion.C
         nu = np.array([m.position_m for m in measurements], dtype=float) - C @ self.x_prior
         R = np.array([m.cov_m2 for m in measurements], dtype=float)
@@ -434,16 +434,24 @@ class ObjectEKF:
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The stacked ``z`` (m, 1), ``H`` (m, n), block-diagonal ``R`` (plus ``R_extra``) and angle
         mask (m,) of ``used``: what :meth:`apply_stacked` needs (the IMM builds it once for all modes)."""
-        rows = [self._rows(m) for m in used]
-        z = np.concatenate([r[0] for r in rows]).reshape(-1, 1)
-        H = np.vstack([r[1] for r in rows])
-        mask = np.concatenate([r[3] for r in rows])
-        R = np.zeros((len(mask), len(mask)))
-        i = 0
-        for r in rows:
-            k = len(r[0])
-            R[i:i + k, i:i + k] = r[2]
-            i += k
+        if all(m.heading_rad is None for m in used):  # position-only (nearly all): the rows directly
+            z = np.concatenate([m.position_m for m in used]).reshape(-1, 1)
+            H = np.vstack([self.motion.C] * len(used))
+            mask = np.zeros(3 * len(used), bool)
+            R = np.zeros((len(mask), len(mask)))
+            for i, m in enumerate(used):
+                R[3 * i:3 * i + 3, 3 * i:3 * i + 3] = m.cov_m2
+        else:
+            rows = [self._rows(m) for m in used]
+            z = np.concatenate([r[0] for r in rows]).reshape(-1, 1)
+            H = np.vstack([r[1] for r in rows])
+            mask = np.concatenate([r[3] for r in rows])
+            R = np.zeros((len(mask), len(mask)))
+            i = 0
+            for r in rows:
+                k = len(r[0])
+                R[i:i + k, i:i + k] = r[2]
+                i += k
         if R_extra is not None:
             R = R + R_extra
         return z, H, R, mask
