@@ -70,6 +70,7 @@ coverage by samples since a turn began, and with no turn in the horizon, already
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 
@@ -251,6 +252,14 @@ class IMMConfig:
     def Pi(self) -> np.ndarray:
         """The transition matrix, shape (M, M)."""
         return np.asarray(self.transition, dtype=float)
+
+
+@functools.lru_cache(maxsize=64)
+def _shared_mode_motions(motion: MotionModel, config: IMMConfig) -> tuple[MotionModel, ...]:
+    """:func:`mode_motions` made once per class model and configuration (the motion models are never
+    written: every IMM of the class shares them, as its copies do); each new track's two IMMs made
+    their own, 80 us each. Keyed on the model's identity and the (frozen) configuration's value."""
+    return tuple(mode_motions(motion, config))
 
 
 def mode_motions(motion: MotionModel, config: IMMConfig) -> list[MotionModel]:
@@ -553,7 +562,8 @@ class ObjectIMM:
     @classmethod
     def from_config(cls, motion: MotionModel, config: IMMConfig, x0: np.ndarray, P0: np.ndarray) -> ObjectIMM:
         """The IMM of ``config``'s modes on ``motion``'s class, starting on ``config.initial_probabilities``."""
-        return cls(mode_motions(motion, config), config.Pi, x0, P0, np.asarray(config.initial_probabilities),
+        return cls(list(_shared_mode_motions(motion, config)), config.Pi, x0, P0,
+                   np.asarray(config.initial_probabilities),
                    tuple(m.name for m in config.modes),
                    [(m.horizon_speed_mps, m.horizon_heading_rad, m.horizon_z_m) for m in config.modes],
                    config.hazard_walk(motion.ts_s), motion.ts_s / config.manoeuvre_interval_s,

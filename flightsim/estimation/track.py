@@ -65,6 +65,9 @@ from flightsim.estimation.imm import IMMConfig, ObjectIMM
 from flightsim.estimation.motion import MotionModel
 from flightsim.estimation.prediction import Prediction
 
+#: The IMM of a track given none (frozen: shared, and its checks run once, not per track).
+_DEFAULT_IMM = IMMConfig()
+
 #: The estimators a track may run (module docstring); the first is the default.
 ESTIMATORS = ("imm", "detector", "ekf")
 #: How a track starts: from the first detection (the default) or from three agreeing samples.
@@ -174,7 +177,7 @@ class Track:
         self.motion = motion
         self.object_id = object_id
         self.estimator = estimator
-        self.imm_config = imm or IMMConfig()
+        self.imm_config = imm or _DEFAULT_IMM
         self._mode_names = tuple(md.name for md in self.imm_config.modes)
         self.start = start
         self.start_prior = start_prior or StartPrior()
