@@ -194,7 +194,10 @@ class _EKFCore:
         SI = scipy.linalg.inv(self.S)
         K = PHT.dot(SI)
         hx = H @ self.x
-        self.y = ObjectEKF._residual(z.reshape(-1), hx.reshape(-1), mask).reshape(-1, 1)
+        if np.count_nonzero(mask):
+            self.y = ObjectEKF._residual(z.reshape(-1), hx.reshape(-1), mask).reshape(-1, 1)
+        else:  # no course to wrap: the residual's subtraction as it is, in (m, 1)
+            self.y = z - hx
         self.x = self.x + np.dot(K, self.y)
         I_KH = self._I - np.dot(K, H)
         self.P = np.dot(I_KH, self.P).dot(I_KH.T) + np.dot(K, R).dot(K.T)
