@@ -80,7 +80,7 @@ class UpdateReport:
 
     @property
     def used(self) -> int:
-        return sum(not r for r in self.rejected)
+        return self.rejected.count(False)
 
 
 def fuse(measurements: list[Measurement]) -> tuple[np.ndarray, np.ndarray]:
@@ -165,13 +165,21 @@ class _EKFCore:
         self._I = np.eye(motion.n)
 
     def __deepcopy__(self, memo: dict) -> _EKFCore:
-        # The state is x and P (replaced, never written in place, except P by the gate's
-        # reopening, which a copy must not share); F, Q, y, S and the identity are only read
-        # or rebound, and the motion model is never written (:func:`deepcopy_sharing`).
+        # The state is x and P (deep-copied: a deep copy owns its state, :meth:`fork` shares it);
+        # F, Q, y, S and the identity are only read or rebound, and the motion model is never
+        # written (:func:`deepcopy_sharing`).
         new = _EKFCore.__new__(_EKFCore)
         new.motion, new.F, new.Q, new.y, new.S, new._I = self.motion, self.F, self.Q, self.y, self.S, self._I
         new.x = copy.deepcopy(self.x, memo)  # through the memo: whatever else refers to them stays so
         new.P = copy.deepcopy(self.P, memo)
+        return new
+
+    def fork(self) -> _EKFCore:
+        """A copy sharing every array with the original: a step replaces ``x``, ``P``, ``F``, ``Q``,
+        ``y`` and ``S``, never writes them in place (:meth:`ObjectEKF.fork`)."""
+        new = _EKFCore.__new__(_EKFCore)
+        new.motion, new.F, new.Q, new.y, new.S, new._I = self.motion, self.F, self.Q, self.y, self.S, self._I
+        new.x, new.P = self.x, self.P
         return new
 
     def predict(self) -> None:
@@ -186,7 +194,10 @@ class _EKFCore:
         SI = scipy.linalg.inv(self.S)
         K = PHT.dot(SI)
         hx = H @ self.x
-        self.y = ObjectEKF._residual(z.reshape(-1), hx.reshape(-1), mask).reshape(-1, 1)
+        if np.count_nonzero(mask):
+            self.y = ObjectEKF._residual(z.reshape(-1), hx.reshape(-1), mask).reshape(-1, 1)
+        else:  # no course to wrap: the residual's subtraction as it is, in (m, 1)
+            self.y = z - hx
         self.x = self.x + np.dot(K, self.y)
         I_KH = self._I - np.dot(K, H)
         self.P = np.dot(I_KH, self.P).dot(I_KH.T) + np.dot(K, R).dot(K.T)
@@ -246,6 +257,21 @@ class ObjectEKF:
     def __deepcopy__(self, memo: dict) -> ObjectEKF:
         return deepcopy_sharing(self, memo, self._SHARED)
 
+    def fork(self) -> ObjectEKF:
+        """A copy that steps on its own, sharing the original's arrays and measurements.
+
+        What the track pool steps when two TCUs' histories part (:meth:`Track.fork`): a filter
+        replaces its arrays on every step (``x``, ``P``, ``x_filt``, ``P_filt``, and its gate's
+        rejected and used measurements), never writes them in place, so the two share them until
+        either steps, and step bit for bit as two deep copies would (``tests/test_trackpool.py``);
+        a fifth of a deep copy's cost, which copies every array through ``copy.deepcopy``.
+        """
+        new = ObjectEKF.__new__(ObjectEKF)
+        new.__dict__.update(self.__dict__)
+        new._kf = self._kf.fork()
+        new._gates = dict(self._gates)
+        return new
+
     @property
     def x_prior(self) -> np.ndarray:
         """``x(k|k-1)`` before :meth:`update`, ``x(k+1|k)`` after :meth:`predict`, shape (n,)."""
@@ -270,7 +296,7 @@ class ObjectEKF:
     @staticmethod
     def _residual(z, hx, mask):
         nu = np.asarray(z, dtype=float) - np.asarray(hx, dtype=float)
-        if mask.any():  # only a course residual is wrapped (most measurements carry none)
+        if np.count_nonzero(mask):  # only a course residual is wrapped (most measurements carry none)
             nu[mask] = _wrap(nu[mask])
         return nu
 
@@ -294,6 +320,25 @@ class ObjectEKF:
         nu = self._residual(z, H @ self.x_prior, mask)
         S = H @ self.P_prior @ H.T + R
         return float(nu @ np.linalg.solve(S, nu))
+
+    def _nis_all(self, measurements: list[Measurement], blocks: list[np.ndarray | None]) -> list[float]:
+        """:meth:`nis` of each measurement (``blocks``: each one's ``R_extra`` or None), bit for bit.
+
+        Position-only measurements (all but a cooperative object's reports) share ``H = C``, so
+        ``H x`` and ``H P H^T`` are made once and the ``S nu' = nu`` solved in one call (numpy's
+        solve is LAPACK's on each matrix alike): a group's dozen measurements of an obstacle cost
+        a dozen of each before, most of its update.
+        """
+        if len(measurements) < 2 or any(m.heading_rad is not None for m in measurements):
+            return [self.nis(m, b) for m, b in zip(measurements, blocks)]  # one: nis() is the quicker
+        C = self.motion.C
+        nu = np.array([m.position_m for m in measurements], dtype=float) - C @ self.x_prior
+        R = np.array([m.cov_m2 for m in measurements], dtype=float)
+        for r, b in zip(R, blocks):
+            if b is not None:
+                r += b
+        sol = np.linalg.solve(C @ self.P_prior @ C.T + R, nu[:, :, None])
+        return [float(v @ w[:, 0]) for v, w in zip(nu, sol)]
 
     def _agrees(self, prev: Measurement, cur: Measurement) -> bool:
         """Whether the last used, ``prev`` and ``cur`` positions lie on a smooth path.
@@ -319,7 +364,7 @@ class ObjectEKF:
         """
         blocks = [None if R_extra is None else R_extra[3 * i:3 * i + 3, 3 * i:3 * i + 3]
                   for i in range(len(measurements))]
-        nis = [self.nis(m, b) for m, b in zip(measurements, blocks)]
+        nis = self._nis_all(measurements, blocks)
         dofs = [3 if m.heading_rad is None else 4 for m in measurements]
         rejected = [self.gating and v > self._gate_for(k) for v, k in zip(nis, dofs)]
         reopened = False
@@ -333,9 +378,12 @@ class ObjectEKF:
             agree = self._suspect is not None and self._agrees(self._suspect, measurements[best])
             if agree or self.consecutive_rejections > self.motion.noise.gate_open_after:
                 i_r = self.motion.i_r
-                self._kf.P[i_r, i_r] *= self.motion.noise.reopen_inflation
+                # on a copy: a forked filter shares its P with the original (:meth:`fork`)
+                P = self._kf.P.copy()
+                P[i_r, i_r] *= self.motion.noise.reopen_inflation
+                self._kf.P = P
                 rejected[best] = False
-                nis = [self.nis(m, b) for m, b in zip(measurements, blocks)]
+                nis = self._nis_all(measurements, blocks)
                 reopened = True
                 self.consecutive_rejections = 0
                 self._suspect = None
@@ -389,16 +437,24 @@ class ObjectEKF:
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The stacked ``z`` (m, 1), ``H`` (m, n), block-diagonal ``R`` (plus ``R_extra``) and angle
         mask (m,) of ``used``: what :meth:`apply_stacked` needs (the IMM builds it once for all modes)."""
-        rows = [self._rows(m) for m in used]
-        z = np.concatenate([r[0] for r in rows]).reshape(-1, 1)
-        H = np.vstack([r[1] for r in rows])
-        mask = np.concatenate([r[3] for r in rows])
-        R = np.zeros((len(mask), len(mask)))
-        i = 0
-        for r in rows:
-            k = len(r[0])
-            R[i:i + k, i:i + k] = r[2]
-            i += k
+        if all(m.heading_rad is None for m in used):  # position-only (nearly all): the rows directly
+            z = np.concatenate([m.position_m for m in used]).reshape(-1, 1)
+            H = np.vstack([self.motion.C] * len(used))
+            mask = np.zeros(3 * len(used), bool)
+            R = np.zeros((len(mask), len(mask)))
+            for i, m in enumerate(used):
+                R[3 * i:3 * i + 3, 3 * i:3 * i + 3] = m.cov_m2
+        else:
+            rows = [self._rows(m) for m in used]
+            z = np.concatenate([r[0] for r in rows]).reshape(-1, 1)
+            H = np.vstack([r[1] for r in rows])
+            mask = np.concatenate([r[3] for r in rows])
+            R = np.zeros((len(mask), len(mask)))
+            i = 0
+            for r in rows:
+                k = len(r[0])
+                R[i:i + k, i:i + k] = r[2]
+                i += k
         if R_extra is not None:
             R = R + R_extra
         return z, H, R, mask

@@ -45,6 +45,7 @@ first-detection start gives the planner an obstacle at the sample it is first se
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 
@@ -63,6 +64,9 @@ from flightsim.estimation.ekf import (
 from flightsim.estimation.imm import IMMConfig, ObjectIMM
 from flightsim.estimation.motion import MotionModel
 from flightsim.estimation.prediction import Prediction
+
+#: The IMM of a track given none (frozen: shared, and its checks run once, not per track).
+_DEFAULT_IMM = IMMConfig()
 
 #: The estimators a track may run (module docstring); the first is the default.
 ESTIMATORS = ("imm", "detector", "ekf")
@@ -173,7 +177,8 @@ class Track:
         self.motion = motion
         self.object_id = object_id
         self.estimator = estimator
-        self.imm_config = imm or IMMConfig()
+        self.imm_config = imm or _DEFAULT_IMM
+        self._mode_names = tuple(md.name for md in self.imm_config.modes)
         self.start = start
         self.start_prior = start_prior or StartPrior()
         self.bias = bias if isinstance(bias, SensorBiasFilter) or bias is None else SensorBiasFilter(bias)
@@ -189,6 +194,26 @@ class Track:
 
     def __deepcopy__(self, memo: dict) -> Track:
         return deepcopy_sharing(self, memo, self._SHARED)
+
+    def fork(self) -> Track:
+        """A copy that steps on its own: what the track pool steps when two TCUs' histories part.
+
+        It shares the original's arrays, which a step replaces rather than writes
+        (:meth:`~flightsim.estimation.ekf.ObjectEKF.fork`), and copies what a step changes in
+        place: the start window, the discarded times and the bias filter (deep-copied). The two
+        then step bit for bit as two deep copies would, for the cost of a few objects (a deep
+        copy goes through ``copy.deepcopy`` for every array: ~40 us a track, on every sample
+        of a track shared by several TCUs, as the first of them to step copies it).
+        """
+        new = Track.__new__(Track)
+        new.__dict__.update(self.__dict__)
+        if self.ekf is not None:
+            new.ekf = self.ekf.fork()
+        new._window = list(self._window)
+        new.discarded = list(self.discarded)
+        if self.bias is not None:
+            new.bias = copy.deepcopy(self.bias)
+        return new
 
     @property
     def initialized(self) -> bool:
@@ -265,7 +290,7 @@ class Track:
 
     def _modes(self) -> tuple[tuple[float, ...], tuple[str, ...]]:
         if self.estimator == "imm":
-            names = tuple(md.name for md in self.imm_config.modes)
+            names = self._mode_names
             if isinstance(self.ekf, ObjectIMM):
                 return self.ekf.mode_probabilities, names
             return tuple(float(v) for v in self.imm_config.initial_probabilities), names
