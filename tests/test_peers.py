@@ -141,6 +141,27 @@ def test_own_plan_is_not_an_obstacle(own):
     assert rec2.peers == (() if own else ("other",))
 
 
+def test_a_plan_is_checked_and_frozen_when_made_and_shifted_once_per_lag():
+    h = 10
+    pos = np.array([[10.0 * tau, 0.0, -400.0] for tau in range(1, h + 1)])
+    cov = np.stack([np.eye(3) * tau for tau in range(1, h + 1)])
+    with pytest.raises(ValueError, match="9 variances for 10 positions"):
+        PeerPlan("a", 0.0, pos, cov[:9])
+    with pytest.raises(ValueError, match="3 headings for 10 positions"):
+        PeerPlan("a", 0.0, pos, cov, heading_rad=np.zeros(3))
+    plan = PeerPlan("a", 0.0, pos.tolist(), cov, heading_rad=np.zeros(h))
+    pos[0, 0] = 1e6  # the sender's arrays move on: the plan sent does not
+    assert plan.positions_m[0, 0] == 10.0 and plan.positions_m.dtype == np.float64
+    with pytest.raises(ValueError):
+        plan.cov_m2[0, 0, 0] = 0.0  # read only
+    s = plan.shifted(2.0, TS, h)
+    assert plan.shifted(2.4, TS, h) is s  # the same lag for another receiver: computed once
+    assert plan.shifted(4.0, TS, h) is not s and plan.shifted(-2.0, TS, h) is None
+    np.testing.assert_array_equal(s.step_m[1:], np.diff(s.positions_m, axis=0))
+    np.testing.assert_array_equal(s.step_m[0], s.step_m[1])  # extrapolated back one step
+    assert not s.positions_m.flags.writeable
+
+
 def _loop_swept(E, d):
     """The per-step sweep as first written (the reference of the batched one)."""
     out = np.array(E, dtype=float, copy=True)

@@ -4,7 +4,8 @@ Linked UAVs exchange their eq. 24 predictions (:meth:`flightsim.planning.tcu.TCU
 each with a variance per step from the sender's own measured mismatch; a TCU adds
 every plan it receives to its collision criterion (eq. 27) as a moving obstacle
 (:meth:`flightsim.planning.tcu.TCU.step`, ``peers``). A plan made ``l`` samples ago
-(link latency) is first shifted onto this sample's horizon by :func:`shift_plan`.
+(link latency) is first shifted onto this sample's horizon by :func:`shift_plan` (once per plan
+and lag, for all its receivers: :meth:`PeerPlan.shifted`).
 """
 
 from __future__ import annotations
@@ -19,6 +20,10 @@ from flightsim.geometry.ellipsoid import Ellipsoid
 @dataclass(frozen=True, slots=True)
 class PeerPlan:
     """What one UAV sends its linked peers each sample (SI units, NED, radians).
+
+    A plan is made once and read by every peer that receives it (issue 13: 63 of them in a
+    64-UAV fleet), so its arrays are checked and copied into read-only float arrays when it
+    is made, and its shifts onto a receiver's horizon (:meth:`shifted`) are kept.
 
     Attributes
     ----------
@@ -35,6 +40,11 @@ class PeerPlan:
     heading_rad : ndarray, shape (h,), optional
         Its planned heading at each of those times [rad, unwrapped]; None: the direction of
         its planned displacement (a sphere needs none).
+
+    Raises
+    ------
+    ValueError
+        If the variances or headings are not one per position.
     """
 
     uav_id: str
@@ -43,6 +53,73 @@ class PeerPlan:
     cov_m2: np.ndarray
     safety: Ellipsoid = field(default_factory=lambda: Ellipsoid.sphere(10.0))
     heading_rad: np.ndarray | None = None
+    #: :meth:`shifted` per (lag, ts, h_p); not an argument.
+    _shifts: dict = field(default_factory=dict, init=False, compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        P = _frozen(self.positions_m, (-1, 3))
+        C = _frozen(self.cov_m2, (-1, 3, 3))
+        if C.shape[0] != P.shape[0]:
+            raise ValueError(f"peer {self.uav_id!r}: {C.shape[0]} variances for {P.shape[0]} positions")
+        object.__setattr__(self, "positions_m", P)
+        object.__setattr__(self, "cov_m2", C)
+        if self.heading_rad is not None:
+            H = _frozen(self.heading_rad, (-1,))
+            if H.shape[0] != P.shape[0]:
+                raise ValueError(f"peer {self.uav_id!r}: {H.shape[0]} headings for {P.shape[0]} positions")
+            object.__setattr__(self, "heading_rad", H)
+
+    def headings(self) -> np.ndarray:
+        """``heading_rad``, or where it is None the direction of each planned displacement (the first
+        step's for the first), shape (h,)."""
+        if self.heading_rad is not None:
+            return self.heading_rad
+        P = self.positions_m
+        h = P.shape[0]
+        d = np.diff(P, axis=0, prepend=P[:1]) if h > 1 else np.zeros((1, 3))
+        if h > 1:
+            d[0] = d[1]
+        return np.arctan2(d[:, 1], d[:, 0])
+
+    def shifted(self, t_s: float, ts_s: float, h_p: int) -> Shifted | None:
+        """This plan on the horizon of the sample at ``t_s`` (:func:`shift_plan`), kept per lag: every
+        receiver of one sample asks for the same. None for a plan from the future or entirely elapsed."""
+        lag = round((t_s - self.t_s) / ts_s)
+        if lag < 0 or lag >= self.positions_m.shape[0]:
+            return None
+        key = (lag, ts_s, h_p)
+        out = self._shifts.get(key)
+        if out is None:
+            out = self._shifts[key] = _shift(self, lag, ts_s, h_p)
+        return out
+
+
+def _frozen(a, shape: tuple[int, ...]) -> np.ndarray:
+    """A read-only float copy of ``a`` in ``shape``."""
+    out = np.array(a, dtype=float).reshape(shape)
+    out.flags.writeable = False
+    return out
+
+
+@dataclass(frozen=True, slots=True)
+class Shifted:
+    """One peer plan on a receiver's horizon (:meth:`PeerPlan.shifted`), read-only arrays.
+
+    Attributes
+    ----------
+    positions_m : ndarray, shape (h_p, 3)
+    cov_m2 : ndarray, shape (h_p, 3, 3)
+    heading_rad : ndarray, shape (h_p,)
+    step_m : ndarray, shape (h_p, 3)
+        The displacement over each step, ``positions_m[t] - positions_m[t - 1]``, the first
+        extrapolated back one step (zero for h_p = 1): the peer's part of the relative motion
+        of :func:`swept`.
+    """
+
+    positions_m: np.ndarray
+    cov_m2: np.ndarray
+    heading_rad: np.ndarray
+    step_m: np.ndarray
 
 
 #: Growth of the standard deviation of a peer's position where its plan is extrapolated
@@ -53,29 +130,24 @@ EXTRAPOLATION_SIGMA_MPS = 2.0
 def shift_plan(peer: PeerPlan, t_s: float, ts_s: float, h_p: int
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """``peer``'s plan on the horizon of the sample at ``t_s``: positions (h_p, 3), variances
-    (h_p, 3, 3) and headings (h_p,) at ``t_s + tau ts``, tau = 1..h_p.
+    (h_p, 3, 3) and headings (h_p,) at ``t_s + tau ts``, tau = 1..h_p (read-only arrays).
 
     The ``l = round((t_s - peer.t_s) / ts)`` steps already elapsed are dropped; past its
     end the plan is extrapolated at its last velocity (its last two points), the variance
     held and grown by ``(EXTRAPOLATION_SIGMA_MPS * extra time)^2`` per axis. Returns None
     for a plan from the future or one entirely elapsed (``l >= h``).
     """
-    lag = round((t_s - peer.t_s) / ts_s)
-    P = np.asarray(peer.positions_m, dtype=float).reshape(-1, 3)
-    C = np.asarray(peer.cov_m2, dtype=float).reshape(-1, 3, 3)
+    s = peer.shifted(t_s, ts_s, h_p)
+    return None if s is None else (s.positions_m, s.cov_m2, s.heading_rad)
+
+
+def _shift(peer: PeerPlan, lag: int, ts_s: float, h_p: int) -> Shifted:
+    """:func:`shift_plan` for a lag in ``[0, h)``, with the steps of :class:`Shifted`."""
+    P, C, H = peer.positions_m, peer.cov_m2, peer.headings()
     h = P.shape[0]
-    if lag < 0 or lag >= h or h == 0:
-        return None
-    if peer.heading_rad is not None:
-        H = np.asarray(peer.heading_rad, dtype=float).reshape(-1)
-    else:
-        d = np.diff(P, axis=0, prepend=P[:1]) if h > 1 else np.zeros((1, 3))
-        if h > 1:
-            d[0] = d[1]
-        H = np.arctan2(d[:, 1], d[:, 0])
     idx = lag + np.arange(1, h_p + 1) - 1  # index into the peer's arrays of each of our taus
     inside = np.minimum(idx, h - 1)
-    pos, cov, hd = P[inside].copy(), C[inside].copy(), H[inside].copy()
+    pos, cov, hd = P[inside], C[inside], H[inside]  # copies (fancy indexing)
     extra = idx - (h - 1)
     if np.any(extra > 0):
         v = (P[-1] - P[-2]) if h > 1 else np.zeros(3)
@@ -83,69 +155,30 @@ def shift_plan(peer: PeerPlan, t_s: float, ts_s: float, h_p: int
         pos += k * v
         grow = (EXTRAPOLATION_SIGMA_MPS * ts_s * np.maximum(extra, 0)) ** 2
         cov += grow[:, None, None] * np.eye(3)[None]
-    return pos, cov, hd
-
-
-_F64 = np.dtype(np.float64)
+    step = pos - (np.vstack([2 * pos[:1] - pos[1:2], pos[:-1]]) if h_p > 1 else pos)
+    for a in (pos, cov, hd, step):
+        a.flags.writeable = False
+    return Shifted(pos, cov, hd, step)
 
 
 def shift_plans(peers, t_s: float, ts_s: float, h_p: int
                 ) -> tuple[list[int], np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`shift_plan` of many plans at once (stacked arrays, the same numbers).
+    """:func:`shift_plan` of many plans at once, stacked (the same numbers).
 
     Returns ``(kept, positions (K, h_p, 3), variances (K, h_p, 3, 3), headings (K, h_p))``
     with ``kept`` the indices into ``peers`` of the K plans neither from the future nor
     entirely elapsed, in order.
     """
-    kept, Ps, Cs, Hs, lags, hs = [], [], [], [], [], []
+    kept, shifts = [], []
     for i, peer in enumerate(peers):
-        lag = round((t_s - peer.t_s) / ts_s)
-        P = peer.positions_m
-        if type(P) is not np.ndarray or P.dtype is not _F64 or P.ndim != 2 or P.shape[1] != 3:  # broadcast's: as is
-            P = np.asarray(P, dtype=float).reshape(-1, 3)
-        h = P.shape[0]
-        if lag < 0 or lag >= h or h == 0:
-            continue
-        C = peer.cov_m2
-        if type(C) is not np.ndarray or C.dtype is not _F64 or C.shape[1:] != (3, 3):
-            C = np.asarray(C, dtype=float).reshape(-1, 3, 3)
-        if C.shape[0] != h:
-            raise ValueError(f"peer {peer.uav_id!r}: {C.shape[0]} variances for {h} positions")
-        H = peer.heading_rad
-        if H is not None:
-            if type(H) is not np.ndarray or H.dtype is not _F64 or H.ndim != 1:
-                H = np.asarray(H, dtype=float).reshape(-1)
-            if H.shape[0] != h:
-                raise ValueError(f"peer {peer.uav_id!r}: {H.shape[0]} headings for {h} positions")
-        else:
-            d = np.diff(P, axis=0, prepend=P[:1]) if h > 1 else np.zeros((1, 3))
-            if h > 1:
-                d[0] = d[1]
-            H = np.arctan2(d[:, 1], d[:, 0])
-        kept.append(i)
-        Ps.append(P)
-        Cs.append(C)
-        Hs.append(H)
-        lags.append(lag)
-        hs.append(h)
-    K = len(kept)
-    if K == 0:
+        s = peer.shifted(t_s, ts_s, h_p)
+        if s is not None:
+            kept.append(i)
+            shifts.append(s)
+    if not kept:
         return kept, np.zeros((0, h_p, 3)), np.zeros((0, h_p, 3, 3)), np.zeros((0, h_p))
-    h = np.array(hs)
-    off = np.concatenate([[0], np.cumsum(h)[:-1]])
-    idx = np.array(lags)[:, None] + np.arange(h_p)[None, :]  # (K, h_p) index into each plan
-    g = off[:, None] + np.minimum(idx, h[:, None] - 1)
-    P = np.concatenate(Ps)
-    pos, cov, hd = P[g], np.concatenate(Cs)[g], np.concatenate(Hs)[g]
-    extra = idx - (h[:, None] - 1)
-    if np.any(extra > 0):
-        last = off + h - 1
-        v = np.where((h > 1)[:, None], P[last] - P[np.maximum(last - 1, 0)], 0.0)  # (K, 3)
-        k = np.maximum(extra, 0)[:, :, None]
-        pos += k * v[:, None, :]
-        grow = (EXTRAPOLATION_SIGMA_MPS * ts_s * np.maximum(extra, 0)) ** 2
-        cov += grow[:, :, None, None] * np.eye(3)
-    return kept, pos, cov, hd
+    return (kept, np.stack([s.positions_m for s in shifts]), np.stack([s.cov_m2 for s in shifts]),
+            np.stack([s.heading_rad for s in shifts]))
 
 
 def swept(E: np.ndarray, d: np.ndarray) -> np.ndarray:

@@ -62,7 +62,7 @@ from flightsim.geometry.ellipsoid import Ellipsoid, minkowski_outer
 from flightsim.identification.model import ObjectModel
 from flightsim.planning import _kernels
 from flightsim.planning.mpc import Planner, PlannerConfig, PlanResult
-from flightsim.planning.peers import PeerPlan, shift_plans, swept
+from flightsim.planning.peers import PeerPlan, swept
 from flightsim.planning.problem import ObstacleTerm, PlanningProblem
 from flightsim.planning.uav_model import (
     DISTURBANCES,
@@ -510,24 +510,28 @@ class TCU:
                     ) -> tuple[list[ObstacleTerm], list[str]]:
         """The eq. 27 terms of all peers' plans at once (:meth:`_term` on stacked arrays, the same numbers).
 
-        Every plan is shifted onto this horizon (:func:`~flightsim.planning.peers.shift_plans`);
+        Every plan is shifted onto this horizon (:meth:`~flightsim.planning.peers.PeerPlan.shifted`);
         those whose potential cannot be felt are dropped before any enlargement by the bound of
         :meth:`_may_matter` with an upper bound of ``tr M`` that needs no direction
         (:meth:`_trace_bound`); the rest are enlarged (eq. 29), swept
         (:func:`~flightsim.planning.peers.swept`) and tested exactly as one object is.
         """
         c = self.config
-        kept, pos, cov, hd = shift_plans(peers, t_s, self.ts_s, c.h_p)
+        kept, shifts = [], []
+        for peer in peers:
+            sh = peer.shifted(t_s, self.ts_s, c.h_p)  # kept in the plan: once for all its receivers
+            if sh is not None:
+                kept.append(peer)
+                shifts.append(sh)
         if not kept:
             return [], []
-        peers = [peers[i] for i in kept]
-        # Displacements over each step (the first extrapolated back one step, for both).
-        if c.h_p > 1:
-            own_prev = np.vstack([2 * nominal_m[:1] - nominal_m[1:2], nominal_m[:-1]])
-            peer_prev = np.concatenate([2 * pos[:, :1] - pos[:, 1:2], pos[:, :-1]], axis=1)
-        else:
-            own_prev, peer_prev = nominal_m, pos
-        rel = (pos - peer_prev) - (nominal_m - own_prev)
+        peers = kept
+        pos = np.stack([sh.positions_m for sh in shifts])
+        cov = np.stack([sh.cov_m2 for sh in shifts])
+        # Relative displacements over each step (the first extrapolated back one step, for both).
+        own_step = nominal_m - (np.vstack([2 * nominal_m[:1] - nominal_m[1:2], nominal_m[:-1]]) if c.h_p > 1
+                                else nominal_m)
+        rel = np.stack([sh.step_m for sh in shifts]) - own_step
         # The cheap bound first: tr M <= tr C + (sqrt(tr E_ub) + |rel| / 2)^2 (the sweep's trace).
         tr_e = np.array([self._trace_bound(p.safety) for p in peers])[:, None]
         q = 0.25 * np.sum(rel * rel, axis=-1)
@@ -553,7 +557,7 @@ class TCU:
                         hit = shapes[id(sf), "shape"] = (sf, sf.shape())
                     Q_peer[j] = hit[1]
                 else:
-                    Q_peer[j] = [sf.shape(yaw_offset_rad=h) for h in hd[k]]
+                    Q_peer[j] = [sf.shape(yaw_offset_rad=h) for h in shifts[k].heading_rad]
         pos, cov, rel = pos[maybe], cov[maybe], rel[maybe]
         E = swept(enlarged(Q_peer, Q_safe, nominal_m - pos), rel)
         M = cov + E
@@ -756,5 +760,4 @@ class TCU:
         ``rec.uav_m``, the variance per tau of its own measured mismatch (:meth:`mismatch_cov`),
         its safety ellipsoid and its planned headings."""
         y, _, _ = rec.problem.trajectory(rec.plan.R.reshape(-1))
-        return PeerPlan(self.uav_id, float(rec.t_s), rec.uav_m.copy(), self.mismatch_cov(), self.config.safety,
-                        y[1:, 1].copy())
+        return PeerPlan(self.uav_id, float(rec.t_s), rec.uav_m, self.mismatch_cov(), self.config.safety, y[1:, 1])
