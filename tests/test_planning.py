@@ -183,6 +183,23 @@ def test_enlarged_variance_is_contact_for_spheres():
     np.testing.assert_allclose(E, np.eye(3) * 310.0**2)
 
 
+def test_compiled_enlargement_is_numpys_to_the_bit():
+    from flightsim.planning import _kernels
+    from flightsim.planning.tcu import enlarged
+    rng = np.random.default_rng(7)
+    K, h = 40, 10
+    A = rng.normal(size=(K, h, 3, 3)) * rng.uniform(1.0, 300.0, size=(K, h, 1, 1))
+    Q1 = A @ np.swapaxes(A, -1, -2)
+    B = rng.normal(size=(h, 3, 3)) * 10.0
+    Q2 = B @ np.swapaxes(B, -1, -2)
+    d = rng.normal(size=(K, h, 3)) * rng.uniform(0.1, 3000.0, size=(K, h, 1))
+    d[3, 2] = 0.0  # no direction: the trace ratio
+    d[5, 7] = [1e-9, 0.0, 0.0]
+    for q1, q2 in ((Q1, Q2[None]), (Q1[:, :1], Q2[:1, None]), (Q1[:1, :1], Q2[None])):
+        want = enlarged(np.broadcast_to(q1, (K, h, 3, 3)), np.broadcast_to(q2, (K, h, 3, 3)), d)
+        assert np.array_equal(_kernels.enlarged(np.ascontiguousarray(q1), np.ascontiguousarray(q2), d), want)
+
+
 @pytest.mark.parametrize("h_c, h_p", [(3, 10), (5, 20)])
 def test_internal_model_responses_match_stepping_it(h_c, h_p):
     im = InternalModel(UAV, [0, 0, -400], [22.0, 0.2, -400])

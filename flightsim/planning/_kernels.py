@@ -209,11 +209,48 @@ def clip_plan(R, r_prev, dr_lo, dr_hi, r_lo, r_hi):
     return out
 
 
+@njit(cache=True, error_model="numpy")
+def enlarged(Q1, Q2, d):
+    """:func:`flightsim.planning.tcu.enlarged` with a direction, for stacks: ``Q1`` (A1, B1, 3, 3) and
+    ``Q2`` (A2, B2, 3, 3) broadcast over ``d`` (K, h, 3) (``A`` 1 or K, ``B`` 1 or h); returns (K, h, 3, 3).
+
+    numpy's operations in numpy's order, so the same bits: ``l^T Q l`` as its einsum sums,
+    ``(l_i Q_ij) l_j`` over ``(i, j)`` in C order from 0, and the traces from the first diagonal
+    element on (IEEE semantics of division: ``error_model="numpy"``).
+    """
+    K, h = d.shape[0], d.shape[1]
+    out = np.empty((K, h, 3, 3))
+    for k in range(K):
+        k1 = k if Q1.shape[0] > 1 else 0
+        k2 = k if Q2.shape[0] > 1 else 0
+        for t in range(h):
+            A = Q1[k1, t if Q1.shape[1] > 1 else 0]
+            B = Q2[k2, t if Q2.shape[1] > 1 else 0]
+            a = 0.0
+            b = 0.0
+            for i in range(3):
+                for j in range(3):
+                    a += d[k, t, i] * A[i, j] * d[k, t, j]
+                    b += d[k, t, i] * B[i, j] * d[k, t, j]
+            t1 = A[0, 0] + A[1, 1] + A[2, 2]
+            t2 = B[0, 0] + B[1, 1] + B[2, 2]
+            if a > 1e-12 * t1 and b > 1e-12 * t2:
+                p = np.sqrt(a / b)
+            else:
+                p = np.sqrt(t1 / t2)
+            f1 = 1.0 + 1.0 / p
+            f2 = 1.0 + p
+            for i in range(3):
+                for j in range(3):
+                    out[k, t, i, j] = f1 * A[i, j] + f2 * B[i, j]
+    return out
+
+
 _WARM = False
 
 
 def warm_up() -> None:
-    """Compile (or load from the cache) both kernels now, so that no solve pays for it."""
+    """Compile (or load from the cache) the kernels now, so that no solve pays for it."""
     global _WARM
     if _WARM:
         return
@@ -226,4 +263,9 @@ def warm_up() -> None:
     constraints(y, P, Jx, Jy, Jz, dr, -np.ones(3), np.ones(3), True, z(3), np.eye(3), True, 1.0, 2.0, 1.0,
                 z((3 * (hp + 1), n)), True)
     clip_plan(z(n), z(3), -np.ones(3), np.ones(3), -np.ones(3), np.ones(3))
+    Q = np.ones((1, 1, 3, 3))
+    Q_ro = np.ones((1, 1, 3, 3))
+    Q_ro.flags.writeable = False  # the TCU's own safety shape is read only
+    for Q2 in (Q, Q_ro):
+        enlarged(Q, Q2, np.ones((1, 1, 3)))
     _WARM = True

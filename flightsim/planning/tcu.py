@@ -337,6 +337,7 @@ class TCU:
         self.estimates: dict = {}
         self._prev_heading: float | None = None
         self._wind_now = None
+        self._reach_now: tuple | None = None  # (d_pred, centre, radius) of :meth:`_reach`
         #: Replay snapshots: [t_made_s, steps done, DisturbanceEstimate, along-track displacement (2,)].
         self._snapshots: deque = deque()
         #: The last h_p plans' predictions (t_made_s, uav_m (h_p, 3)), for the mismatch statistics.
@@ -483,7 +484,7 @@ class TCU:
         shapes = [self._object_shape(seen[k][0].shape) for k in maybe]
         Q_obj = np.stack([Q for Q, _ in shapes])
         centers, cov = centers[maybe], cov[maybe]
-        E = enlarged(Q_obj[:, None], Q_safe, nominal_m - centers)
+        E = _kernels.enlarged(Q_obj[:, None], self._stacked_safety(Q_safe), nominal_m - centers)
         M = cov + E
         ok = self._min_exponent(centers, np.trace(M, axis1=-2, axis2=-1), d_pred) <= self.PRUNE_EXPONENT
         terms = []
@@ -546,7 +547,7 @@ class TCU:
             hit = shapes.get((id(sf), "shape"))
             if hit is None or hit[0] is not sf:
                 hit = shapes[id(sf), "shape"] = (sf, sf.shape())
-            Q_peer = np.broadcast_to(hit[1], (maybe.size, c.h_p, 3, 3))
+            Q_peer = hit[1][None, None]
         else:
             Q_peer = np.empty((maybe.size, c.h_p, 3, 3))
             for j, k in enumerate(maybe):
@@ -559,7 +560,7 @@ class TCU:
                 else:
                     Q_peer[j] = [sf.shape(yaw_offset_rad=h) for h in shifts[k].heading_rad]
         pos, cov, rel = pos[maybe], cov[maybe], rel[maybe]
-        E = swept(enlarged(Q_peer, Q_safe, nominal_m - pos), rel)
+        E = swept(_kernels.enlarged(Q_peer, self._stacked_safety(Q_safe), nominal_m - pos), rel)
         M = cov + E
         ok = self._min_exponent(pos, np.trace(M, axis1=-2, axis2=-1), d_pred) <= self.PRUNE_EXPONENT
         det_e = np.linalg.det(E[:, 0])
@@ -580,6 +581,11 @@ class TCU:
             Q.flags.writeable = False
             hit = self._bounds["own safety"] = (self.config.safety, Q)
         return hit[1]
+
+    def _stacked_safety(self, Q_safe: np.ndarray) -> np.ndarray:
+        """``Q_safe`` (h_p, 3, 3) as the compiled :func:`enlarged` takes it, (1, h_p, 3, 3), or for a
+        safety sphere (the same matrix at every step) its one matrix, (1, 1, 3, 3)."""
+        return self._safety_shape()[None, None] if self.config.safety.is_sphere else Q_safe[None]
 
     def _trace_bound(self, other: Ellipsoid) -> float:
         """An upper bound of ``tr E`` for ``E = enlarged(Q_other, Q_safe, l)``, any direction ``l``, any yaw.
@@ -685,15 +691,27 @@ class TCU:
     def _min_exponent(self, centers_m: np.ndarray, trace_m2: np.ndarray, d_pred_m: np.ndarray) -> np.ndarray:
         """The lower bound of :meth:`_may_matter` on eq. 27's exponent, smallest over the horizon, for
         centres (..., h_p, 3) and traces ``tr M`` (..., h_p): shape (...)."""
+        origin, reach = self._reach(d_pred_m)
+        rel = centers_m[..., :2] - origin
+        gap = np.maximum(np.sqrt((rel * rel).sum(axis=-1)) - reach, 0.0)
+        expo = gap * gap / (2.0 * self.config.k2 * trace_m2)
+        return expo.min(axis=-1)
+
+    def _reach(self, d_pred_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The planar centre ``p0 + d(tau)`` (h_p, 2) and radius ``tau ts v_max`` (h_p,) of where the UAV
+        can be at each step (:meth:`_may_matter`); kept for the sample's ``d_pred_m`` (every bound of
+        a sample asks for the same, and the state they come from only moves on in :meth:`step`)."""
+        hit = self._reach_now
+        if hit is not None and hit[0] is d_pred_m:
+            return hit[1], hit[2]
         c = self.config
         tau = np.arange(1, c.h_p + 1)
         v_w = float(np.sum(np.abs(self._wind_now))) if self._wind_now is not None else 0.0
         v_max = 1.5 * max(c.speed_range_mps[1], abs(float(self.internal.outputs[0]))) + v_w
         reach = tau * self.ts_s * v_max
-        rel = centers_m[..., :2] - (self.internal.position_m[:2] + d_pred_m[:, :2])
-        gap = np.maximum(np.sqrt(np.sum(rel * rel, axis=-1)) - reach, 0.0)
-        expo = gap * gap / (2.0 * c.k2 * trace_m2)
-        return np.min(expo, axis=-1)
+        origin = self.internal.position_m[:2] + d_pred_m[:, :2]
+        self._reach_now = (d_pred_m, origin, reach)
+        return origin, reach
 
     # --- one sample -------------------------------------------------------------------
 
@@ -729,6 +747,7 @@ class TCU:
         # Replay snapshot of this sample, then every snapshot one step on with r0.
         self._snapshots.append([float(t_s), 0, dist, np.zeros(2)])
         self.internal.advance(r0)
+        self._reach_now = None
         th1 = float(self.internal.outputs[1])
         self._prev_heading = th0
         replay = self._advance_snapshots(th0, th1)
