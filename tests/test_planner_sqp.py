@@ -259,3 +259,23 @@ def test_convexified_reports_whether_the_hessian_was_positive_definite():
     assert not pd
     np.testing.assert_allclose(K, np.diag([2.0, 1.0, 0.5]), atol=1e-12)
     np.testing.assert_allclose(sqp.convexify(np.diag([2.0, -1.0, 0.5])), K)
+
+
+def test_distinct_starts_drops_those_near_an_earlier_kept_one_as_the_numpy_loop_did():
+    from flightsim.planning.mpc import _SAME_START
+    rng = np.random.default_rng(4)
+    dropped = 0
+    for _ in range(200):
+        base = rng.normal([22.0, 0.0, -400.0], [3.0, 0.5, 10.0], (5, 3))
+        S = np.array([base[rng.integers(0, 3)] + rng.normal(0.0, [0.3, 0.05, 1.2], (5, 3)) for _ in range(6)]).reshape(6, -1)
+        if rng.uniform() < 0.2:
+            S[rng.integers(0, 6), rng.integers(0, 15)] = np.nan
+        unique = []  # the loop of Planner.starts before it was compiled
+        for R in S:
+            d = [np.abs(R - U).reshape(-1, 3).max(axis=0) for U in unique]
+            if not any(x[0] < 0.5 and x[1] < math.radians(5.0) and x[2] < 2.0 for x in d):
+                unique.append(R)
+        keep = _kernels.distinct_starts(S, _SAME_START)
+        assert keep.sum() == len(unique) and np.array_equal(np.array(unique), S[keep], equal_nan=True)
+        dropped += len(S) - len(unique)
+    assert 0 < dropped < 200 * 5

@@ -209,6 +209,30 @@ def clip_plan(R, r_prev, dr_lo, dr_hi, r_lo, r_hi):
     return out
 
 
+@njit(cache=True)
+def distinct_starts(S, tol):
+    """Which of the starts ``S`` (k, n) to keep: each that is not within ``tol`` (3,) per channel,
+    at every setpoint, of an earlier kept one (``max |R - U| < tol`` per channel; a NaN is never
+    within)."""
+    k, n = S.shape
+    keep = np.zeros(k, dtype=np.bool_)
+    for a in range(k):
+        dup = False
+        for b in range(a):
+            if not keep[b]:
+                continue
+            near = True
+            for i in range(n):
+                if not abs(S[a, i] - S[b, i]) < tol[i % 3]:
+                    near = False
+                    break
+            if near:
+                dup = True
+                break
+        keep[a] = not dup
+    return keep
+
+
 @njit(cache=True, error_model="numpy")
 def enlarged(Q1, Q2, d):
     """:func:`flightsim.planning.tcu.enlarged` with a direction, for stacks: ``Q1`` (A1, B1, 3, 3) and
@@ -268,4 +292,5 @@ def warm_up() -> None:
     Q_ro.flags.writeable = False  # the TCU's own safety shape is read only
     for Q2 in (Q, Q_ro):
         enlarged(Q, Q2, np.ones((1, 1, 3)))
+    distinct_starts(np.zeros((2, n)), Q_ro[0, 0, 0])
     _WARM = True

@@ -30,7 +30,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from flightsim.planning import _kernels, sqp
-from flightsim.planning.problem import PlanningProblem
+from flightsim.planning.problem import PlanningProblem, _tile
 
 FEAS_TOL = 1e-6
 
@@ -117,6 +117,12 @@ class PlanResult:
     iterations: int = 0
 
 
+#: Per channel (speed, heading, z), how close every setpoint of a start must be to those of an
+#: earlier one for :meth:`Planner.starts` to drop it [m/s, rad, m].
+_SAME_START = np.array([0.5, math.radians(5.0), 2.0])
+_SAME_START.flags.writeable = False
+
+
 def clip_plan(problem: PlanningProblem, R: np.ndarray) -> np.ndarray:
     """Project a plan into eqs. 33 (bounds) then 32 (increments), step by step; no NaN."""
     pre = problem._pre()
@@ -127,9 +133,9 @@ def clip_plan(problem: PlanningProblem, R: np.ndarray) -> np.ndarray:
 def shifted(prev_plan: np.ndarray | None, problem: PlanningProblem) -> np.ndarray:
     """The previous plan one sample on, its last setpoint held (or the current setpoints)."""
     if prev_plan is None:
-        return np.tile(problem.r_prev, problem.h_c)
+        return _tile(problem.r_prev, problem.h_c)
     p = np.asarray(prev_plan, dtype=float).reshape(-1, 3)
-    p = np.vstack([p[1:], p[-1:]])
+    p = np.concatenate((p[1:], p[-1:]))
     if len(p) < problem.h_c:
         p = np.vstack([p, np.repeat(p[-1:], problem.h_c - len(p), axis=0)])
     return p[:problem.h_c].reshape(-1)
@@ -146,11 +152,15 @@ class Planner:
             sqp.warm_up()
 
     def starts(self, problem: PlanningProblem, warm: np.ndarray) -> list[np.ndarray]:
-        held = np.tile(problem.r_prev, problem.h_c)  # the current setpoints held (clip_plan copies it)
+        held = _tile(problem.r_prev, problem.h_c)  # the current setpoints held (clip_plan copies it)
         out = [clip_plan(problem, warm), clip_plan(problem, held)]
         # Far from every obstacle along the warm path the potential is flat there: the problem is
         # locally the smooth no-obstacle one and the extra starts would all end where warm does.
-        near = bool(problem.obstacles) and problem.terms(out[0])["j_obt"] > self.config.near_share * problem.cost(out[0])
+        if problem.obstacles:
+            e = problem._eval(out[0])
+            near = e["j_obt"] > self.config.near_share * e["f"]
+        else:
+            near = False
         if self.config.extra_starts and near:
             d = math.radians(self.config.turn_deg)
             for sign in (1.0, -1.0):
@@ -166,12 +176,8 @@ class Planner:
                 r[:, 1] = bearing
                 out.append(clip_plan(problem, r.reshape(-1)))
         # Starts within a few degrees and metres of an earlier one end in the same minimum.
-        unique = []
-        for R in out:
-            d = [np.abs(R - U).reshape(-1, 3).max(axis=0) for U in unique]
-            if not any(x[0] < 0.5 and x[1] < math.radians(5.0) and x[2] < 2.0 for x in d):
-                unique.append(R)
-        return unique
+        keep = _kernels.distinct_starts(np.array(out), _SAME_START)
+        return [R for R, k in zip(out, keep) if k]
 
     @staticmethod
     def _preconditioner(problem: PlanningProblem, R: np.ndarray) -> tuple[np.ndarray, float]:

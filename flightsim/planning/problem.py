@@ -255,4 +255,4 @@ class PlanningProblem:
     def violation(self, R: np.ndarray) -> float:
         """Largest violation of eqs. 32-35 at ``R`` (0 if feasible), relative to each constraint's scale."""
         pre = self._pre()
-        return float(max(0.0, np.max(pre["lo"] - R), np.max(R - pre["hi"]), -np.min(self.constraints(R))))
+        return float(max(0.0, (pre["lo"] - R).max(), (R - pre["hi"]).max(), -self.constraints(R).min()))
