@@ -407,6 +407,32 @@ def test_motion_positions_reference_matches_the_internal_model():
     assert replace(TCUConfig(), position_update="euler").position_update == "euler"
 
 
+def test_motion_positions_on_floats_are_the_numpy_expression_to_the_bit():
+    from flightsim.planning.uav_model import _ground_velocities
+    rng = np.random.default_rng(8)
+    for trap in (False, True):
+        for wind in (None, [0.4, -3.0, 2.5]):
+            for n in (1, 2, 11):
+                y = np.column_stack([rng.uniform(17, 32, n), rng.uniform(-7, 7, n), rng.uniform(-500, -300, n)])
+                p0 = rng.normal(size=3) * 1e4
+                v = np.array(_ground_velocities(y[:, :2].tolist(), wind)).reshape(-1, 2)
+                step = 0.5 * (v[:-1] + v[1:]) if trap else v[:-1]
+                want = p0[:2] + TS * np.cumsum(step, axis=0)
+                got = motion_positions(y, p0, TS, trap, wind)
+                assert got.shape == (n - 1, 2) and np.array_equal(got, want)
+
+
+def test_track_regressor_is_the_regressors_mean_and_keeps_the_sign_of_a_zero_heading():
+    from flightsim.planning.uav_model import WindObserver, track_regressor
+    H = WindObserver.regressor
+    for th0, th1 in ((0.3, 0.5), (0.3, 0.5), (2.0, -1.0)):
+        np.testing.assert_array_equal(track_regressor(th0, th1, True), 0.5 * (H(th0) + H(th1)))
+        np.testing.assert_array_equal(track_regressor(th0, th1, False), H(th0))
+    assert not track_regressor(0.3, 0.5, True).flags.writeable
+    a, b = track_regressor(0.0, 0.0, False), track_regressor(-0.0, -0.0, False)
+    assert math.copysign(1.0, a[1, 0]) == 1.0 and math.copysign(1.0, b[1, 0]) == -1.0
+
+
 def test_gust_model_extrapolates_a_drift_that_decays():
     ob = DisturbanceObserver(TS, model="gust", gust_sigma_mps=1.5, gust_time_s=10.0)
     ramp = DisturbanceObserver(TS, model="ramp")

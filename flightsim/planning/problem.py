@@ -164,6 +164,12 @@ class PlanningProblem:
         J = np.stack([e["Jx"], e["Jy"], e["Jz"]], axis=1)
         return e["y"], e["P"], J
 
+    def path(self, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`trajectory` without the Jacobian: ``y`` and ``P`` (the problem's own arrays: copy
+        them to keep or change them)."""
+        e = self._eval(R)
+        return e["y"], e["P"]
+
     def _eval(self, R: np.ndarray) -> dict:
         """Trajectory, cost and gradient at ``R``, cached for the last ``R`` (the solver asks
         for cost and constraints at the same point). The loops are compiled

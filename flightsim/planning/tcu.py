@@ -73,6 +73,7 @@ from flightsim.planning.uav_model import (
     MixtureObserver,
     WindObserver,
     motion_positions,
+    track_regressor,
 )
 
 __all__ = ["TCU", "ObjectReport", "PeerPlan", "PlanRecord", "ReplayPoint", "TCUConfig", "enlarged", "wrap"]
@@ -739,9 +740,8 @@ class TCU:
         # The internal model's heading is unwrapped and so are the plans: last sample's plan is on
         # the same branch as this sample's bounds.
         res = self.planner.solve(problem, self.prev_plan)
-        y, P, _ = problem.trajectory(res.R.reshape(-1))
+        y, P = problem.path(res.R.reshape(-1))
         own = np.column_stack([motion_positions(y, problem.p0_m, self.ts_s, problem.trapezoid), y[1:, 2]])
-        taus = np.minimum(np.arange(c.h_p), c.h_c - 1)
         r0 = res.R[0].copy()
         th0 = float(self.internal.outputs[1])
         # Replay snapshot of this sample, then every snapshot one step on with r0.
@@ -754,29 +754,33 @@ class TCU:
         self.prev_plan = res.R.copy()
         self._plans.append((float(t_s), P.copy()))
         out = np.array([r0[0], wrap(r0[1]), r0[2]])
-        return PlanRecord(t_s, out, res, P.copy(), target_m, preds, dist, problem, P - own, res.R[taus].copy(),
+        taus = np.minimum(np.arange(c.h_p), c.h_c - 1)
+        return PlanRecord(t_s, out, res, P.copy(), target_m, preds, dist, problem, P - own, res.R[taus],
                           replay, self._used_peers)
 
     def _advance_snapshots(self, th0: float, th1: float) -> tuple[ReplayPoint, ...]:
-        H = WindObserver.regressor
-        U = 0.5 * (H(th0) + H(th1)) if self.internal.trapezoid else H(th0)
-        out = []
+        U = track_regressor(th0, th1, self.internal.trapezoid)
+        rows, accs = [], []
         for snap in self._snapshots:
-            t_made, k, est, acc = snap
+            _, k, est, acc = snap
             k += 1
             if est.has_wind:
                 acc = acc + self.ts_s * (U @ est.wind_mps)
             snap[1], snap[3] = k, acc
-            pos = self.internal.position_m + est.additive(k, self.ts_s)
-            pos[:2] += acc
-            out.append(ReplayPoint(t_made, k, pos))
+            rows.append(est.additive(k, self.ts_s))
+            accs.append(acc)
+        # every snapshot's position + additive part, then + along-track displacement, at once
+        # (element-wise: the numbers of one at a time); the points' positions are rows of one array
+        pos = self.internal.position_m + np.array(rows)
+        pos[:, :2] += np.array(accs)
+        out = tuple(ReplayPoint(snap[0], snap[1], p) for snap, p in zip(self._snapshots, pos))
         while self._snapshots and self._snapshots[0][1] >= self.config.h_p:
             self._snapshots.popleft()
-        return tuple(out)
+        return out
 
     def broadcast(self, rec: PlanRecord) -> PeerPlan:
         """What this UAV sends its linked peers after the sample of ``rec``: its eq. 24 prediction
         ``rec.uav_m``, the variance per tau of its own measured mismatch (:meth:`mismatch_cov`),
         its safety ellipsoid and its planned headings."""
-        y, _, _ = rec.problem.trajectory(rec.plan.R.reshape(-1))
+        y, _ = rec.problem.path(rec.plan.R.reshape(-1))
         return PeerPlan(self.uav_id, float(rec.t_s), rec.uav_m, self.mismatch_cov(), self.config.safety, y[1:, 1])

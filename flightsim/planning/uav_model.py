@@ -53,6 +53,7 @@ weight to a challenger only once it predicts clearly better: the default.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -104,9 +105,20 @@ def motion_positions(y: np.ndarray, p0_m, ts_s: float, trapezoid: bool, wind_mps
     ``p += ts v(k+tau-1)``; trapezoid: ``p += ts (v(k+tau-1) + v(k+tau)) / 2``). The
     reference of :func:`flightsim.planning._kernels.evaluate`.
     """
-    v = np.array(_ground_velocities(np.asarray(y)[:, :2].tolist(), wind_mps))
-    step = 0.5 * (v[:-1] + v[1:]) if trapezoid else v[:-1]
-    return np.asarray(p0_m, dtype=float)[:2] + ts_s * np.cumsum(step, axis=0)
+    v = _ground_velocities(np.asarray(y)[:, :2].tolist(), wind_mps)
+    # p0 + ts cumsum(step), on Python floats: numpy's operations in its order (cumsum from the
+    # first step on), so the same bits, without its per-call cost on a dozen rows
+    x0, y0 = np.asarray(p0_m, dtype=float)[:2].tolist()
+    out = []
+    ax = ay = 0.0
+    for i in range(len(v) - 1):
+        if trapezoid:
+            sx, sy = 0.5 * (v[i][0] + v[i + 1][0]), 0.5 * (v[i][1] + v[i + 1][1])
+        else:
+            sx, sy = v[i]
+        ax, ay = (sx, sy) if i == 0 else (ax + sx, ay + sy)
+        out.append([x0 + ts_s * ax, y0 + ts_s * ay])
+    return np.array(out, dtype=float).reshape(-1, 2)
 
 
 @dataclass(frozen=True, slots=True)
@@ -156,14 +168,46 @@ class DisturbanceEstimate:
             return np.array([self.additive(t, ts_s) for t in range(1, h_p + 1)]).reshape(h_p, 3)
         # additive() for every tau at once, the same operations in the same order per element
         # ((steps ts) rate, then offset plus it): the same bits, without h_p calls per sample
-        a = self.decay
-        tau = np.arange(1, h_p + 1)
-        steps = tau if a == 1.0 else np.array([(1.0 - a**t) / (1.0 - a) for t in range(1, h_p + 1)])
-        return self.offset_m[None, :] + (steps * ts_s)[:, None] * self.rate_mps[None, :]
+        return self.offset_m[None, :] + _drift_steps(self.decay, h_p, ts_s) * self.rate_mps[None, :]
 
     @property
     def has_wind(self) -> bool:
-        return bool(np.asarray(self.wind_mps).any())  # any non-zero (or NaN) coefficient
+        # any non-zero (or NaN) coefficient; on Python floats, asked a dozen times a sample
+        return any(np.asarray(self.wind_mps).ravel().tolist())
+
+
+@functools.lru_cache(maxsize=64)
+def _drift_steps(decay: float, h_p: int, ts_s: float) -> np.ndarray:
+    """``ts sum_(j<tau) decay^j`` for tau = 1..h_p as a read-only column (h_p, 1), as
+    :meth:`DisturbanceEstimate.additive` computes each (``steps`` first, then times ``ts``); the same
+    for every estimate of an observer."""
+    tau = np.arange(1, h_p + 1)
+    steps = tau if decay == 1.0 else np.array([(1.0 - decay**t) / (1.0 - decay) for t in range(1, h_p + 1)])
+    out = (steps * ts_s)[:, None]
+    out.flags.writeable = False
+    return out
+
+
+def track_regressor(theta0_rad: float, theta1_rad: float, trapezoid: bool) -> np.ndarray:
+    """The regressor of the along-track term over one period from heading ``theta0`` to ``theta1``
+    (read only): the mean of :meth:`WindObserver.regressor` at both ends with the trapezoidal
+    position update, at the start with Euler.
+
+    The wind filter, the mixture's replays and the TCU's replay snapshots each ask for the one of
+    the same period: kept for the last few hundred periods (not for a zero heading, whose sign the
+    cache's key would not tell apart).
+    """
+    if theta0_rad == 0.0 or theta1_rad == 0.0:
+        return _track_regressor.__wrapped__(theta0_rad, theta1_rad, trapezoid)
+    return _track_regressor(theta0_rad, theta1_rad, trapezoid)
+
+
+@functools.lru_cache(maxsize=512)
+def _track_regressor(theta0_rad: float, theta1_rad: float, trapezoid: bool) -> np.ndarray:
+    H = WindObserver.regressor
+    U = 0.5 * (H(theta0_rad) + H(theta1_rad)) if trapezoid else H(theta0_rad)
+    U.flags.writeable = False
+    return U
 
 
 class DisturbanceObserver:
@@ -297,7 +341,7 @@ class WindObserver:
             self._started = True
         else:
             th0, th1 = headings_rad
-            H = 0.5 * (self.regressor(th0) + self.regressor(th1)) if self.trapezoid else self.regressor(th0)
+            H = track_regressor(th0, th1, self.trapezoid)
             F = np.eye(5)
             F[:2, 2:] = self.ts_s * H
             x = F @ self._x
@@ -475,9 +519,7 @@ class MixtureObserver:
         r = np.asarray(residual_m, dtype=float)
         h, ts = self.h_p, self.ts_s
         if headings_rad is not None and self._ages:
-            th0, th1 = headings_rad
-            H = WindObserver.regressor
-            U = 0.5 * (H(th0) + H(th1)) if self.trapezoid else H(th0)
+            U = track_regressor(*headings_rad, self.trapezoid)
             lam = self.memory
             ages = [a + 1 for a in self._ages]
             cols = [a - 1 for a in ages]
