@@ -408,6 +408,7 @@ class TCU:
             return
         # every tau once: the same element-wise operations as one plan at a time, in one go
         e = np.array(rows) - measured_m
+        idx = np.array(idx)
         self._mm_sum[idx] = lam * self._mm_sum[idx] + e[:, :, None] * e[:, None, :]
         self._mm_w[idx] = lam * self._mm_w[idx] + 1.0
 
@@ -487,9 +488,9 @@ class TCU:
         centers, cov = centers[maybe], cov[maybe]
         E = _kernels.enlarged(Q_obj[:, None], self._stacked_safety(Q_safe), nominal_m - centers)
         M = cov + E
-        ok = self._min_exponent(centers, np.trace(M, axis1=-2, axis2=-1), d_pred) <= self.PRUNE_EXPONENT
+        ok = self._min_exponent(centers, M.trace(axis1=-2, axis2=-1), d_pred) <= self.PRUNE_EXPONENT
         terms = []
-        for j in np.flatnonzero(ok):
+        for j in np.flatnonzero(ok).tolist():
             k1_i = shapes[j][1]
             if k1_i is None:  # the weight depends on the two shapes alone: once per obstacle shape
                 det_e = float(np.linalg.det(minkowski_outer(Q_obj[j], Q_safe_ref)))
@@ -560,17 +561,16 @@ class TCU:
                     Q_peer[j] = hit[1]
                 else:
                     Q_peer[j] = [sf.shape(yaw_offset_rad=h) for h in shifts[k].heading_rad]
-        pos, cov, rel = pos[maybe], cov[maybe], rel[maybe]
+        if maybe.size < len(peers):  # (a dense fleet keeps most: no copies then)
+            pos, cov, rel = pos[maybe], cov[maybe], rel[maybe]
         E = swept(_kernels.enlarged(Q_peer, self._stacked_safety(Q_safe), nominal_m - pos), rel)
         M = cov + E
-        ok = self._min_exponent(pos, np.trace(M, axis1=-2, axis2=-1), d_pred) <= self.PRUNE_EXPONENT
-        det_e = np.linalg.det(E[:, 0])
+        ok = np.flatnonzero(self._min_exponent(pos, M.trace(axis1=-2, axis2=-1), d_pred) <= self.PRUNE_EXPONENT)
         terms, used = [], []
-        for j in np.flatnonzero(ok):
-            de = float(det_e[j])
+        for j, k, de in zip(ok.tolist(), maybe[ok].tolist(), np.linalg.det(E[ok, 0]).tolist()):
             k1_i = c.k1 * de ** (1.0 / 6.0) * math.sqrt(de)
             terms.append(ObstacleTerm(pos[j], M[j], k1_i))
-            used.append(peers[maybe[j]].uav_id)
+            used.append(peers[k].uav_id)
         return terms, used
 
     def _safety_shape(self) -> np.ndarray:

@@ -342,7 +342,7 @@ class WindObserver:
         else:
             th0, th1 = headings_rad
             H = track_regressor(th0, th1, self.trapezoid)
-            F = np.eye(5)
+            F = _EYE5.copy()
             F[:2, 2:] = self.ts_s * H
             x = F @ self._x
             P = F @ self._P @ F.T + self.Q
