@@ -197,6 +197,30 @@ def test_batched_shift_and_sweep_are_the_per_plan_numbers_to_the_bit():
         assert np.array_equal(S[k], _loop_swept(E[k], d[k]))
 
 
+def test_compiled_sweep_and_bound_are_the_numpy_ones_to_the_bit():
+    from flightsim.planning import _kernels
+    from flightsim.planning.peers import quarter_square
+    tcu = TCU(UAV, CLASSES, [0.0, 0.0, -400.0], 22.0, 0.0, TCUConfig())
+    rng = np.random.default_rng(9)
+    K, h = 30, 10
+    A = rng.normal(size=(K, h, 3, 3)) * 20.0
+    E = A @ np.swapaxes(A, -1, -2)
+    cov = np.broadcast_to(np.eye(3) * 9.0, (K, h, 3, 3)).copy()
+    d = rng.normal(size=(K, h, 3)) * 40.0
+    d[2, 3] = 0.0  # no relative motion: E as it is
+    centers = rng.normal(size=(K, h, 3)) * rng.uniform(10.0, 3000.0, size=(K, 1, 1))
+    centers[4, 5, 0] = np.nan
+    d_pred = rng.normal(size=(h, 3))
+    S, M, low = _kernels.swept_variances(E, cov, d, quarter_square(d), True, centers, *tcu._reach(d_pred), 2.0)
+    assert np.array_equal(S, swept(E, d)) and np.array_equal(M, cov + swept(E, d))
+    want = tcu._min_exponent(centers, (cov + swept(E, d)).trace(axis1=-2, axis2=-1), d_pred)
+    assert np.array_equal(low, want, equal_nan=True) and np.isnan(low[4])
+    assert (want <= tcu.PRUNE_EXPONENT).any() and (want > tcu.PRUNE_EXPONENT).any()
+    _, M, low = _kernels.swept_variances(E, cov, d[:0], d[:0, :, 0], False, centers, *tcu._reach(d_pred), 2.0)
+    assert np.array_equal(M, cov + E)
+    assert np.array_equal(low, tcu._min_exponent(centers, (cov + E).trace(axis1=-2, axis2=-1), d_pred), equal_nan=True)
+
+
 def test_peer_terms_at_once_are_the_per_peer_terms_and_the_prune_keeps_every_one_that_matters():
     tcu = TCU(UAV, CLASSES, [0.0, 0.0, -400.0], 22.0, 0.0, TCUConfig(), uav_id="me")
     rng = np.random.default_rng(5)

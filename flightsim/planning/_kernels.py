@@ -270,6 +270,55 @@ def enlarged(Q1, Q2, d):
     return out
 
 
+@njit(cache=True, error_model="numpy")
+def swept_variances(E, cov, d, q, sweep, centers, origin, reach, two_k2):
+    """``M = cov + swept(E, d)`` (or ``cov + E`` without ``sweep``) for stacks (K, h, 3, 3), the
+    swept ``E`` itself, and the lower bound of :meth:`flightsim.planning.tcu.TCU._min_exponent` on
+    ``tr M``, smallest over the horizon (K,; NaN where any step's is).
+
+    ``q`` (K, h) is ``|d|^2 / 4`` as :func:`flightsim.planning.peers.swept` computes it (a BLAS dot
+    product: left to numpy); the rest is its and the bound's element-wise arithmetic in their
+    order, so the same bits: traces from the first diagonal element on, ``a E + b (d_i d_j)``
+    with ``a = 1`` and ``b = 0`` where ``q <= 1e-12``, ``max(|chi_xy| - reach, 0)`` as
+    ``np.maximum`` (a NaN kept), ``gap^2 / (2 k2 tr M)``.
+    """
+    K, h = E.shape[0], E.shape[1]
+    S = np.empty((K, h, 3, 3))
+    M = np.empty((K, h, 3, 3))
+    low = np.empty(K)
+    for k in range(K):
+        m = np.inf
+        nan = False
+        for t in range(h):
+            a, b = 1.0, 0.0
+            if sweep:
+                qt = q[k, t]
+                if qt > 1e-12:
+                    p = np.sqrt((E[k, t, 0, 0] + E[k, t, 1, 1] + E[k, t, 2, 2]) / qt)
+                    a = 1.0 + 1.0 / p
+                    b = (1.0 + p) * 0.25
+            for i in range(3):
+                for j in range(3):
+                    e = E[k, t, i, j]
+                    if sweep:
+                        e = a * e + b * (d[k, t, i] * d[k, t, j])
+                    S[k, t, i, j] = e
+                    M[k, t, i, j] = cov[k, t, i, j] + e
+            tr = M[k, t, 0, 0] + M[k, t, 1, 1] + M[k, t, 2, 2]
+            r0 = centers[k, t, 0] - origin[t, 0]
+            r1 = centers[k, t, 1] - origin[t, 1]
+            g = np.sqrt(r0 * r0 + r1 * r1) - reach[t]
+            if not (g >= 0.0 or math.isnan(g)):
+                g = 0.0
+            x = g * g / (two_k2 * tr)
+            if math.isnan(x):
+                nan = True
+            elif x < m:
+                m = x
+        low[k] = np.nan if nan else m
+    return S, M, low
+
+
 _WARM = False
 
 
@@ -293,4 +342,7 @@ def warm_up() -> None:
     for Q2 in (Q, Q_ro):
         enlarged(Q, Q2, np.ones((1, 1, 3)))
     distinct_starts(np.zeros((2, n)), Q_ro[0, 0, 0])
+    for sweep in (True, False):
+        swept_variances(np.ones((1, 1, 3, 3)), np.ones((1, 1, 3, 3)), np.ones((1, 1, 3)), np.ones((1, 1)), sweep,
+                        np.ones((1, 1, 3)), np.ones((1, 2)), np.ones(1), 2.0)
     _WARM = True

@@ -194,9 +194,15 @@ def swept(E: np.ndarray, d: np.ndarray) -> np.ndarray:
     """
     E = np.asarray(E, dtype=float)
     d = np.asarray(d, dtype=float)
-    q = 0.25 * (d[..., None, :] @ d[..., :, None])[..., 0, 0]  # as d @ d, to the last bit
+    q = quarter_square(d)
     go = q > 1e-12
     p = np.sqrt(np.trace(E, axis1=-2, axis2=-1) / np.where(go, q, 1.0))
     a = np.where(go, 1.0 + 1.0 / np.where(go, p, 1.0), 1.0)
     b = np.where(go, (1.0 + p) * 0.25, 0.0)
     return a[..., None, None] * E + b[..., None, None] * (d[..., :, None] * d[..., None, :])
+
+
+def quarter_square(d: np.ndarray) -> np.ndarray:
+    """``|d|^2 / 4`` of each displacement (..., 3), as ``0.25 (d @ d)`` rounds it (a BLAS dot product:
+    the compiled sweep, :func:`flightsim.planning._kernels.swept_variances`, takes it from here)."""
+    return 0.25 * (d[..., None, :] @ d[..., :, None])[..., 0, 0]

@@ -62,7 +62,7 @@ from flightsim.geometry.ellipsoid import Ellipsoid, minkowski_outer
 from flightsim.identification.model import ObjectModel
 from flightsim.planning import _kernels
 from flightsim.planning.mpc import Planner, PlannerConfig, PlanResult
-from flightsim.planning.peers import PeerPlan, swept
+from flightsim.planning.peers import PeerPlan, quarter_square, swept
 from flightsim.planning.problem import ObstacleTerm, PlanningProblem
 from flightsim.planning.uav_model import (
     DISTURBANCES,
@@ -230,6 +230,9 @@ class PlanRecord:
     replay: tuple[ReplayPoint, ...] = ()
     peers: tuple[str, ...] = ()
 
+
+#: The displacements and their quarter squares of no sweep (obstacles: :func:`_kernels.swept_variances`).
+_NO_SWEEP = (np.zeros((0, 0, 3)), np.zeros((0, 0)))
 
 #: The 3 x 3 identity, read only.
 _EYE3 = np.eye(3)
@@ -487,8 +490,9 @@ class TCU:
         Q_obj = np.stack([Q for Q, _ in shapes])
         centers, cov = centers[maybe], cov[maybe]
         E = _kernels.enlarged(Q_obj[:, None], self._stacked_safety(Q_safe), nominal_m - centers)
-        M = cov + E
-        ok = self._min_exponent(centers, M.trace(axis1=-2, axis2=-1), d_pred) <= self.PRUNE_EXPONENT
+        _, M, low = _kernels.swept_variances(E, cov, _NO_SWEEP[0], _NO_SWEEP[1], False, centers, *self._reach(d_pred),
+                                             2.0 * c.k2)  # M = C + E and the exact bound of _min_exponent
+        ok = low <= self.PRUNE_EXPONENT
         terms = []
         for j in np.flatnonzero(ok).tolist():
             k1_i = shapes[j][1]
@@ -563,9 +567,11 @@ class TCU:
                     Q_peer[j] = [sf.shape(yaw_offset_rad=h) for h in shifts[k].heading_rad]
         if maybe.size < len(peers):  # (a dense fleet keeps most: no copies then)
             pos, cov, rel = pos[maybe], cov[maybe], rel[maybe]
-        E = swept(_kernels.enlarged(Q_peer, self._stacked_safety(Q_safe), nominal_m - pos), rel)
-        M = cov + E
-        ok = np.flatnonzero(self._min_exponent(pos, M.trace(axis1=-2, axis2=-1), d_pred) <= self.PRUNE_EXPONENT)
+        # enlarged, swept (peers.swept), M = C + E and the exact bound of _min_exponent in two compiled passes
+        E = _kernels.enlarged(Q_peer, self._stacked_safety(Q_safe), nominal_m - pos)
+        E, M, low = _kernels.swept_variances(E, cov, rel, quarter_square(rel), True, pos, *self._reach(d_pred),
+                                             2.0 * c.k2)
+        ok = np.flatnonzero(low <= self.PRUNE_EXPONENT)
         terms, used = [], []
         for j, k, de in zip(ok.tolist(), maybe[ok].tolist(), np.linalg.det(E[ok, 0]).tolist()):
             k1_i = c.k1 * de ** (1.0 / 6.0) * math.sqrt(de)
