@@ -122,6 +122,9 @@ class Shifted:
     step_m: np.ndarray
 
 
+_EYE3 = np.eye(3)
+_EYE3.flags.writeable = False
+
 #: Growth of the standard deviation of a peer's position where its plan is extrapolated
 #: past its end (after latency) [m/s].
 EXTRAPOLATION_SIGMA_MPS = 2.0
@@ -145,17 +148,16 @@ def _shift(peer: PeerPlan, lag: int, ts_s: float, h_p: int) -> Shifted:
     """:func:`shift_plan` for a lag in ``[0, h)``, with the steps of :class:`Shifted`."""
     P, C, H = peer.positions_m, peer.cov_m2, peer.headings()
     h = P.shape[0]
-    idx = lag + np.arange(1, h_p + 1) - 1  # index into the peer's arrays of each of our taus
+    idx = np.arange(lag, lag + h_p)  # index into the peer's arrays of each of our taus
     inside = np.minimum(idx, h - 1)
     pos, cov, hd = P[inside], C[inside], H[inside]  # copies (fancy indexing)
-    extra = idx - (h - 1)
-    if np.any(extra > 0):
+    if lag + h_p > h:  # steps past the plan's end
         v = (P[-1] - P[-2]) if h > 1 else np.zeros(3)
-        k = np.maximum(extra, 0)[:, None]
-        pos += k * v
-        grow = (EXTRAPOLATION_SIGMA_MPS * ts_s * np.maximum(extra, 0)) ** 2
-        cov += grow[:, None, None] * np.eye(3)[None]
-    step = pos - (np.vstack([2 * pos[:1] - pos[1:2], pos[:-1]]) if h_p > 1 else pos)
+        k = np.maximum(idx - (h - 1), 0)
+        pos += k[:, None] * v
+        grow = (EXTRAPOLATION_SIGMA_MPS * ts_s * k) ** 2
+        cov += grow[:, None, None] * _EYE3
+    step = pos - (np.concatenate((2 * pos[:1] - pos[1:2], pos[:-1])) if h_p > 1 else pos)
     for a in (pos, cov, hd, step):
         a.flags.writeable = False
     return Shifted(pos, cov, hd, step)
