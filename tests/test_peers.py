@@ -216,6 +216,8 @@ def test_compiled_sweep_and_bound_are_the_numpy_ones_to_the_bit():
     want = tcu._min_exponent(centers, (cov + swept(E, d)).trace(axis1=-2, axis2=-1), d_pred)
     assert np.array_equal(low, want, equal_nan=True) and np.isnan(low[4])
     assert (want <= tcu.PRUNE_EXPONENT).any() and (want > tcu.PRUNE_EXPONENT).any()
+    tr = (cov + swept(E, d)).trace(axis1=-2, axis2=-1)
+    assert np.array_equal(_kernels.min_exponent(centers, tr, *tcu._reach(d_pred), 2.0), want, equal_nan=True)
     _, M, low = _kernels.swept_variances(E, cov, d[:0], d[:0, :, 0], False, centers, *tcu._reach(d_pred), 2.0)
     assert np.array_equal(M, cov + E)
     assert np.array_equal(low, tcu._min_exponent(centers, (cov + E).trace(axis1=-2, axis2=-1), d_pred), equal_nan=True)

@@ -304,19 +304,44 @@ def swept_variances(E, cov, d, q, sweep, centers, origin, reach, two_k2):
                         e = a * e + b * (d[k, t, i] * d[k, t, j])
                     S[k, t, i, j] = e
                     M[k, t, i, j] = cov[k, t, i, j] + e
-            tr = M[k, t, 0, 0] + M[k, t, 1, 1] + M[k, t, 2, 2]
-            r0 = centers[k, t, 0] - origin[t, 0]
-            r1 = centers[k, t, 1] - origin[t, 1]
-            g = np.sqrt(r0 * r0 + r1 * r1) - reach[t]
-            if not (g >= 0.0 or math.isnan(g)):
-                g = 0.0
-            x = g * g / (two_k2 * tr)
+            x = _exponent(centers[k, t], origin[t], reach[t], two_k2, M[k, t, 0, 0] + M[k, t, 1, 1] + M[k, t, 2, 2])
             if math.isnan(x):
                 nan = True
             elif x < m:
                 m = x
         low[k] = np.nan if nan else m
     return S, M, low
+
+
+@njit(cache=True, error_model="numpy")
+def _exponent(center, origin, reach, two_k2, trace):
+    """One step's lower bound of eq. 27's exponent, as :meth:`~flightsim.planning.tcu.TCU._min_exponent`
+    computes it: ``max(|chi_xy| - reach, 0)`` as ``np.maximum`` (a NaN kept), then ``gap^2 / (2 k2 tr M)``."""
+    r0 = center[0] - origin[0]
+    r1 = center[1] - origin[1]
+    g = np.sqrt(r0 * r0 + r1 * r1) - reach
+    if not (g >= 0.0 or math.isnan(g)):
+        g = 0.0
+    return g * g / (two_k2 * trace)
+
+
+@njit(cache=True, error_model="numpy")
+def min_exponent(centers, trace, origin, reach, two_k2):
+    """:meth:`~flightsim.planning.tcu.TCU._min_exponent` for centres (K, h, 3) and traces (K, h): the
+    smallest bound over the horizon (K,), NaN where any step's is (the same bits: :func:`_exponent`)."""
+    K, h = centers.shape[0], centers.shape[1]
+    low = np.empty(K)
+    for k in range(K):
+        m = np.inf
+        nan = False
+        for t in range(h):
+            x = _exponent(centers[k, t], origin[t], reach[t], two_k2, trace[k, t])
+            if math.isnan(x):
+                nan = True
+            elif x < m:
+                m = x
+        low[k] = np.nan if nan else m
+    return low
 
 
 _WARM = False
@@ -345,4 +370,5 @@ def warm_up() -> None:
     for sweep in (True, False):
         swept_variances(np.ones((1, 1, 3, 3)), np.ones((1, 1, 3, 3)), np.ones((1, 1, 3)), np.ones((1, 1)), sweep,
                         np.ones((1, 1, 3)), np.ones((1, 2)), np.ones(1), 2.0)
+    min_exponent(np.ones((1, 1, 3)), np.ones((1, 1)), np.ones((1, 2)), np.ones(1), 2.0)
     _WARM = True

@@ -483,7 +483,8 @@ class TCU:
         centers = np.stack([pr.position_m for _, pr in seen])
         cov = np.stack([pr.cov_m2 for _, pr in seen])
         tr_m = np.einsum("ktii->kt", cov) + np.array([self._trace_bound(rep.shape) for rep, _ in seen])[:, None]
-        maybe = np.flatnonzero(self._min_exponent(centers, tr_m, d_pred) <= self.PRUNE_EXPONENT * (1.0 + 1e-6))
+        low = _kernels.min_exponent(centers, tr_m, *self._reach(d_pred), 2.0 * c.k2)  # _min_exponent, compiled
+        maybe = np.flatnonzero(low <= self.PRUNE_EXPONENT * (1.0 + 1e-6))
         if maybe.size == 0:
             return []
         shapes = [self._object_shape(seen[k][0].shape) for k in maybe]
@@ -543,7 +544,8 @@ class TCU:
         tr_e = np.array([self._trace_bound(p.safety) for p in peers])[:, None]
         q = 0.25 * np.sum(rel * rel, axis=-1)
         tr_m = np.einsum("ktii->kt", cov) + (np.sqrt(tr_e) + np.sqrt(q)) ** 2
-        maybe = np.flatnonzero(self._min_exponent(pos, tr_m, d_pred) <= self.PRUNE_EXPONENT * (1.0 + 1e-6))
+        low = _kernels.min_exponent(pos, tr_m, *self._reach(d_pred), 2.0 * c.k2)  # _min_exponent, compiled
+        maybe = np.flatnonzero(low <= self.PRUNE_EXPONENT * (1.0 + 1e-6))
         if maybe.size == 0:
             return [], []
         shapes = self._bounds
