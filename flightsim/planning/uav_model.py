@@ -501,9 +501,9 @@ class MixtureObserver:
     def reset(self, seed: int | None = None) -> None:  # deterministic: seed kept for the component API
         for ob in self.observers.values():
             ob.reset()
-        #: Per hypothesis, the additive paths (h_p, 3) of its estimates of the last h_p samples,
-        #: oldest first; per such estimate its age in samples, and (wind) its coefficients and
-        #: the along-track displacement its replay has accumulated since.
+        #: Per hypothesis, the additive paths (h_p, 3) of its estimates of the last h_p samples
+        #: (as lists), oldest first; per such estimate its age in samples, and (wind) its
+        #: coefficients and the along-track displacement [x, y] its replay has accumulated since.
         self._paths = {k: [] for k in self.observers}
         self._ages: list[int] = []
         self._winds: dict[str, list | None] = {k: None for k in self.observers}  # None: no wind yet
@@ -523,19 +523,22 @@ class MixtureObserver:
             lam = self.memory
             ages = [a + 1 for a in self._ages]
             cols = [a - 1 for a in ages]
+            r0, r1, r2 = r.tolist()
             for k in self.observers:
-                # each replay's additive part now: the row of its path (not the whole stack of paths)
-                pred = np.array([p[c] for p, c in zip(self._paths[k], cols)], dtype=float).reshape(-1, 3)
+                # each replay's additive part now, the row of its path, less the residual, squared and
+                # summed over the axes then over the replays oldest first: on Python floats (a dozen
+                # rows), the element-wise operations the arrays had, in their order
+                rows = [p[c] for p, c in zip(self._paths[k], cols)]
                 winds = self._winds[k]
                 if winds is not None:
                     # U @ w one estimate at a time: the batched product rounds differently
-                    along = self._along[k] = [al + ts * (U @ w) for al, w in zip(self._along[k], winds)]
-                    pred[:, :2] += along
-                d = pred - r
-                sq = d * d
+                    along = self._along[k] = [[a0 + ts * u0, a1 + ts * u1] for (a0, a1), (u0, u1) in
+                                              zip(self._along[k], ((U @ w).tolist() for w in winds))]
+                    rows = [[x + a0, y + a1, z] for (x, y, z), (a0, a1) in zip(rows, along)]
                 e2 = 0.0
-                for v in (sq[:, 0] + sq[:, 1] + sq[:, 2]).tolist():  # oldest first, as the sum was defined
-                    e2 += v
+                for x, y, z in rows:
+                    dx, dy, dz = x - r0, y - r1, z - r2
+                    e2 += dx * dx + dy * dy + dz * dz
                 self._J[k] = lam * self._J[k] + e2
             self._W = lam * self._W + 1.0
             expired = sum(1 for a in ages if a >= h)  # the oldest ones have reached the horizon
@@ -549,16 +552,16 @@ class MixtureObserver:
         for k, ob in self.observers.items():
             e = ests[k] = ob.step(r, headings_rad)
             paths[k] = e.predict(h, ts)
-            self._paths[k].append(paths[k])
+            self._paths[k].append(paths[k].tolist())
             if e.has_wind:
                 if self._winds[k] is None:
                     self._winds[k] = [np.zeros(3)] * len(self._ages)
-                    self._along[k] = [np.zeros(2)] * len(self._ages)
+                    self._along[k] = [[0.0, 0.0]] * len(self._ages)
                 self._winds[k].append(e.wind_mps)
-                self._along[k].append(np.zeros(2))
+                self._along[k].append([0.0, 0.0])
             elif self._winds[k] is not None:
                 self._winds[k].append(np.zeros(3))
-                self._along[k].append(np.zeros(2))
+                self._along[k].append([0.0, 0.0])
         self._ages.append(0)
         if self._W > 0.0:
             inv = {k: self.prior[k] * (self._J[k] / self._W + 1e-9) ** -self.power for k in self._J}
