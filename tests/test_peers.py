@@ -141,6 +141,27 @@ def test_own_plan_is_not_an_obstacle(own):
     assert rec2.peers == (() if own else ("other",))
 
 
+def test_a_plan_is_checked_and_frozen_when_made_and_shifted_once_per_lag():
+    h = 10
+    pos = np.array([[10.0 * tau, 0.0, -400.0] for tau in range(1, h + 1)])
+    cov = np.stack([np.eye(3) * tau for tau in range(1, h + 1)])
+    with pytest.raises(ValueError, match="9 variances for 10 positions"):
+        PeerPlan("a", 0.0, pos, cov[:9])
+    with pytest.raises(ValueError, match="3 headings for 10 positions"):
+        PeerPlan("a", 0.0, pos, cov, heading_rad=np.zeros(3))
+    plan = PeerPlan("a", 0.0, pos.tolist(), cov, heading_rad=np.zeros(h))
+    pos[0, 0] = 1e6  # the sender's arrays move on: the plan sent does not
+    assert plan.positions_m[0, 0] == 10.0 and plan.positions_m.dtype == np.float64
+    with pytest.raises(ValueError):
+        plan.cov_m2[0, 0, 0] = 0.0  # read only
+    s = plan.shifted(2.0, TS, h)
+    assert plan.shifted(2.4, TS, h) is s  # the same lag for another receiver: computed once
+    assert plan.shifted(4.0, TS, h) is not s and plan.shifted(-2.0, TS, h) is None
+    np.testing.assert_array_equal(s.step_m[1:], np.diff(s.positions_m, axis=0))
+    np.testing.assert_array_equal(s.step_m[0], s.step_m[1])  # extrapolated back one step
+    assert not s.positions_m.flags.writeable
+
+
 def _loop_swept(E, d):
     """The per-step sweep as first written (the reference of the batched one)."""
     out = np.array(E, dtype=float, copy=True)
@@ -174,6 +195,32 @@ def test_batched_shift_and_sweep_are_the_per_plan_numbers_to_the_bit():
     S = swept(E, d)
     for k in range(5):
         assert np.array_equal(S[k], _loop_swept(E[k], d[k]))
+
+
+def test_compiled_sweep_and_bound_are_the_numpy_ones_to_the_bit():
+    from flightsim.planning import _kernels
+    from flightsim.planning.peers import quarter_square
+    tcu = TCU(UAV, CLASSES, [0.0, 0.0, -400.0], 22.0, 0.0, TCUConfig())
+    rng = np.random.default_rng(9)
+    K, h = 30, 10
+    A = rng.normal(size=(K, h, 3, 3)) * 20.0
+    E = A @ np.swapaxes(A, -1, -2)
+    cov = np.broadcast_to(np.eye(3) * 9.0, (K, h, 3, 3)).copy()
+    d = rng.normal(size=(K, h, 3)) * 40.0
+    d[2, 3] = 0.0  # no relative motion: E as it is
+    centers = rng.normal(size=(K, h, 3)) * rng.uniform(10.0, 3000.0, size=(K, 1, 1))
+    centers[4, 5, 0] = np.nan
+    d_pred = rng.normal(size=(h, 3))
+    S, M, low = _kernels.swept_variances(E, cov, d, quarter_square(d), True, centers, *tcu._reach(d_pred), 2.0)
+    assert np.array_equal(S, swept(E, d)) and np.array_equal(M, cov + swept(E, d))
+    want = tcu._min_exponent(centers, (cov + swept(E, d)).trace(axis1=-2, axis2=-1), d_pred)
+    assert np.array_equal(low, want, equal_nan=True) and np.isnan(low[4])
+    assert (want <= tcu.PRUNE_EXPONENT).any() and (want > tcu.PRUNE_EXPONENT).any()
+    tr = (cov + swept(E, d)).trace(axis1=-2, axis2=-1)
+    assert np.array_equal(_kernels.min_exponent(centers, tr, *tcu._reach(d_pred), 2.0), want, equal_nan=True)
+    _, M, low = _kernels.swept_variances(E, cov, d[:0], d[:0, :, 0], False, centers, *tcu._reach(d_pred), 2.0)
+    assert np.array_equal(M, cov + E)
+    assert np.array_equal(low, tcu._min_exponent(centers, (cov + E).trace(axis1=-2, axis2=-1), d_pred), equal_nan=True)
 
 
 def test_peer_terms_at_once_are_the_per_peer_terms_and_the_prune_keeps_every_one_that_matters():

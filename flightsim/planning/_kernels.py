@@ -209,11 +209,146 @@ def clip_plan(R, r_prev, dr_lo, dr_hi, r_lo, r_hi):
     return out
 
 
+@njit(cache=True)
+def distinct_starts(S, tol):
+    """Which of the starts ``S`` (k, n) to keep: each that is not within ``tol`` (3,) per channel,
+    at every setpoint, of an earlier kept one (``max |R - U| < tol`` per channel; a NaN is never
+    within)."""
+    k, n = S.shape
+    keep = np.zeros(k, dtype=np.bool_)
+    for a in range(k):
+        dup = False
+        for b in range(a):
+            if not keep[b]:
+                continue
+            near = True
+            for i in range(n):
+                if not abs(S[a, i] - S[b, i]) < tol[i % 3]:
+                    near = False
+                    break
+            if near:
+                dup = True
+                break
+        keep[a] = not dup
+    return keep
+
+
+@njit(cache=True, error_model="numpy")
+def enlarged(Q1, Q2, d):
+    """:func:`flightsim.planning.tcu.enlarged` with a direction, for stacks: ``Q1`` (A1, B1, 3, 3) and
+    ``Q2`` (A2, B2, 3, 3) broadcast over ``d`` (K, h, 3) (``A`` 1 or K, ``B`` 1 or h); returns (K, h, 3, 3).
+
+    numpy's operations in numpy's order, so the same bits: ``l^T Q l`` as its einsum sums,
+    ``(l_i Q_ij) l_j`` over ``(i, j)`` in C order from 0, and the traces from the first diagonal
+    element on (IEEE semantics of division: ``error_model="numpy"``).
+    """
+    K, h = d.shape[0], d.shape[1]
+    out = np.empty((K, h, 3, 3))
+    for k in range(K):
+        k1 = k if Q1.shape[0] > 1 else 0
+        k2 = k if Q2.shape[0] > 1 else 0
+        for t in range(h):
+            A = Q1[k1, t if Q1.shape[1] > 1 else 0]
+            B = Q2[k2, t if Q2.shape[1] > 1 else 0]
+            a = 0.0
+            b = 0.0
+            for i in range(3):
+                for j in range(3):
+                    a += d[k, t, i] * A[i, j] * d[k, t, j]
+                    b += d[k, t, i] * B[i, j] * d[k, t, j]
+            t1 = A[0, 0] + A[1, 1] + A[2, 2]
+            t2 = B[0, 0] + B[1, 1] + B[2, 2]
+            if a > 1e-12 * t1 and b > 1e-12 * t2:
+                p = np.sqrt(a / b)
+            else:
+                p = np.sqrt(t1 / t2)
+            f1 = 1.0 + 1.0 / p
+            f2 = 1.0 + p
+            for i in range(3):
+                for j in range(3):
+                    out[k, t, i, j] = f1 * A[i, j] + f2 * B[i, j]
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def swept_variances(E, cov, d, q, sweep, centers, origin, reach, two_k2):
+    """``M = cov + swept(E, d)`` (or ``cov + E`` without ``sweep``) for stacks (K, h, 3, 3), the
+    swept ``E`` itself, and the lower bound of :meth:`flightsim.planning.tcu.TCU._min_exponent` on
+    ``tr M``, smallest over the horizon (K,; NaN where any step's is).
+
+    ``q`` (K, h) is ``|d|^2 / 4`` as :func:`flightsim.planning.peers.swept` computes it (a BLAS dot
+    product: left to numpy); the rest is its and the bound's element-wise arithmetic in their
+    order, so the same bits: traces from the first diagonal element on, ``a E + b (d_i d_j)``
+    with ``a = 1`` and ``b = 0`` where ``q <= 1e-12``, ``max(|chi_xy| - reach, 0)`` as
+    ``np.maximum`` (a NaN kept), ``gap^2 / (2 k2 tr M)``.
+    """
+    K, h = E.shape[0], E.shape[1]
+    S = np.empty((K, h, 3, 3))
+    M = np.empty((K, h, 3, 3))
+    low = np.empty(K)
+    for k in range(K):
+        m = np.inf
+        nan = False
+        for t in range(h):
+            a, b = 1.0, 0.0
+            if sweep:
+                qt = q[k, t]
+                if qt > 1e-12:
+                    p = np.sqrt((E[k, t, 0, 0] + E[k, t, 1, 1] + E[k, t, 2, 2]) / qt)
+                    a = 1.0 + 1.0 / p
+                    b = (1.0 + p) * 0.25
+            for i in range(3):
+                for j in range(3):
+                    e = E[k, t, i, j]
+                    if sweep:
+                        e = a * e + b * (d[k, t, i] * d[k, t, j])
+                    S[k, t, i, j] = e
+                    M[k, t, i, j] = cov[k, t, i, j] + e
+            x = _exponent(centers[k, t], origin[t], reach[t], two_k2, M[k, t, 0, 0] + M[k, t, 1, 1] + M[k, t, 2, 2])
+            if math.isnan(x):
+                nan = True
+            elif x < m:
+                m = x
+        low[k] = np.nan if nan else m
+    return S, M, low
+
+
+@njit(cache=True, error_model="numpy")
+def _exponent(center, origin, reach, two_k2, trace):
+    """One step's lower bound of eq. 27's exponent, as :meth:`~flightsim.planning.tcu.TCU._min_exponent`
+    computes it: ``max(|chi_xy| - reach, 0)`` as ``np.maximum`` (a NaN kept), then ``gap^2 / (2 k2 tr M)``."""
+    r0 = center[0] - origin[0]
+    r1 = center[1] - origin[1]
+    g = np.sqrt(r0 * r0 + r1 * r1) - reach
+    if not (g >= 0.0 or math.isnan(g)):
+        g = 0.0
+    return g * g / (two_k2 * trace)
+
+
+@njit(cache=True, error_model="numpy")
+def min_exponent(centers, trace, origin, reach, two_k2):
+    """:meth:`~flightsim.planning.tcu.TCU._min_exponent` for centres (K, h, 3) and traces (K, h): the
+    smallest bound over the horizon (K,), NaN where any step's is (the same bits: :func:`_exponent`)."""
+    K, h = centers.shape[0], centers.shape[1]
+    low = np.empty(K)
+    for k in range(K):
+        m = np.inf
+        nan = False
+        for t in range(h):
+            x = _exponent(centers[k, t], origin[t], reach[t], two_k2, trace[k, t])
+            if math.isnan(x):
+                nan = True
+            elif x < m:
+                m = x
+        low[k] = np.nan if nan else m
+    return low
+
+
 _WARM = False
 
 
 def warm_up() -> None:
-    """Compile (or load from the cache) both kernels now, so that no solve pays for it."""
+    """Compile (or load from the cache) the kernels now, so that no solve pays for it."""
     global _WARM
     if _WARM:
         return
@@ -226,4 +361,14 @@ def warm_up() -> None:
     constraints(y, P, Jx, Jy, Jz, dr, -np.ones(3), np.ones(3), True, z(3), np.eye(3), True, 1.0, 2.0, 1.0,
                 z((3 * (hp + 1), n)), True)
     clip_plan(z(n), z(3), -np.ones(3), np.ones(3), -np.ones(3), np.ones(3))
+    Q = np.ones((1, 1, 3, 3))
+    Q_ro = np.ones((1, 1, 3, 3))
+    Q_ro.flags.writeable = False  # the TCU's own safety shape is read only
+    for Q2 in (Q, Q_ro):
+        enlarged(Q, Q2, np.ones((1, 1, 3)))
+    distinct_starts(np.zeros((2, n)), Q_ro[0, 0, 0])
+    for sweep in (True, False):
+        swept_variances(np.ones((1, 1, 3, 3)), np.ones((1, 1, 3, 3)), np.ones((1, 1, 3)), np.ones((1, 1)), sweep,
+                        np.ones((1, 1, 3)), np.ones((1, 2)), np.ones(1), 2.0)
+    min_exponent(np.ones((1, 1, 3)), np.ones((1, 1)), np.ones((1, 2)), np.ones(1), 2.0)
     _WARM = True

@@ -62,7 +62,7 @@ from flightsim.geometry.ellipsoid import Ellipsoid, minkowski_outer
 from flightsim.identification.model import ObjectModel
 from flightsim.planning import _kernels
 from flightsim.planning.mpc import Planner, PlannerConfig, PlanResult
-from flightsim.planning.peers import PeerPlan, shift_plans, swept
+from flightsim.planning.peers import PeerPlan, quarter_square, swept
 from flightsim.planning.problem import ObstacleTerm, PlanningProblem
 from flightsim.planning.uav_model import (
     DISTURBANCES,
@@ -73,6 +73,7 @@ from flightsim.planning.uav_model import (
     MixtureObserver,
     WindObserver,
     motion_positions,
+    track_regressor,
 )
 
 __all__ = ["TCU", "ObjectReport", "PeerPlan", "PlanRecord", "ReplayPoint", "TCUConfig", "enlarged", "wrap"]
@@ -230,6 +231,9 @@ class PlanRecord:
     peers: tuple[str, ...] = ()
 
 
+#: The displacements and their quarter squares of no sweep (obstacles: :func:`_kernels.swept_variances`).
+_NO_SWEEP = (np.zeros((0, 0, 3)), np.zeros((0, 0)))
+
 #: The 3 x 3 identity, read only.
 _EYE3 = np.eye(3)
 _EYE3.flags.writeable = False
@@ -337,6 +341,7 @@ class TCU:
         self.estimates: dict = {}
         self._prev_heading: float | None = None
         self._wind_now = None
+        self._reach_now: tuple | None = None  # (d_pred, centre, radius) of :meth:`_reach`
         #: Replay snapshots: [t_made_s, steps done, DisturbanceEstimate, along-track displacement (2,)].
         self._snapshots: deque = deque()
         #: The last h_p plans' predictions (t_made_s, uav_m (h_p, 3)), for the mismatch statistics.
@@ -406,6 +411,7 @@ class TCU:
             return
         # every tau once: the same element-wise operations as one plan at a time, in one go
         e = np.array(rows) - measured_m
+        idx = np.array(idx)
         self._mm_sum[idx] = lam * self._mm_sum[idx] + e[:, :, None] * e[:, None, :]
         self._mm_w[idx] = lam * self._mm_w[idx] + 1.0
 
@@ -477,17 +483,19 @@ class TCU:
         centers = np.stack([pr.position_m for _, pr in seen])
         cov = np.stack([pr.cov_m2 for _, pr in seen])
         tr_m = np.einsum("ktii->kt", cov) + np.array([self._trace_bound(rep.shape) for rep, _ in seen])[:, None]
-        maybe = np.flatnonzero(self._min_exponent(centers, tr_m, d_pred) <= self.PRUNE_EXPONENT * (1.0 + 1e-6))
+        low = _kernels.min_exponent(centers, tr_m, *self._reach(d_pred), 2.0 * c.k2)  # _min_exponent, compiled
+        maybe = np.flatnonzero(low <= self.PRUNE_EXPONENT * (1.0 + 1e-6))
         if maybe.size == 0:
             return []
         shapes = [self._object_shape(seen[k][0].shape) for k in maybe]
         Q_obj = np.stack([Q for Q, _ in shapes])
         centers, cov = centers[maybe], cov[maybe]
-        E = enlarged(Q_obj[:, None], Q_safe, nominal_m - centers)
-        M = cov + E
-        ok = self._min_exponent(centers, np.trace(M, axis1=-2, axis2=-1), d_pred) <= self.PRUNE_EXPONENT
+        E = _kernels.enlarged(Q_obj[:, None], self._stacked_safety(Q_safe), nominal_m - centers)
+        _, M, low = _kernels.swept_variances(E, cov, _NO_SWEEP[0], _NO_SWEEP[1], False, centers, *self._reach(d_pred),
+                                             2.0 * c.k2)  # M = C + E and the exact bound of _min_exponent
+        ok = low <= self.PRUNE_EXPONENT
         terms = []
-        for j in np.flatnonzero(ok):
+        for j in np.flatnonzero(ok).tolist():
             k1_i = shapes[j][1]
             if k1_i is None:  # the weight depends on the two shapes alone: once per obstacle shape
                 det_e = float(np.linalg.det(minkowski_outer(Q_obj[j], Q_safe_ref)))
@@ -510,29 +518,34 @@ class TCU:
                     ) -> tuple[list[ObstacleTerm], list[str]]:
         """The eq. 27 terms of all peers' plans at once (:meth:`_term` on stacked arrays, the same numbers).
 
-        Every plan is shifted onto this horizon (:func:`~flightsim.planning.peers.shift_plans`);
+        Every plan is shifted onto this horizon (:meth:`~flightsim.planning.peers.PeerPlan.shifted`);
         those whose potential cannot be felt are dropped before any enlargement by the bound of
         :meth:`_may_matter` with an upper bound of ``tr M`` that needs no direction
         (:meth:`_trace_bound`); the rest are enlarged (eq. 29), swept
         (:func:`~flightsim.planning.peers.swept`) and tested exactly as one object is.
         """
         c = self.config
-        kept, pos, cov, hd = shift_plans(peers, t_s, self.ts_s, c.h_p)
+        kept, shifts = [], []
+        for peer in peers:
+            sh = peer.shifted(t_s, self.ts_s, c.h_p)  # kept in the plan: once for all its receivers
+            if sh is not None:
+                kept.append(peer)
+                shifts.append(sh)
         if not kept:
             return [], []
-        peers = [peers[i] for i in kept]
-        # Displacements over each step (the first extrapolated back one step, for both).
-        if c.h_p > 1:
-            own_prev = np.vstack([2 * nominal_m[:1] - nominal_m[1:2], nominal_m[:-1]])
-            peer_prev = np.concatenate([2 * pos[:, :1] - pos[:, 1:2], pos[:, :-1]], axis=1)
-        else:
-            own_prev, peer_prev = nominal_m, pos
-        rel = (pos - peer_prev) - (nominal_m - own_prev)
+        peers = kept
+        pos = np.stack([sh.positions_m for sh in shifts])
+        cov = np.stack([sh.cov_m2 for sh in shifts])
+        # Relative displacements over each step (the first extrapolated back one step, for both).
+        own_step = nominal_m - (np.vstack([2 * nominal_m[:1] - nominal_m[1:2], nominal_m[:-1]]) if c.h_p > 1
+                                else nominal_m)
+        rel = np.stack([sh.step_m for sh in shifts]) - own_step
         # The cheap bound first: tr M <= tr C + (sqrt(tr E_ub) + |rel| / 2)^2 (the sweep's trace).
         tr_e = np.array([self._trace_bound(p.safety) for p in peers])[:, None]
         q = 0.25 * np.sum(rel * rel, axis=-1)
         tr_m = np.einsum("ktii->kt", cov) + (np.sqrt(tr_e) + np.sqrt(q)) ** 2
-        maybe = np.flatnonzero(self._min_exponent(pos, tr_m, d_pred) <= self.PRUNE_EXPONENT * (1.0 + 1e-6))
+        low = _kernels.min_exponent(pos, tr_m, *self._reach(d_pred), 2.0 * c.k2)  # _min_exponent, compiled
+        maybe = np.flatnonzero(low <= self.PRUNE_EXPONENT * (1.0 + 1e-6))
         if maybe.size == 0:
             return [], []
         shapes = self._bounds
@@ -542,7 +555,7 @@ class TCU:
             hit = shapes.get((id(sf), "shape"))
             if hit is None or hit[0] is not sf:
                 hit = shapes[id(sf), "shape"] = (sf, sf.shape())
-            Q_peer = np.broadcast_to(hit[1], (maybe.size, c.h_p, 3, 3))
+            Q_peer = hit[1][None, None]
         else:
             Q_peer = np.empty((maybe.size, c.h_p, 3, 3))
             for j, k in enumerate(maybe):
@@ -553,18 +566,19 @@ class TCU:
                         hit = shapes[id(sf), "shape"] = (sf, sf.shape())
                     Q_peer[j] = hit[1]
                 else:
-                    Q_peer[j] = [sf.shape(yaw_offset_rad=h) for h in hd[k]]
-        pos, cov, rel = pos[maybe], cov[maybe], rel[maybe]
-        E = swept(enlarged(Q_peer, Q_safe, nominal_m - pos), rel)
-        M = cov + E
-        ok = self._min_exponent(pos, np.trace(M, axis1=-2, axis2=-1), d_pred) <= self.PRUNE_EXPONENT
-        det_e = np.linalg.det(E[:, 0])
+                    Q_peer[j] = [sf.shape(yaw_offset_rad=h) for h in shifts[k].heading_rad]
+        if maybe.size < len(peers):  # (a dense fleet keeps most: no copies then)
+            pos, cov, rel = pos[maybe], cov[maybe], rel[maybe]
+        # enlarged, swept (peers.swept), M = C + E and the exact bound of _min_exponent in two compiled passes
+        E = _kernels.enlarged(Q_peer, self._stacked_safety(Q_safe), nominal_m - pos)
+        E, M, low = _kernels.swept_variances(E, cov, rel, quarter_square(rel), True, pos, *self._reach(d_pred),
+                                             2.0 * c.k2)
+        ok = np.flatnonzero(low <= self.PRUNE_EXPONENT)
         terms, used = [], []
-        for j in np.flatnonzero(ok):
-            de = float(det_e[j])
+        for j, k, de in zip(ok.tolist(), maybe[ok].tolist(), np.linalg.det(E[ok, 0]).tolist()):
             k1_i = c.k1 * de ** (1.0 / 6.0) * math.sqrt(de)
             terms.append(ObstacleTerm(pos[j], M[j], k1_i))
-            used.append(peers[maybe[j]].uav_id)
+            used.append(peers[k].uav_id)
         return terms, used
 
     def _safety_shape(self) -> np.ndarray:
@@ -576,6 +590,11 @@ class TCU:
             Q.flags.writeable = False
             hit = self._bounds["own safety"] = (self.config.safety, Q)
         return hit[1]
+
+    def _stacked_safety(self, Q_safe: np.ndarray) -> np.ndarray:
+        """``Q_safe`` (h_p, 3, 3) as the compiled :func:`enlarged` takes it, (1, h_p, 3, 3), or for a
+        safety sphere (the same matrix at every step) its one matrix, (1, 1, 3, 3)."""
+        return self._safety_shape()[None, None] if self.config.safety.is_sphere else Q_safe[None]
 
     def _trace_bound(self, other: Ellipsoid) -> float:
         """An upper bound of ``tr E`` for ``E = enlarged(Q_other, Q_safe, l)``, any direction ``l``, any yaw.
@@ -681,15 +700,27 @@ class TCU:
     def _min_exponent(self, centers_m: np.ndarray, trace_m2: np.ndarray, d_pred_m: np.ndarray) -> np.ndarray:
         """The lower bound of :meth:`_may_matter` on eq. 27's exponent, smallest over the horizon, for
         centres (..., h_p, 3) and traces ``tr M`` (..., h_p): shape (...)."""
+        origin, reach = self._reach(d_pred_m)
+        rel = centers_m[..., :2] - origin
+        gap = np.maximum(np.sqrt((rel * rel).sum(axis=-1)) - reach, 0.0)
+        expo = gap * gap / (2.0 * self.config.k2 * trace_m2)
+        return expo.min(axis=-1)
+
+    def _reach(self, d_pred_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The planar centre ``p0 + d(tau)`` (h_p, 2) and radius ``tau ts v_max`` (h_p,) of where the UAV
+        can be at each step (:meth:`_may_matter`); kept for the sample's ``d_pred_m`` (every bound of
+        a sample asks for the same, and the state they come from only moves on in :meth:`step`)."""
+        hit = self._reach_now
+        if hit is not None and hit[0] is d_pred_m:
+            return hit[1], hit[2]
         c = self.config
         tau = np.arange(1, c.h_p + 1)
         v_w = float(np.sum(np.abs(self._wind_now))) if self._wind_now is not None else 0.0
         v_max = 1.5 * max(c.speed_range_mps[1], abs(float(self.internal.outputs[0]))) + v_w
         reach = tau * self.ts_s * v_max
-        rel = centers_m[..., :2] - (self.internal.position_m[:2] + d_pred_m[:, :2])
-        gap = np.maximum(np.sqrt(np.sum(rel * rel, axis=-1)) - reach, 0.0)
-        expo = gap * gap / (2.0 * c.k2 * trace_m2)
-        return np.min(expo, axis=-1)
+        origin = self.internal.position_m[:2] + d_pred_m[:, :2]
+        self._reach_now = (d_pred_m, origin, reach)
+        return origin, reach
 
     # --- one sample -------------------------------------------------------------------
 
@@ -717,44 +748,47 @@ class TCU:
         # The internal model's heading is unwrapped and so are the plans: last sample's plan is on
         # the same branch as this sample's bounds.
         res = self.planner.solve(problem, self.prev_plan)
-        y, P, _ = problem.trajectory(res.R.reshape(-1))
+        y, P = problem.path(res.R.reshape(-1))
         own = np.column_stack([motion_positions(y, problem.p0_m, self.ts_s, problem.trapezoid), y[1:, 2]])
-        taus = np.minimum(np.arange(c.h_p), c.h_c - 1)
         r0 = res.R[0].copy()
         th0 = float(self.internal.outputs[1])
         # Replay snapshot of this sample, then every snapshot one step on with r0.
         self._snapshots.append([float(t_s), 0, dist, np.zeros(2)])
         self.internal.advance(r0)
+        self._reach_now = None
         th1 = float(self.internal.outputs[1])
         self._prev_heading = th0
         replay = self._advance_snapshots(th0, th1)
         self.prev_plan = res.R.copy()
         self._plans.append((float(t_s), P.copy()))
         out = np.array([r0[0], wrap(r0[1]), r0[2]])
-        return PlanRecord(t_s, out, res, P.copy(), target_m, preds, dist, problem, P - own, res.R[taus].copy(),
+        taus = np.minimum(np.arange(c.h_p), c.h_c - 1)
+        return PlanRecord(t_s, out, res, P.copy(), target_m, preds, dist, problem, P - own, res.R[taus],
                           replay, self._used_peers)
 
     def _advance_snapshots(self, th0: float, th1: float) -> tuple[ReplayPoint, ...]:
-        H = WindObserver.regressor
-        U = 0.5 * (H(th0) + H(th1)) if self.internal.trapezoid else H(th0)
-        out = []
+        U = track_regressor(th0, th1, self.internal.trapezoid)
+        rows, accs = [], []
         for snap in self._snapshots:
-            t_made, k, est, acc = snap
+            _, k, est, acc = snap
             k += 1
             if est.has_wind:
                 acc = acc + self.ts_s * (U @ est.wind_mps)
             snap[1], snap[3] = k, acc
-            pos = self.internal.position_m + est.additive(k, self.ts_s)
-            pos[:2] += acc
-            out.append(ReplayPoint(t_made, k, pos))
+            rows.append(est.additive(k, self.ts_s))
+            accs.append(acc)
+        # every snapshot's position + additive part, then + along-track displacement, at once
+        # (element-wise: the numbers of one at a time); the points' positions are rows of one array
+        pos = self.internal.position_m + np.array(rows)
+        pos[:, :2] += np.array(accs)
+        out = tuple(ReplayPoint(snap[0], snap[1], p) for snap, p in zip(self._snapshots, pos))
         while self._snapshots and self._snapshots[0][1] >= self.config.h_p:
             self._snapshots.popleft()
-        return tuple(out)
+        return out
 
     def broadcast(self, rec: PlanRecord) -> PeerPlan:
         """What this UAV sends its linked peers after the sample of ``rec``: its eq. 24 prediction
         ``rec.uav_m``, the variance per tau of its own measured mismatch (:meth:`mismatch_cov`),
         its safety ellipsoid and its planned headings."""
-        y, _, _ = rec.problem.trajectory(rec.plan.R.reshape(-1))
-        return PeerPlan(self.uav_id, float(rec.t_s), rec.uav_m.copy(), self.mismatch_cov(), self.config.safety,
-                        y[1:, 1].copy())
+        y, _ = rec.problem.path(rec.plan.R.reshape(-1))
+        return PeerPlan(self.uav_id, float(rec.t_s), rec.uav_m, self.mismatch_cov(), self.config.safety, y[1:, 1])
