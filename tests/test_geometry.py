@@ -120,3 +120,27 @@ def test_a_turned_ellipsoid_beside_a_sphere_has_its_exact_contact_distance():
     assert clearance([0, 0, 0], east, [0, 400.0, 0], Qs) == pytest.approx(40.0, abs=1e-6)
     assert clearance([0, 0, 0], east, [400.0, 0, 0], Qs) == pytest.approx(90.0, abs=1e-6)
     assert touch_scale([0, 0, 0], east, [0, 360.0, 0], Qs) == pytest.approx(1.0, abs=1e-6)
+
+
+def test_separation_bounds_of_all_pairs_are_separation_bound_bit_for_bit():
+    # The compiled all-pairs bound must give the numbers of the numpy one on gathered pairs, to the
+    # last bit (the mission picks the pairs that need an exact clearance by it): random shapes and
+    # scales, coincident centres, degenerate and non-finite shapes.
+    from flightsim.geometry.ellipsoid import separation_bound, separation_bounds
+
+    rng = np.random.default_rng(11)
+    for k in range(150):
+        n, m = rng.integers(1, 9), rng.integers(1, 17)
+        c1 = rng.normal(size=(n, 3)) * 10.0 ** rng.uniform(-1, 4)
+        c2 = rng.normal(size=(m, 3)) * 10.0 ** rng.uniform(-1, 4)
+        A, B = rng.normal(size=(n, 3, 3)), rng.normal(size=(m, 3, 3))
+        Q1 = A @ A.transpose(0, 2, 1) * 10.0 ** rng.uniform(0, 4)
+        Q2 = B @ B.transpose(0, 2, 1) * 10.0 ** rng.uniform(0, 4)
+        if k % 10 == 0:
+            c2[0] = c1[0]  # coincident centres: -inf
+            Q2[-1] = np.diag([1.0, 0.0, -1e-12])  # degenerate, slightly negative
+            Q1[0, 0, 0] = np.nan
+        ii, jj = (a.ravel() for a in np.meshgrid(np.arange(n), np.arange(m), indexing="ij"))
+        ref = separation_bound(c1[ii], Q1[ii], c2[jj], Q2[jj]).reshape(n, m)
+        got = separation_bounds(c1, Q1, c2, Q2)
+        assert got.tobytes() == ref.tobytes()

@@ -206,3 +206,39 @@ def clearances_from(ii, jj, c1, Q1, w1, U1, c2, Q2, w2, U2, start, apart, r1):
         start[i, j, 1] = x[1]
         start[i, j, 2] = x[2]
     return out
+
+
+@njit(cache=True)
+def separation_bounds(c1, Q1, c2, Q2, out):
+    """:func:`~flightsim.geometry.ellipsoid.separation_bound` of every pair ``(i, j)`` of ellipsoids
+    ``c1[i], Q1[i]`` (N) and ``c2[j], Q2[j]`` (M) into ``out`` (N, M), without gathering the pairs.
+
+    The same arithmetic, operation for operation: ``d = c2 - c1``, ``|d|`` as numpy's three-term sum
+    ``(d0^2 + d1^2) + d2^2``, the support ``u^T Q u`` summed row by row as numpy's einsum does, and
+    ``(|d| - h1) - h2`` (``-inf`` for coincident centres).
+    """
+    n, m = c1.shape[0], c2.shape[0]
+    for i in range(n):
+        for j in range(m):
+            d0 = c2[j, 0] - c1[i, 0]
+            d1 = c2[j, 1] - c1[i, 1]
+            d2 = c2[j, 2] - c1[i, 2]
+            dist = math.sqrt((d0 * d0 + d1 * d1) + d2 * d2)
+            if not dist > 0.0:
+                out[i, j] = -np.inf
+                continue
+            u0, u1, u2 = d0 / dist, d1 / dist, d2 / dist
+            a = 0.0
+            b = 0.0
+            for k in range(3):
+                uk = u0 if k == 0 else (u1 if k == 1 else u2)
+                a += uk * Q1[i, k, 0] * u0
+                a += uk * Q1[i, k, 1] * u1
+                a += uk * Q1[i, k, 2] * u2
+                b += uk * Q2[j, k, 0] * u0
+                b += uk * Q2[j, k, 1] * u1
+                b += uk * Q2[j, k, 2] * u2
+            # np.maximum(x, 0.0) then the root: NaN stays NaN
+            h1 = math.sqrt(a) if a >= 0.0 else (a if math.isnan(a) else 0.0)
+            h2 = math.sqrt(b) if b >= 0.0 else (b if math.isnan(b) else 0.0)
+            out[i, j] = (dist - h1) - h2

@@ -194,6 +194,26 @@ def separation_bound(c1, Q1: np.ndarray, c2, Q2: np.ndarray) -> np.ndarray:
     return np.where(dist > 0.0, dist - h1 - h2, -np.inf)
 
 
+def separation_bounds(c1, Q1: np.ndarray, c2, Q2: np.ndarray) -> np.ndarray:
+    """:func:`separation_bound` of every pair of ``c1[i], Q1[i]`` and ``c2[j], Q2[j]``, shape (N, M) [m].
+
+    One compiled pass over the pairs (the same numbers, bit for bit), where gathering every pair's
+    shapes for :func:`separation_bound` moves N M (3, 3) matrices.
+
+    Parameters
+    ----------
+    c1 : ndarray, shape (N, 3)
+    Q1 : ndarray, shape (N, 3, 3)
+    c2 : ndarray, shape (M, 3)
+    Q2 : ndarray, shape (M, 3, 3)
+    """
+    c1, c2 = (np.ascontiguousarray(c, dtype=float).reshape(-1, 3) for c in (c1, c2))
+    Q1, Q2 = (np.ascontiguousarray(Q, dtype=float).reshape(-1, 3, 3) for Q in (Q1, Q2))
+    out = np.empty((c1.shape[0], c2.shape[0]))
+    _k.separation_bounds(c1, Q1, c2, Q2, out)
+    return out
+
+
 def body_intersects(c1, b1: Body, c2, b2: Body) -> bool:
     """:func:`intersects` of two :class:`Body` shapes."""
     d = np.asarray(c2, dtype=float) - np.asarray(c1, dtype=float)

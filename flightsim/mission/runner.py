@@ -54,7 +54,7 @@ from flightsim.estimation.trackpool import TrackPool, make_key
 from flightsim.flight.autopilot import Setpoints
 from flightsim.flight.vehicle import FLYING, Vehicle
 from flightsim.geometry import _kernels as _gk
-from flightsim.geometry.ellipsoid import Body, body_intersects, separation_bound
+from flightsim.geometry.ellipsoid import Body, body_intersects, separation_bound, separation_bounds
 from flightsim.identification.model import load_model
 from flightsim.mission import sensing
 from flightsim.mission.comm import Network, Packet, carry_forward, track_velocity
@@ -694,13 +694,15 @@ class Mission:
         if self._all_spheres:  # every bound is a sphere gap: no shapes needed
             bound = gap if near is None else np.where(near, gap, np.inf)
         else:
-            if live is None:
-                live = np.ones(gap.shape, dtype=bool)
-            ii, jj = np.nonzero(live)
             Qu = self._uav_shapes(inst.ust)
-            bound = np.full(gap.shape, np.inf)
-            bound[ii, jj] = separation_bound(pu[ii], Qu[ii], po[jj], self._Q_obj[jj])
-            sp = live & self._both_spheres
+            if live is None:  # every pair, in one compiled pass (no gathered shapes)
+                bound = separation_bounds(pu, Qu, po, self._Q_obj)
+                sp = self._both_spheres
+            else:
+                ii, jj = np.nonzero(live)
+                bound = np.full(gap.shape, np.inf)
+                bound[ii, jj] = separation_bound(pu[ii], Qu[ii], po[jj], self._Q_obj[jj])
+                sp = live & self._both_spheres
             bound[sp] = gap[sp]
         # Sphere pairs: the bound is the clearance itself. One masked call: where the bound is
         # not below the minimum (or is NaN) fmin keeps the minimum, as the comparison would.
