@@ -6,8 +6,8 @@ Each fleet is generated: N UAVs spread over a 4 km start line heading north to o
 8-16 m/s across the UAVs' path (half of them turning once), 120 s simulated, cooperation
 on, 2 m noise. Reported per (N, M): milliseconds of mission-loop wall time per
 UAV-simulated-second (``Mission.run`` only; building the FDMs is start-up, and an untimed flight
-first loads the compiled kernels), collisions with
-obstacles, and planner fallbacks.
+first loads the compiled kernels; a fleet flown in under 5 s is flown up to 5 times and the
+quickest taken), collisions with obstacles, and planner fallbacks.
 
 Then the shape ratio: one fleet flown with its rotated ellipsoids and again with spheres of the
 same volumes, three such pairs in turn, the median ratio printed. Last line: ``scale ratio R collisions C`` with R the cost per UAV-sim-second at the largest
@@ -160,8 +160,13 @@ def main() -> None:
     print(f"{'N':>3} {'M':>3}  {'ms/UAV-s':>9}  {'coll':>4}  {'uav-coll':>8}  {'fallbk':>6}  {'p95 ms':>7}  wall s")
     for n in args.n:
         for m in args.m:
-            r = measure(n, m, args.seed, args.duration_s)
-            res[n, m] = r
+            # A fleet flown in under a second is timed at the whim of the machine: the quick ones are
+            # flown again (until 5 s of flight or 5 runs) and the quickest taken. That can only lower
+            # the small fleets' cost, the ratio's denominator: R errs on the high side.
+            runs = [measure(n, m, args.seed, args.duration_s)]
+            while len(runs) < 5 and sum(r["wall_s"] for r in runs) < 5.0:
+                runs.append(measure(n, m, args.seed, args.duration_s))
+            r = res[n, m] = min(runs, key=lambda r: r["ms"])
             print(f"{n:3d} {m:3d}  {r['ms']:9.2f}  {r['collisions']:4d}  {r['uav_collisions']:8d}  {r['fallbacks']:6d}  "
                   f"{r['p95']:7.2f}  {r['wall_s']:.1f}", flush=True)
     # The same fleet with every obstacle an equal-volume sphere: what exact ellipsoid tests cost.

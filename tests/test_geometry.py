@@ -144,3 +144,26 @@ def test_separation_bounds_of_all_pairs_are_separation_bound_bit_for_bit():
         ref = separation_bound(c1[ii], Q1[ii], c2[jj], Q2[jj]).reshape(n, m)
         got = separation_bounds(c1, Q1, c2, Q2)
         assert got.tobytes() == ref.tobytes()
+
+
+def test_centre_distances_are_numpys_bit_for_bit():
+    # The mission's instant distances and gaps, compiled: the numbers of numpy's broadcast
+    # expression to the last bit, far and near, with NaN and inf positions among them.
+    from flightsim.geometry import _kernels as gk
+
+    rng = np.random.default_rng(5)
+    for k in range(100):
+        n, m = rng.integers(1, 7), rng.integers(0, 12)
+        pu = rng.normal(size=(n, 3)) * 10.0 ** rng.uniform(-2, 5)
+        po = rng.normal(size=(m, 3)) * 10.0 ** rng.uniform(-2, 5)
+        if k % 9 == 0 and m:
+            po[0, 1] = np.nan
+            pu[-1, 2] = np.inf
+        ru, ro = rng.uniform(1, 50, n), rng.uniform(1, 90, m)
+        P = np.concatenate((pu, po))
+        with np.errstate(invalid="ignore"):  # inf - inf among the cases
+            ref = np.sqrt(((pu[:, None, :] - P[None, :, :]) ** 2).sum(axis=2))
+        d, gap = np.empty((n, n + m)), np.empty((n, m))
+        gk.centre_distances(pu, P, ru, ro, d, gap)
+        assert d.tobytes() == ref.tobytes()
+        assert gap.tobytes() == (ref[:, n:] - ru[:, None] - ro[None, :]).tobytes()

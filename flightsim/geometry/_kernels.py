@@ -242,3 +242,22 @@ def separation_bounds(c1, Q1, c2, Q2, out):
             h1 = math.sqrt(a) if a >= 0.0 else (a if math.isnan(a) else 0.0)
             h2 = math.sqrt(b) if b >= 0.0 else (b if math.isnan(b) else 0.0)
             out[i, j] = (dist - h1) - h2
+
+
+@njit(cache=True)
+def centre_distances(c1, c2, r1, r2, dist, gap):
+    """Distances from every centre ``c1[i]`` (N) to every ``c2[j]`` (K) into ``dist`` (N, K), and the
+    bounding-sphere gaps ``(dist - r1[i]) - r2[j]`` of its last ``M = len(r2)`` columns into ``gap`` (N, M).
+
+    numpy's arithmetic of ``sqrt(((c1[:, None] - c2[None]) ** 2).sum(axis=2))``, term for term:
+    each difference squared as ``x * x`` and the three summed in order.
+    """
+    n, k, m = c1.shape[0], c2.shape[0], r2.shape[0]
+    for i in range(n):
+        for j in range(k):
+            d0 = c1[i, 0] - c2[j, 0]
+            d1 = c1[i, 1] - c2[j, 1]
+            d2 = c1[i, 2] - c2[j, 2]
+            dist[i, j] = math.sqrt((d0 * d0 + d1 * d1) + d2 * d2)
+        for j in range(m):
+            gap[i, j] = (dist[i, k - m + j] - r1[i]) - r2[j]

@@ -454,12 +454,14 @@ class Mission:
     def _arrays_of(self, ust: list, ost: list) -> _Arrays:
         pu = np.array([(s.x_m, s.y_m, s.z_m) for s in ust], dtype=float).reshape(-1, 3)
         po = np.array([st[0] for st in ost]).reshape(-1, 3)
-        # UAV-UAV and UAV-object distances in one pass: each entry is computed alone, so the
-        # numbers are those of two separate passes.
-        n = len(ust)
-        d = np.sqrt(((pu[:, None, :] - np.concatenate((pu, po))[None, :, :]) ** 2).sum(axis=2))
-        dist = d[:, n:]
-        return _Arrays(pu, po, dist, d[:, :n], dist - self._r_uav_col - self._r_obj_row)
+        # UAV-UAV and UAV-object distances and the gaps in one compiled pass, with numpy's arithmetic
+        # (sqrt(((pu[:, None] - P[None]) ** 2).sum(axis=2)), then (dist - r_uav) - r_obj): each entry
+        # is computed alone, so the numbers are those of separate passes.
+        n, m = len(ust), len(ost)
+        d = np.empty((n, n + m))
+        gap = np.empty((n, m))
+        _gk.centre_distances(pu, np.concatenate((pu, po)), self._r_uav, self._r_obj, d, gap)
+        return _Arrays(pu, po, d[:, n:], d[:, :n], gap)
 
     def _inst_arrays(self, inst: _Instant) -> _Arrays:
         """The instant's :class:`_Arrays` (made from its Python floats the first time, for a small mission)."""
