@@ -103,6 +103,12 @@ def test_a_fleet_of_model_objects_moves_as_each_object_alone():
         for o in alone:
             o.advance(n / 120)
         fleet.advance(n / 120)
+        if step % 13 == 0:  # all members' kinematics at once: each member's state, number for number
+            P, speeds, headings = fleet.kinematics()
+            assert not P.flags.writeable
+            for i in range(5):
+                s = fleet.state(i)
+                assert (P[i].tobytes(), speeds[i], headings[i]) == (s.position_m.tobytes(), s.speed_mps, s.heading_rad)
     for i, o in enumerate(alone):
         a, b = o.state(), fleet.state(i)
         np.testing.assert_allclose(b.position_m, a.position_m, atol=1e-8)

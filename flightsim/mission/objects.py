@@ -225,6 +225,7 @@ class ModelFleet:
         self._xy = np.zeros((0, 2))
         self.t_s = 0.0
         self._y: np.ndarray | None = None
+        self._kin: tuple | None = None  # see kinematics()
 
     def add(self, position_m, setpoints) -> int:
         """A new member settled on ``setpoints`` at ``position_m``; returns its index."""
@@ -263,7 +264,21 @@ class ModelFleet:
         """(K, 3) speed [m/s], heading [rad], z [m] of every member now."""
         if self._y is None:
             self._y = np.column_stack([x @ C for x, C in zip(self._x, self._C)])
+            self._kin = None
         return self._y
+
+    def kinematics(self) -> tuple[np.ndarray, list[float], list[float]]:
+        """Every member's position (K, 3) [m] (read only), speed [m/s] and heading [rad] now: what
+        :meth:`state` holds of them, for all members at once (the mission reads them at every log
+        instant), made once per instant."""
+        y = self.outputs()
+        if self._kin is None:
+            P = np.empty((len(self.r), 3))
+            P[:, :2] = self._xy
+            P[:, 2] = y[:, 2]
+            P.flags.writeable = False
+            self._kin = (P, y[:, 0].tolist(), y[:, 1].tolist())
+        return self._kin
 
     def state(self, i: int) -> ObjectState:
         y = self.outputs()[i]

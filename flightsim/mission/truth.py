@@ -98,8 +98,8 @@ class TruthObject:
         if self.model is not None:
             pos, speed, heading = self.model.kinematics()
         else:
-            s = self.fleet.state(self.slot)
-            pos, speed, heading = s.position_m, s.speed_mps, s.heading_rad
+            P, speeds, headings = self.fleet.kinematics()
+            pos, speed, heading = P[self.slot], speeds[self.slot], headings[self.slot]
         if not self._drifting:
             return pos, speed, heading
         vx = speed * math.cos(heading) + self._wind_mps[0]
