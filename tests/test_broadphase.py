@@ -306,13 +306,16 @@ def test_flying_uavs_ahead_gives_the_files_of_flying_them_interval_by_interval(t
     assert sa == sb
 
 
-def test_uavs_side_by_side_fly_ahead_and_closing_ones_do_not(monkeypatch):
+@pytest.mark.parametrize("small", [False, True])
+def test_uavs_side_by_side_fly_ahead_and_closing_ones_do_not(monkeypatch, small):
     # The fly-ahead test bounds a UAV pair's closing by its relative velocity and the UAVs'
     # acceleration: side by side 60 m apart at the same velocity they cannot meet within 1 s; head
-    # on at 22 m/s each they can; and an object in reach makes its UAV busy.
+    # on at 22 m/s each they can; and an object in reach makes its UAV busy. On arrays and on a
+    # small mission's Python floats.
     from flightsim.flight.vehicle import VehicleState
 
     m = Mission(load_scenario(data_root() / "scenarios" / "fleet-test.toml", fleet_scenario(3, 1, seed=1)))
+    m._small = small
 
     def state(x, y, vn, ve):
         return VehicleState(0.0, x, y, -400.0, vn, ve, 0.0, math.hypot(vn, ve), math.atan2(ve, vn), 22.0, 0.0, 0.0,

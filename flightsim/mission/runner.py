@@ -381,6 +381,7 @@ class Mission:
         self._flown = self._all_uavs
         #: Per UAV, the bound of its acceleration the fly-ahead test assumes (see _busy) [m/s^2].
         self._a_uav = np.array([9.80665 * (math.tan(u.bank_limit_rad) + 1.0) for u in sc.uavs])
+        self._a_uav_l = self._a_uav.tolist()
         self._Q_uav = np.array([u.safety.shape() for u in sc.uavs]).reshape(-1, 3, 3)
         self._Q_obj = np.array([o.Q for o in self.objects]).reshape(-1, 3, 3)
         self._w_obj = np.array([o.body.w for o in self.objects]).reshape(-1, 3)
@@ -1026,7 +1027,14 @@ class Mission:
                 near = arr.gap <= (np.array(v_u)[:, None] + np.array(v_o)[None, :] + 20.0) * horizon_s + 1.0
                 near &= ~self._settled
                 busy = near.any(axis=1).tolist()
-        if n > 1:
+        if n > 1 and inst.small is not None:  # a few pairs: the same bound on Python floats
+            d_l, ust, a_l, T = inst.small[1], inst.ust, self._a_uav_l, horizon_s
+            for i, j, r in self._uu_l:
+                si, sj = ust[i], ust[j]
+                dn, de, dd = si.vn_mps - sj.vn_mps, si.ve_mps - sj.ve_mps, si.vd_mps - sj.vd_mps
+                if d_l[i][j] - r <= math.sqrt(dn * dn + de * de + dd * dd) * T + 0.5 * (a_l[i] + a_l[j]) * T * T + 1.0:
+                    busy[i] = busy[j] = True
+        elif n > 1:
             arr = self._inst_arrays(inst) if arr is None else arr
             v = np.array([(s.vn_mps, s.ve_mps, s.vd_mps) for s in inst.ust])
             dv = v[:, None, :] - v[None, :, :]
