@@ -33,11 +33,6 @@ def _wrap_deg(a_rad: float) -> float:
     return 180.0 if d == -180.0 else d
 
 
-def _norm(d: np.ndarray) -> float:
-    """``float(np.linalg.norm(d))`` of a 3-vector, to the last bit (the same ``sqrt(d.dot(d))``) without its overhead."""
-    return math.sqrt(d.dot(d))
-
-
 def _triple(v: list[float]) -> str:
     """Three cells of ``plans.csv``: each value to the millimetre, empty where it is not finite."""
     a, b, c = v
@@ -104,19 +99,26 @@ class PlanLog:
 
     def reached(self, t_s: float, positions: dict[str, np.ndarray]) -> None:
         """The JSBSim positions at the sample ``t_s``: they complete the rows predicted for it."""
+        ts, isfinite, sqrt = self.ts_s, math.isfinite, math.sqrt
         for uid, pend in self._pending.items():
             pos = positions.get(uid)
             if pos is None:
                 continue
+            e = self._err[uid]
+            planned, replayed = e["as_planned"], e["replay"]
             for p in pend.values():
-                tau = round((t_s - p.t_s) / self.ts_s)
-                if 1 <= tau <= p.pred_m.shape[0] and abs(p.t_s + tau * self.ts_s - t_s) < 1e-6:
-                    p.reached_m[tau - 1] = pos
-                    e = self._err[uid]
-                    e["as_planned"][tau - 1].append(_norm(p.pred_m[tau - 1] - pos))
-                    replay = p.replay_m[tau - 1]
-                    if all(map(math.isfinite, replay.tolist())):
-                        e["replay"][tau - 1].append(_norm(replay - pos))
+                tau = round((t_s - p.t_s) / ts)
+                if 1 <= tau <= p.pred_m.shape[0] and abs(p.t_s + tau * ts - t_s) < 1e-6:
+                    i = tau - 1
+                    p.reached_m[i] = pos
+                    d = p.pred_m[i] - pos
+                    # float(np.linalg.norm(d)) to the last bit (its sqrt(d.dot(d))), without its overhead
+                    planned[i].append(sqrt(d.dot(d)))
+                    replay = p.replay_m[i]
+                    a, b, c = replay.tolist()
+                    if isfinite(a) and isfinite(b) and isfinite(c):
+                        d = replay - pos
+                        replayed[i].append(sqrt(d.dot(d)))
         self._flush(t_s)
 
     def _flush(self, t_s: float | None) -> None:
