@@ -148,8 +148,12 @@ class ModelObject:
             # A^n of a one-state channel as a Python float (None: a matrix product), the (n + 1, 2)
             # buffer of the ground velocities, and the trapezoid's factor
             a0, a2 = (float(A[0, 0]) if A.shape == (1, 1) else None for A in (An0, An2))
-            plan = self._plans[n] = (CA0, CA1, An0, An1, An2, a0, a2, np.empty((n + 1, 2)), 0.5 * self.dt_s)
-        CA0, CA1, An0, An1, An2, a0, a2, v, half_dt = plan
+            v = np.empty((n + 1, 2))  # the (n + 1) ground velocities
+            # its views, made once (columns, rows but the last, rows but the first) and the (n, 2)
+            # buffer of the trapezoid's sums
+            plan = self._plans[n] = (CA0, CA1, An0, An1, An2, a0, a2, (v[:, 0], v[:, 1], v[:-1], v[1:], np.empty((n, 2))),
+                                     0.5 * self.dt_s)
+        CA0, CA1, An0, An1, An2, a0, a2, (v0, v1, v_lo, v_hi, w), half_dt = plan
         x = self._x
         # the setpoints' terms, the same products every interval until the setpoints change (they
         # change only by replacing ``r``, which is read-only: see set_setpoints)
@@ -181,10 +185,10 @@ class ModelObject:
         self._y = None
         # (n + 1, 2) ground velocities, summed down the rows (np.add.reduce: what sum(axis=0) calls):
         # filled in place, as column_stack would, without its per-call overhead.
-        np.multiply(s, np.cos(th), out=v[:, 0])
-        np.multiply(s, np.sin(th), out=v[:, 1])
+        np.multiply(s, np.cos(th), out=v0)
+        np.multiply(s, np.sin(th), out=v1)
         # xy + dt / 2 * sum on Python floats: numpy's elementwise products and sums, number for number
-        sx, sy = np.add.reduce(v[:-1] + v[1:], axis=0).tolist()
+        sx, sy = np.add.reduce(np.add(v_lo, v_hi, out=w), axis=0).tolist()
         px, py = self._xy
         self._xy = [px + half_dt * sx, py + half_dt * sy]
         self.t_s += n * self.dt_s
