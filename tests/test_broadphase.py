@@ -17,6 +17,19 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 from scale import fleet_scenario
 
 
+def assert_same_run_files(a: Path, b: Path) -> None:
+    """Two run folders hold the same CSV files byte for byte, and the same summary but for timings."""
+    import json
+
+    for f in ("trajectories.csv", "events.csv", "predictions.csv", "measurements.csv", "plans.csv"):
+        assert (a / f).read_bytes() == (b / f).read_bytes(), f
+    sa, sb = (json.loads((d / "summary.json").read_text()) for d in (a, b))
+    for summary in (sa, sb):
+        summary.pop("wall_time_s")
+        summary.pop("planner")
+    assert sa == sb
+
+
 @pytest.fixture(scope="module")
 def fleet_run(tmp_path_factory):
     text = fleet_scenario(3, 9, seed=4, duration_s=40.0)
@@ -199,7 +212,6 @@ def test_a_small_missions_float_checks_give_the_arrays_results(tmp_path, monkeyp
     # A small mission of spheres checks its instants on Python floats and falls back to the arrays
     # where a pair may touch: flown both ways, the files must be byte for byte the same, on a run
     # with a UAV-UAV contact (two UAVs 30 m apart turned towards each other, 10 m spheres), a collision and an interception.
-    import json
 
     from test_mission import BASE, OBSTACLE
 
@@ -222,13 +234,7 @@ def test_a_small_missions_float_checks_give_the_arrays_results(tmp_path, monkeyp
     a, b = outs.values()
     events = pd.read_csv(a / "events.csv", keep_default_na=False)
     assert {"uav_collision", "collision", "intercept"} <= set(events.event)
-    for f in ("trajectories.csv", "events.csv", "predictions.csv", "measurements.csv", "plans.csv"):
-        assert (a / f).read_bytes() == (b / f).read_bytes(), f
-    sa, sb = (json.loads((d / "summary.json").read_text()) for d in (a, b))
-    for s in (sa, sb):
-        s.pop("wall_time_s")
-        s.pop("planner")
-    assert sa == sb
+    assert_same_run_files(a, b)
 
 
 def test_a_small_instants_floats_are_the_arrays_numbers(monkeypatch):
@@ -274,7 +280,6 @@ def test_flying_uavs_ahead_gives_the_files_of_flying_them_interval_by_interval(t
     # recorded; the others interval by interval with fine steps. Flown both ways the files must be
     # byte for byte the same: on a run with every kind of contact, and on a fleet of rotated
     # ellipsoids (array checks) whose UAVs fly ahead most of the time.
-    import json
 
     from flightsim.flight.vehicle import Vehicle
 
@@ -297,13 +302,7 @@ def test_flying_uavs_ahead_gives_the_files_of_flying_them_interval_by_interval(t
     if case == "contacts":
         events = pd.read_csv(a / "events.csv", keep_default_na=False)
         assert {"uav_collision", "collision", "intercept"} <= set(events.event)
-    for f in ("trajectories.csv", "events.csv", "predictions.csv", "measurements.csv", "plans.csv"):
-        assert (a / f).read_bytes() == (b / f).read_bytes(), f
-    sa, sb = (json.loads((d / "summary.json").read_text()) for d in (a, b))
-    for s in (sa, sb):
-        s.pop("wall_time_s")
-        s.pop("planner")
-    assert sa == sb
+    assert_same_run_files(a, b)
 
 
 @pytest.mark.parametrize("small", [False, True])
