@@ -274,17 +274,29 @@ def _contact_scenario(tmp_path):
     return load_scenario(p)
 
 
-@pytest.mark.parametrize("case", ["contacts", "fleet"])
+def _paper_case_2(seconds: float):
+    text = (data_root() / "scenarios" / "paper-case-2.toml").read_text()
+    head, tail = text.split("duration_s", 1)
+    return load_scenario(data_root() / "scenarios" / "paper-case-2.toml",
+                         head + f"duration_s = {seconds}\n" + tail.split("\n", 1)[1])
+
+
+@pytest.mark.parametrize("case", ["contacts", "fleet", "paper"])
 def test_flying_uavs_ahead_gives_the_files_of_flying_them_interval_by_interval(tmp_path, monkeypatch, case):
     # UAVs nothing can come near are flown through a block in one call, their log instants
     # recorded; the others interval by interval with fine steps. Flown both ways the files must be
-    # byte for byte the same: on a run with every kind of contact, and on a fleet of rotated
-    # ellipsoids (array checks) whose UAVs fly ahead most of the time.
+    # byte for byte the same: on a run with every kind of contact, on a fleet of rotated
+    # ellipsoids (array checks) whose UAVs fly ahead most of the time, and on the paper's case 2,
+    # whose objects fly ahead with its UAVs (_fly_block) until the obstacle turns.
 
     from flightsim.flight.vehicle import Vehicle
 
-    sc = (_contact_scenario(tmp_path) if case == "contacts"
-          else load_scenario(data_root() / "scenarios" / "fleet-test.toml", fleet_scenario(4, 6, seed=3, duration_s=30.0)))
+    sc = {"contacts": lambda: _contact_scenario(tmp_path), "paper": lambda: _paper_case_2(100.0),
+          "fleet": lambda: load_scenario(data_root() / "scenarios" / "fleet-test.toml",
+                                         fleet_scenario(4, 6, seed=3, duration_s=30.0))}[case]()
+    blocks = []
+    fly_block = Mission._fly_block
+    monkeypatch.setattr(Mission, "_fly_block", lambda self, *a: blocks.append(a) or fly_block(self, *a))
     calls = []
     rec = Vehicle.advance_recording
     monkeypatch.setattr(Vehicle, "advance_recording", lambda self, *a: calls.append(a) or rec(self, *a))
@@ -298,6 +310,7 @@ def test_flying_uavs_ahead_gives_the_files_of_flying_them_interval_by_interval(t
         if ahead:
             flown_ahead = n_blocks
     assert n_blocks == 0 and flown_ahead > 0
+    assert (len(blocks) > 10) == (case == "paper")
     a, b = outs.values()
     if case == "contacts":
         events = pd.read_csv(a / "events.csv", keep_default_na=False)
@@ -329,3 +342,25 @@ def test_uavs_side_by_side_fly_ahead_and_closing_ones_do_not(monkeypatch, small)
         monkeypatch.setattr(m, "_read_states", lambda ust=ust, ost=ost: (ust, ost))
         m.t_s += 1.0
         assert m._busy(1.0) == want
+
+
+def test_a_block_flown_ahead_with_its_objects_checks_its_instants_as_the_interval_flight(tmp_path, monkeypatch):
+    # Every UAV forced ahead, contacts and all: the blocks whose objects fly ahead too (_fly_block),
+    # checked at once where nothing can touch and instant by instant on the records where something
+    # does, must give the files of flying the objects interval by interval with the same UAVs ahead.
+    sc = _contact_scenario(tmp_path)
+    monkeypatch.setattr(Mission, "_busy", lambda self, horizon_s: [False] * len(self.uavs))
+    outs, contacts = {}, {}
+    check = Mission._contacts
+    for objects_ahead in (True, False):
+        if not objects_ahead:
+            monkeypatch.setattr(Mission, "_objects_can_fly_ahead", lambda self, duration_s: False)
+        calls = []
+        monkeypatch.setattr(Mission, "_contacts", lambda self, *a, calls=calls: calls.append(a) or check(self, *a))
+        outs[objects_ahead] = tmp_path / f"run{objects_ahead}"
+        Mission(sc).run(outs[objects_ahead], progress=False)
+        contacts[objects_ahead] = len(calls)
+    events = pd.read_csv(outs[True] / "events.csv", keep_default_na=False)
+    assert {"uav_collision", "collision", "intercept"} <= set(events.event)
+    assert 10 < contacts[True] < contacts[False]  # some blocks checked at once, some instant by instant
+    assert_same_run_files(outs[True], outs[False])

@@ -376,6 +376,8 @@ class Mission:
         #: ahead of the rest (_fly_sample); empty between samples.
         self._flown_ahead: dict[int, list] = {}
         self._ahead_t0_s, self._ahead_n = 0.0, 0
+        #: The objects' states at the block's log instants when they are flown ahead too (_fly_block), else None.
+        self._objects_ahead: list | None = None
         #: The UAVs flown with the objects, log interval by log interval (all but those flown ahead).
         self._all_uavs = list(self.uavs)
         self._flown = self._all_uavs
@@ -413,9 +415,8 @@ class Mission:
         return inst.ust, inst.ost
 
     def _read_states(self) -> tuple[list, list]:
-        ost = [o.state() for o in self.objects]
         if not self._flown_ahead:
-            return [a.vehicle.state() for a in self.uavs], ost
+            return [a.vehicle.state() for a in self.uavs], [o.state() for o in self.objects]
         # The UAVs flown through the sample ahead (see _fly_sample) are read from their records: at
         # a log instant, the state there; between log instants (fine steps, where none of their
         # pairs is checked) the next log instant's.
@@ -423,6 +424,7 @@ class Mission:
         if k < 0:  # the sample's first instant is read before any UAV is flown ahead
             raise RuntimeError(f"states at t = {self.t_s:g} s read after UAVs were flown ahead")
         ahead = self._flown_ahead
+        ost = [o.state() for o in self.objects] if self._objects_ahead is None else self._objects_ahead[k]
         return [a.vehicle.state() if i not in ahead else ahead[i][k] for i, a in enumerate(self.uavs)], ost
 
     def _instant(self) -> _Instant:
@@ -983,6 +985,10 @@ class Mission:
                         break
                 self._flown_ahead, self._ahead_t0_s, self._ahead_n = ahead, self.t_s, per
                 self._flown = [a for i, a in enumerate(self.uavs) if i not in ahead]
+                if failed is None and len(ahead) == len(self.uavs) and self._objects_can_fly_ahead(per * steps_log * dt):
+                    self._fly_block(per, steps_log)
+                    self._flown_ahead, self._flown = {}, self._all_uavs
+                    continue
                 for k in range(per):
                     if k:
                         self._log_instant()
@@ -995,8 +1001,69 @@ class Mission:
                         return st
                 self._flown_ahead, self._flown = {}, self._all_uavs
         finally:
-            self._flown_ahead, self._flown = {}, self._all_uavs
+            self._flown_ahead, self._flown, self._objects_ahead = {}, self._all_uavs, None
         return FLYING
+
+    def _objects_can_fly_ahead(self, duration_s: float) -> bool:
+        """Whether the objects can be flown through the next ``duration_s`` ahead of the checks too: a
+        small mission of model objects (no fleet, no drift, no JSBSim object) with no setpoint change due."""
+        return (self._small and not self._fleets and not self._drift and all(o.model is not None for o in self.objects)
+                and self._next_change_s > self.t_s + duration_s + 1e-9)
+
+    def _fly_block(self, per: int, steps_log: int) -> None:
+        """A block of ``per`` log intervals with every UAV flown ahead (:meth:`_fly_sample`): the objects
+        are flown through it too, their states at the log instants recorded, and the block's checks made
+        on all its instants at once when no pair could touch at any of them (every gap positive, every
+        UAV pair beyond its contact distance): the running minima are minima over the block, and nothing
+        else can happen. Otherwise each instant is checked as :meth:`_advance` would, on the records.
+        The numbers are those of the instant-by-instant flight (:class:`_Instant`'s arithmetic, the
+        objects' own steps).
+        """
+        rate = self.sc.fdm_rate_hz
+        dt = 1.0 / rate
+        n = len(self.uavs)
+        times, ost_rec = [], []
+        t = self.t_s
+        for _ in range(per):  # what _advance does with no UAV to fly and no setpoint change due
+            for o in self.objects:
+                o.model.step_n(steps_log)
+            t = round((t + steps_log * dt) * rate) / rate
+            times.append(t)
+            ost_rec.append([o.state() for o in self.objects])
+        ust_rec = [[self._flown_ahead[i][k] for i in range(n)] for k in range(per)]
+        # Every instant's distances and gaps at once: the float path's (and _arrays_of's) arithmetic.
+        P = np.array([[(s.x_m, s.y_m, s.z_m) for s in ust] + [st[0].tolist() for st in ost]
+                      for ust, ost in zip(ust_rec, ost_rec)], dtype=float)
+        d = np.sqrt(((P[:, :n, None, :] - P[:, None, :, :]) ** 2).sum(axis=3))
+        gap = d[:, :, n:] - self._r_uav_col - self._r_obj_row
+        ii, jj = self._uu_ij
+        apart = bool(np.all(gap > 0.0)) and bool(np.all(d[:, ii, jj] > self._r_uu[ii, jj]))
+        if not apart:
+            self._objects_ahead = ost_rec
+            for k in range(per):
+                self.t_s = times[k]
+                self._contacts(self.t_s)
+                self._uav_contacts(self.t_s)
+                if k < per - 1:
+                    self._log_instant()
+            self._objects_ahead = None
+            return
+        np.fmin(self._min_clear, gap.min(axis=0), out=self._min_clear, where=self._sphere_pair)
+        np.fmin(self._min_sep, d[:, :, :n].min(axis=0), out=self._min_sep, where=self._uu_pairs)
+        for a in self.uavs:  # no pair touching
+            if a.contact:
+                a.contact = set()
+        self._uav_contact = set()
+        for k in range(per):
+            self.t_s = times[k]
+            for a, s in zip(self.uavs, ust_rec[k]):
+                bank = abs(math.degrees(s.roll_rad))
+                if a.loitering:
+                    a.loiter_peak_bank_deg = max(a.loiter_peak_bank_deg, bank)
+                else:
+                    a.peak_bank_deg = max(a.peak_bank_deg, bank)
+            if k < per - 1:
+                self._log_instant(ust_rec[k], ost_rec[k])
 
     def _busy(self, horizon_s: float) -> list[bool]:
         """Per UAV, whether another UAV or an object could come near it within ``horizon_s``.
@@ -1049,9 +1116,10 @@ class Mission:
 
     # --- logging and the whole run ---------------------------------------------------
 
-    def _log_instant(self) -> None:
-        """Trajectory rows and heading-rate statistics at a log instant."""
-        ust, _ = self._states()
+    def _log_instant(self, ust: list | None = None, ost: list | None = None) -> None:
+        """Trajectory rows and heading-rate statistics at a log instant (its states, or the instant's)."""
+        if ust is None:
+            ust, ost = self._states()
         dt = self.sc.log_dt_s
         for a, s in zip(self.uavs, ust):
             if a.last_heading is not None:
@@ -1062,13 +1130,12 @@ class Mission:
                 a.turn_sq[k + 1] += 1
             a.last_heading = s.heading_rad
         if self.log is not None:
-            self.log.trajectories(self._traj_text())
+            self.log.trajectories(self._traj_text(ust, ost))
 
-    def _traj_text(self) -> str:
+    def _traj_text(self, ust: list, ost: list) -> str:
         """This instant's trajectory rows, one line per UAV and object, as the CSV writer would write
         them: the numbers need no quoting and the id and kind cells are made once (``_traj_cells``)."""
         t = f"{self.t_s:.3f}"
-        ust, ost = self._states()
         lines = []
         sp_cells = self._sp_cells
         # One "%" per line (UP031): the text of one f"{v:.3f}" per cell at about two thirds of the cost.
