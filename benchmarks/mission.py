@@ -53,6 +53,8 @@ _TIMED = (
     (Planner, "solve", "planner solve"),
     (MixtureObserver, "step", "disturbance observer"),
     (TruthObject, "advance", "truth objects"),
+    # A block whose objects fly ahead with its UAVs: their steps, its checks and rows, in one place.
+    (Mission, "_fly_block", "block flown ahead (objects, checks, rows)"),
     (Mission, "_contacts", "contacts and broad phase"),
     (Mission, "_uav_contacts", "contacts and broad phase"),
     (Mission, "_near", "contacts and broad phase"),
