@@ -681,12 +681,7 @@ class Mission:
         need looking at).
         """
         inst = self._instant()
-        for a, s in zip(self.uavs, inst.ust):
-            bank = abs(math.degrees(s.roll_rad))
-            if a.loitering:
-                a.loiter_peak_bank_deg = max(a.loiter_peak_bank_deg, bank)
-            else:
-                a.peak_bank_deg = max(a.peak_bank_deg, bank)
+        self._peak_banks(inst.ust)
         if near is not None and not near.any():
             return
         if near is None and inst.small is not None and self._small_contacts(inst.small[2]):
@@ -752,6 +747,15 @@ class Mission:
             if a.contact:
                 a.contact = {oid for oid in a.contact
                              if maybe[i, self._index[oid]] or not (live is None or live[i, self._index[oid]])}
+
+    def _peak_banks(self, ust: list) -> None:
+        """Each UAV's peak bank so far, with its state now (the loiter's apart)."""
+        for a, s in zip(self.uavs, ust):
+            bank = abs(math.degrees(s.roll_rad))
+            if a.loitering:
+                a.loiter_peak_bank_deg = max(a.loiter_peak_bank_deg, bank)
+            else:
+                a.peak_bank_deg = max(a.peak_bank_deg, bank)
 
     def _small_contacts(self, gap_l: list) -> bool:
         """:meth:`_contacts` of every pair of a small mission of spheres on its Python floats, when no
@@ -1056,12 +1060,7 @@ class Mission:
         self._uav_contact = set()
         for k in range(per):
             self.t_s = times[k]
-            for a, s in zip(self.uavs, ust_rec[k]):
-                bank = abs(math.degrees(s.roll_rad))
-                if a.loitering:
-                    a.loiter_peak_bank_deg = max(a.loiter_peak_bank_deg, bank)
-                else:
-                    a.peak_bank_deg = max(a.peak_bank_deg, bank)
+            self._peak_banks(ust_rec[k])
             if k < per - 1:
                 self._log_instant(ust_rec[k], ost_rec[k])
 
