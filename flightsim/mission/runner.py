@@ -841,32 +841,36 @@ class Mission:
         else:
             self._uav_contact = touching_now
 
+    def _near_objects(self, inst: _Instant, v_u: list[float], horizon_s: float) -> np.ndarray | None:
+        """(N, M) UAV-object pairs whose ellipsoids could meet within ``horizon_s`` (speeds ``v_u`` [m/s]
+        of the UAVs), or None when none could (see :meth:`_near`)."""
+        v_o = [st[1] for st in inst.ost]
+        if not (v_u and v_o):
+            return None
+        # speeds can grow within the interval: allow 10 m/s more for each. Far apart (the common
+        # case), the closest pair beyond the reach of the two fastest says at once that no pair is
+        # near: the reach only grows with the speeds (rounding too), so the answer is the full test's.
+        # (Every gap beyond it is the minimum beyond it, NaN included: a small mission's floats.)
+        reach = (max(v_u) + max(v_o) + 20.0) * horizon_s + 1.0
+        small = inst.small
+        if (all(g > reach for row in small[2] for g in row) if small is not None
+                else bool(self._inst_arrays(inst).gap.min() > reach)):
+            return None
+        vu, vo = np.array(v_u), np.array(v_o)
+        near = self._inst_arrays(inst).gap <= (vu[:, None] + vo[None, :] + 20.0) * horizon_s + 1.0
+        # A pair whose interception is recorded (visit-all), or a target someone intercepted (assign),
+        # needs no fine steps: flying around it later changes nothing.
+        near &= ~self._settled
+        return near if near.any() else None
+
     def _near(self, horizon_s: float) -> tuple[np.ndarray, np.ndarray] | None:
         """(N, M) UAV-object and (N, N) UAV-UAV pairs whose ellipsoids could meet within ``horizon_s``,
         or None when no pair could (the common case, told apart without building either array)."""
         inst = self._instant()
         ust, small = inst.ust, inst.small
         v_u = [math.sqrt(s.vn_mps**2 + s.ve_mps**2 + s.vd_mps**2) for s in ust]
-        v_o = [st[1] for st in inst.ost]
-        # speeds can grow within the interval: allow 10 m/s more for each. Far apart (the common
-        # case), the closest pair beyond the reach of the two fastest says at once that no pair is
-        # near: the reach only grows with the speeds (rounding too), so the answer is the full test's.
-        # (Every gap beyond it is the minimum beyond it, NaN included: a small mission's floats.)
         vmax_u = max(v_u, default=0.0)
-        far = False
-        if v_u and v_o:
-            reach = (vmax_u + max(v_o) + 20.0) * horizon_s + 1.0
-            far = (all(g > reach for row in small[2] for g in row) if small is not None
-                   else bool(self._inst_arrays(inst).gap.min() > reach))
-        near = None
-        if not far:
-            vu, vo = np.array(v_u), np.array(v_o)
-            near = self._inst_arrays(inst).gap <= (vu[:, None] + vo[None, :] + 20.0) * horizon_s + 1.0
-            # A pair whose interception is recorded (visit-all), or a target someone intercepted (assign),
-            # needs no fine steps: flying around it later changes nothing.
-            near &= ~self._settled
-            if not near.any():
-                near = None
+        near = self._near_objects(inst, v_u, horizon_s)
         near_uu = None
         if len(v_u) > 1:
             reach = (vmax_u + vmax_u + 20.0) * horizon_s + 1.0
@@ -887,7 +891,7 @@ class Mission:
         if near is None and near_uu is None:
             return None
         n = len(ust)
-        return (np.zeros((n, len(v_o)), dtype=bool) if near is None else near,
+        return (np.zeros((n, len(inst.ost)), dtype=bool) if near is None else near,
                 np.zeros((n, n), dtype=bool) if near_uu is None else near_uu)
 
     def _advance(self, n_steps: int) -> str:
@@ -898,9 +902,9 @@ class Mission:
         # Every UAV flown ahead: the block's broad phase put every pair apart (see below).
         near = self._near(n_steps * dt) if len(self._flown_ahead) < len(self.uavs) else None
         if near is not None and self._flown_ahead:
-            # The sample's broad phase put every pair of a UAV flown ahead apart for the whole sample
-            # (_fly_sample): its pairs need no fine steps, and its states between log instants are not
-            # there to check.
+            # The block's broad phase (_busy) put every pair of a UAV flown ahead apart for the whole
+            # block (_fly_sample): its pairs need no fine steps, and its states between log instants
+            # are not there to check.
             rows = list(self._flown_ahead)
             near = (near[0].copy(), near[1].copy())
             near[0][rows] = False
@@ -1076,23 +1080,9 @@ class Mission:
         """
         inst = self._instant()
         n = len(self.uavs)
-        busy = [False] * n
-        arr = None
-        if self.objects:
-            v_u = [math.sqrt(s.vn_mps**2 + s.ve_mps**2 + s.vd_mps**2) for s in inst.ust]
-            v_o = [st[1] for st in inst.ost]
-            reach = (max(v_u) + max(v_o) + 20.0) * horizon_s + 1.0
-            small = inst.small
-            if small is not None:
-                far = all(g > reach for row in small[2] for g in row)
-            else:
-                arr = self._inst_arrays(inst)
-                far = bool(arr.gap.min() > reach)
-            if not far:
-                arr = self._inst_arrays(inst)
-                near = arr.gap <= (np.array(v_u)[:, None] + np.array(v_o)[None, :] + 20.0) * horizon_s + 1.0
-                near &= ~self._settled
-                busy = near.any(axis=1).tolist()
+        near = self._near_objects(inst, [math.sqrt(s.vn_mps**2 + s.ve_mps**2 + s.vd_mps**2) for s in inst.ust],
+                                  horizon_s)
+        busy = [False] * n if near is None else near.any(axis=1).tolist()
         if n > 1 and inst.small is not None:  # a few pairs: the same bound on Python floats
             d_l, ust, a_l, T = inst.small[1], inst.ust, self._a_uav_l, horizon_s
             for i, j, r in self._uu_l:
@@ -1101,7 +1091,7 @@ class Mission:
                 if d_l[i][j] - r <= math.sqrt(dn * dn + de * de + dd * dd) * T + 0.5 * (a_l[i] + a_l[j]) * T * T + 1.0:
                     busy[i] = busy[j] = True
         elif n > 1:
-            arr = self._inst_arrays(inst) if arr is None else arr
+            arr = self._inst_arrays(inst)
             v = np.array([(s.vn_mps, s.ve_mps, s.vd_mps) for s in inst.ust])
             dv = v[:, None, :] - v[None, :, :]
             v_rel = np.sqrt(np.sum(dv * dv, axis=2))
