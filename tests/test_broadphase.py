@@ -191,6 +191,50 @@ def test_a_model_objects_steps_are_the_matrix_products_bit_for_bit(truth):
         assert (speed, heading) == (float(C[0] @ x[0]), float(C[1] @ x[1]))
         assert [xi.tolist() for xi in o._x] == [xi.tolist() for xi in x]
 
+@pytest.mark.parametrize("channels", ["obstacle-truth", "target-truth", "second-order"])
+def test_a_model_objects_recorded_block_is_its_steps_bit_for_bit(channels):
+    # step_record flies k intervals at once (the speeds, headings and trapezoids of all of them in
+    # a few array calls): its states and kinematics must be k step_n + kinematics, bit for bit, on
+    # the shipped truth models (one-state speed and altitude on floats) and on a model whose every
+    # channel has several states (the matrix products), over random setpoints, lengths and a
+    # stationary object at a signed-zero origin.
+    import control
+
+    from flightsim.identification.model import load_model
+    from flightsim.mission.objects import ModelObject, discretize
+
+    if channels == "second-order":
+        chs = [control.tf([0.5], [1, 1.2, 0.5]), control.tf([0.8], [1, 1.5, 0.8]),
+               control.tf([0.3, 0.2], [1, 1.1, 0.6, 0.2])]
+    else:
+        chs = [c.continuous for c in load_model(data_root() / f"identification/{channels}.json", ts_s=2.0).channels]
+    system = discretize(chs, 1 / 120)
+    rng = np.random.default_rng(11)
+
+    def setpoints():
+        return [rng.uniform(0, 30), rng.uniform(-7, 7), rng.uniform(-600, -100)]
+
+    for trial in range(12):
+        p0, r0 = (rng.uniform(-1000, 1000, 3), setpoints()) if trial else ([0.0, -0.0, -0.0], [0.0, -0.0, 0.0])
+        a = ModelObject(None, p0, r0, dt_s=1 / 120, system=system)
+        b = ModelObject(None, p0, r0, dt_s=1 / 120, system=system)
+        for block in range(5):
+            if trial and block % 2:
+                r = setpoints()
+                a.set_setpoints(r)
+                b.set_setpoints(r)
+            n, k = int(rng.integers(0, 26)), int(rng.integers(1, 12))
+            steps = []
+            for _ in range(k):
+                a.step_n(n)
+                pos, speed, heading = a.kinematics()
+                steps.append((pos.tolist(), speed, heading))
+            recorded = [(pos.tolist(), speed, heading) for pos, speed, heading in b.step_record(n, k)]
+            assert repr(recorded) == repr(steps)  # repr: -0.0 and 0.0 differ
+            assert [x.tolist() for x in b._x] == [x.tolist() for x in a._x]
+            assert (b._xy, b.t_s, repr(b.kinematics())) == (a._xy, a.t_s, repr(a.kinematics()))
+
+
 def test_a_stationary_objects_speed_is_a_positive_zero():
     # The outputs are ``C @ x`` (a sum started at +0): ``C.dot(x)`` of a one-state channel keeps the
     # product's sign, and the trajectories would print a stationary object's speed as -0.000.

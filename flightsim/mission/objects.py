@@ -138,10 +138,8 @@ class ModelObject:
             raise ValueError(f"duration {duration_s} s is not a whole number of {self.dt_s} s steps")
         self.step_n(n)
 
-    def step_n(self, n: int) -> None:
-        """:meth:`step` over ``n >= 0`` internal steps (the mission's FDM steps: no duration to check)."""
-        if n == 0:
-            return
+    def _plan(self, n: int) -> tuple:
+        """The matrices and buffers of an interval of ``n`` steps (made once per length)."""
         plan = self._plans.get(n)
         if plan is None:
             (CA0, _, An0, _), (CA1, _, An1, _), (_, _, An2, _) = self._powers(n)
@@ -153,10 +151,11 @@ class ModelObject:
             # buffer of the trapezoid's sums
             plan = self._plans[n] = (CA0, CA1, An0, An1, An2, a0, a2, (v[:, 0], v[:, 1], v[:-1], v[1:], np.empty((n, 2))),
                                      0.5 * self.dt_s)
-        CA0, CA1, An0, An1, An2, a0, a2, (v0, v1, v_lo, v_hi, w), half_dt = plan
-        x = self._x
-        # the setpoints' terms, the same products every interval until the setpoints change (they
-        # change only by replacing ``r``, which is read-only: see set_setpoints)
+        return plan
+
+    def _terms(self, n: int, a0, a2) -> tuple:
+        """The setpoints' terms over ``n`` steps: the same products every interval until the setpoints
+        change (they change only by replacing ``r``, which is read-only: see set_setpoints)."""
         terms = self._r_terms
         if terms is None or terms[0] is not self.r or terms[1] != n:
             r = self.r
@@ -164,7 +163,15 @@ class ModelObject:
             # a one-state channel's term as a Python float: the (1,) array's number
             terms = self._r_terms = (r, n, (ys0, ys1, xs0 if a0 is None else xs0.item(), xs1,
                                             xs2 if a2 is None else xs2.item()))
-        ys0, ys1, xs0, xs1, xs2 = terms[2]
+        return terms[2]
+
+    def step_n(self, n: int) -> None:
+        """:meth:`step` over ``n >= 0`` internal steps (the mission's FDM steps: no duration to check)."""
+        if n == 0:
+            return
+        CA0, CA1, An0, An1, An2, a0, a2, (v0, v1, v_lo, v_hi, w), half_dt = self._plan(n)
+        x = self._x
+        ys0, ys1, xs0, xs1, xs2 = self._terms(n, a0, a2)
         # speed and heading along the interval (the position integrates them); z only at its end
         s = CA0 @ x[0] + ys0
         th = CA1 @ x[1] + ys1
@@ -192,6 +199,83 @@ class ModelObject:
         px, py = self._xy
         self._xy = [px + half_dt * sx, py + half_dt * sy]
         self.t_s += n * self.dt_s
+
+    def step_record(self, n: int, k: int) -> list[tuple[np.ndarray, float, float]]:
+        """``k`` intervals of ``n >= 0`` steps each on the current setpoints, and :meth:`kinematics`
+        after each: what ``k`` calls of :meth:`step_n` and :meth:`kinematics` give, bit for bit.
+
+        The states are stepped interval by interval with :meth:`step_n`'s arithmetic; the speeds and
+        headings along all the intervals, their ground velocities and the trapezoid's sums are then
+        computed at once (elementwise, and each interval's sum down its own rows: the same numbers),
+        which saves the per-interval numpy calls of a mission's blocks flown ahead.
+
+        Returns
+        -------
+        list of (position (3,) [m], speed [m/s], heading [rad])
+        """
+        if k <= 0:
+            return []
+        if n == 0:  # step_n(0) does nothing
+            return [self.kinematics() for _ in range(k)]
+        CA0, CA1, An0, An1, An2, a0, a2, _, half_dt = self._plan(n)
+        ys0, ys1, xs0, xs1, xs2 = self._terms(n, a0, a2)
+        (C0, C1, C2), (c0, _, c2) = self._C, self._c1
+        x0, x1, x2 = self._x
+        # One-state channels on Python floats (step_n's and _outputs' arithmetic), the others and the
+        # heading's C A^k x by the same matrix products as step_n, interval by interval.
+        f0 = None if a0 is None else x0.item()
+        f2 = None if a2 is None else x2.item()
+        th = np.empty((k, n + 1))
+        s = np.empty((k, n + 1))
+        speeds, headings, zs = [], [], []
+        for i in range(k):
+            th[i] = CA1 @ x1
+            x1 = An1 @ x1 + xs1
+            headings.append(float(C1 @ x1))
+            if f0 is None:
+                s[i] = CA0 @ x0
+                x0 = An0 @ x0 + xs0
+                speeds.append(float(C0 @ x0))
+            else:
+                s[i] = f0  # C A^k x of one state is (C A^k) x: the products below
+                f0 = (0.0 + a0 * f0) + xs0
+                speeds.append(0.0 + c0 * f0)
+            if f2 is None:
+                x2 = An2 @ x2 + xs2
+                zs.append(float(C2 @ x2))
+            else:
+                f2 = (0.0 + a2 * f2) + xs2
+                zs.append(0.0 + c2 * f2)
+            self.t_s += n * self.dt_s
+        if f0 is not None:
+            # a single product, summed from +0 as the matrix product does (``+ 0.0``: a -0 product is +0)
+            s *= CA0[:, 0]
+            s += 0.0
+        s += ys0
+        th += ys1
+        v = np.empty((k, n + 1, 2))
+        np.multiply(s, np.cos(th), out=v[:, :, 0])
+        np.multiply(s, np.sin(th), out=v[:, :, 1])
+        # each interval's sum down its own rows, as step_n's reduce of its (n, 2) buffer
+        sums = np.add.reduce(v[:, :-1] + v[:, 1:], axis=1).tolist()
+        px, py = self._xy
+        out = []
+        for (sx, sy), speed, heading, z in zip(sums, speeds, headings, zs):
+            px, py = px + half_dt * sx, py + half_dt * sy
+            out.append((np.array([px, py, z]), speed, heading))
+        # the states written back as step_n leaves them (one-state channels in place)
+        if f0 is None:
+            self._x[0] = x0
+        else:
+            self._x[0][0] = f0
+        self._x[1] = x1
+        if f2 is None:
+            self._x[2] = x2
+        else:
+            self._x[2][0] = f2
+        self._xy = [px, py]
+        self._y = None
+        return out
 
     def state(self) -> ObjectState:
         pos, speed, heading = self.kinematics()

@@ -1030,14 +1030,13 @@ class Mission:
         rate = self.sc.fdm_rate_hz
         dt = 1.0 / rate
         n = len(self.uavs)
-        times, ost_rec = [], []
+        times = []
         t = self.t_s
         for _ in range(per):  # what _advance does with no UAV to fly and no setpoint change due
-            for o in self.objects:
-                o.model.step_n(steps_log)
             t = round((t + steps_log * dt) * rate) / rate
             times.append(t)
-            ost_rec.append([o.state() for o in self.objects])
+        recs = [o.advance_recording(steps_log, per) for o in self.objects]
+        ost_rec = [[r[k] for r in recs] for k in range(per)]  # per instant, every object's state
         ust_rec = [[self._flown_ahead[i][k] for i in range(n)] for k in range(per)]
         # Every instant's distances and gaps at once: the float path's (and _arrays_of's) arithmetic.
         P = np.array([[(s.x_m, s.y_m, s.z_m) for s in ust] + [st[0].tolist() for st in ost]

@@ -82,6 +82,17 @@ class TruthObject:
             self.model.step_n(n_steps)
         return FLYING
 
+    def advance_recording(self, n_steps: int, k: int) -> list[tuple[np.ndarray, float, float]]:
+        """:meth:`advance` ``n_steps`` ``k`` times, and :meth:`state` after each (a model object of its
+        own, not drifting: in one :meth:`~flightsim.mission.objects.ModelObject.step_record`)."""
+        if self.model is not None and not self._drifting:
+            return self.model.step_record(n_steps, k)
+        out = []
+        for _ in range(k):
+            self.advance(n_steps)
+            out.append(self.state())
+        return out
+
     def drift(self, wind_mps: np.ndarray, duration_s: float) -> None:
         """A model object carried by the horizontal wind ``wind_mps`` (3,) for ``duration_s`` (JSBSim ones fly in it)."""
         if self.vehicle is None:
