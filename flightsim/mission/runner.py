@@ -1154,6 +1154,11 @@ class Mission:
         if self.log is not None:
             self.log.event(t_s, event, oid, other)
 
+    #: The rows are flushed to the run folder at most this often [s of wall time] (and at the end,
+    #: and an event at once): a reader or a killed run sees them this fresh, and a short mission
+    #: is not slowed by a write per file per sample.
+    FLUSH_EVERY_S = 1.0
+
     def run(self, out_dir: str | Path, progress: bool = True, overwrite: bool = False) -> dict:
         """Fly the scenario into the run folder ``out_dir`` and return the summary.
 
@@ -1178,7 +1183,7 @@ class Mission:
             folder.write_json("summary.json", self._summary(RUNNING, None, 0.0))
             self.log = MissionLog(folder)
             self.plan_log = PlanLog(self.log.plans, sc.ts_s)
-            wall0 = time.perf_counter()
+            wall0 = flushed_s = time.perf_counter()
             status, mission_time, why = "timeout", None, None
             steps_ts = round(sc.ts_s * sc.fdm_rate_hz)
             steps_log = round(sc.log_dt_s * sc.fdm_rate_hz)
@@ -1196,7 +1201,10 @@ class Mission:
                         self._sample()
                         if self._fly_sample(steps_ts, steps_log) != FLYING:
                             status = "failed"
-                        folder.flush()
+                        now = time.perf_counter()
+                        if now - flushed_s >= self.FLUSH_EVERY_S:
+                            folder.flush()
+                            flushed_s = now
                         bar.update(round(self.t_s - bar.n, 3))
                         if status == "failed":
                             break
