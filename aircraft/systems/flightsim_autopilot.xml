@@ -34,6 +34,11 @@
 <system name="flightsim_autopilot">
 
   <property value="0"> ap/engaged </property>
+  <!-- The trigger of the integrators held only while disengaged (ap/pitch-pi,
+       ap/bank-cmd-rad): -1 while disengaged, 0 engaged. Written together with
+       ap/engaged by the vehicle (Vehicle.reset), so no component evaluates it
+       every step. -->
+  <property value="-1"> ap/reset-hold </property>
   <property value="0"> ap/setpoint/vt-fps </property>
   <property value="0"> ap/setpoint/course-rad </property>
   <property value="0"> ap/setpoint/h-sl-ft </property>
@@ -185,11 +190,6 @@
     <fcs_function name="ap/pitch-error-rad">
       <function>
         <difference> <property> ap/pitch-cmd-rad </property> <property> attitude/theta-rad </property> </difference>
-      </function>
-    </fcs_function>
-    <fcs_function name="ap/reset-hold">
-      <function>
-        <ifthen> <lt> <property> ap/engaged </property> <value> 0.5 </value> </lt> <value> -1 </value> <value> 0 </value> </ifthen>
       </function>
     </fcs_function>
     <pid name="ap/pitch-pi">

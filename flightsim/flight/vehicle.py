@@ -293,6 +293,7 @@ class Vehicle:
         if in_wind:
             self._set_ic_in_wind(0.0, 0.0, air_speed, heading, wind_ne)
         fdm["ap/engaged"] = 0.0  # zeroes the autopilot integrators while trimming
+        fdm["ap/reset-hold"] = -1.0  # (the inner loops' integrators: flightsim_autopilot.xml)
         fdm.reset_to_initial_conditions(0)
         if self._has_engines:
             self._start_engines()
@@ -313,6 +314,7 @@ class Vehicle:
         self._clear_ft = self._gear_clear_ft()
         self.set_setpoints(Setpoints(speed, heading, pos[2]))
         fdm["ap/engaged"] = 1.0
+        fdm["ap/reset-hold"] = 0.0
         if w is not None:
             self._start_weather(seed)
 
