@@ -25,7 +25,9 @@
 
   Rates: the outer loops (speed, altitude, course) run every 4th FDM step (30 Hz
   at the default 120 Hz), as on a real autopilot; the inner pitch, roll and yaw
-  loops and the bank-command shaping run at the full FDM rate.
+  loops and the bank-command shaping run at the full FDM rate. The inner loops'
+  surface commands (elevator, aileron, rudder) are formed in the last channel,
+  "Engage", which writes them to the airframe's FCS while engaged.
 
   Integrators: the PI components are held (trigger = 1) while their output sits
   on a limit and the error pushes further (conditional integration), and are
@@ -198,16 +200,6 @@
       <ki> ap/gain/pitch-ki </ki>
       <trigger> ap/reset-hold </trigger>
     </pid>
-    <fcs_function name="ap/elevator-cmd">
-      <function>
-        <sum>
-          <property> ap/trim/elevator </property>
-          <product> <value> -1 </value> <property> ap/pitch-pi </property> </product>
-          <product> <property> ap/gain/pitch-kq </property> <property> velocities/q-rad_sec </property> </product>
-        </sum>
-      </function>
-      <clipto> <min> -1.0 </min> <max> 1.0 </max> </clipto>
-    </fcs_function>
   </channel>
 
   <channel name="Course" execrate="4">
@@ -299,6 +291,37 @@
       <ki> 1.0 </ki>
       <trigger> ap/reset-hold </trigger>
     </pid>
+    <washout_filter name="ap/yaw-rate-washout">
+      <input> velocities/r-rad_sec </input>
+      <c1> 1.0 </c1>
+    </washout_filter>
+  </channel>
+
+  <!-- Commands reach the airframe's own FCS only while engaged: this channel runs
+       only while ap/engaged is non-zero (the vehicle writes 0 or 1), and is the
+       only writer of the fcs/*-cmd-norm commands; disengaged, each command property
+       keeps what trim or the user wrote into it. The surface commands are computed
+       here, after every loop of the step, from the values those loops computed in
+       it; nothing else reads them. The throttle command is copied every step from
+       the speed loop's ap/throttle-cmd (its last 30 Hz value). Stateless components
+       only: a channel skipped while disengaged (as in trim) must hold no state that
+       the trim's run_ic calls would otherwise advance. -->
+  <channel name="Engage" execute="ap/engaged">
+    <fcs_function name="ap/engage-throttle">
+      <function> <property> ap/throttle-cmd </property> </function>
+      <output> fcs/throttle-cmd-norm </output>
+    </fcs_function>
+    <fcs_function name="ap/elevator-cmd">
+      <function>
+        <sum>
+          <property> ap/trim/elevator </property>
+          <product> <value> -1 </value> <property> ap/pitch-pi </property> </product>
+          <product> <property> ap/gain/pitch-kq </property> <property> velocities/q-rad_sec </property> </product>
+        </sum>
+      </function>
+      <clipto> <min> -1.0 </min> <max> 1.0 </max> </clipto>
+      <output> fcs/elevator-cmd-norm </output>
+    </fcs_function>
     <fcs_function name="ap/aileron-cmd">
       <function>
         <sum>
@@ -312,11 +335,8 @@
         </sum>
       </function>
       <clipto> <min> -1.0 </min> <max> 1.0 </max> </clipto>
+      <output> fcs/aileron-cmd-norm </output>
     </fcs_function>
-    <washout_filter name="ap/yaw-rate-washout">
-      <input> velocities/r-rad_sec </input>
-      <c1> 1.0 </c1>
-    </washout_filter>
     <fcs_function name="ap/rudder-cmd">
       <function>
         <sum>
@@ -326,31 +346,7 @@
         </sum>
       </function>
       <clipto> <min> -1.0 </min> <max> 1.0 </max> </clipto>
-    </fcs_function>
-  </channel>
-
-  <!-- Commands reach the airframe's own FCS only while engaged; disengaged, each
-       command property keeps what trim or the user wrote into it. -->
-  <channel name="Engage">
-    <switch name="ap/engage-throttle">
-      <default value="fcs/throttle-cmd-norm"/>
-      <test value="ap/throttle-cmd"> ap/engaged GT 0.5 </test>
-      <output> fcs/throttle-cmd-norm </output>
-    </switch>
-    <switch name="ap/engage-elevator">
-      <default value="fcs/elevator-cmd-norm"/>
-      <test value="ap/elevator-cmd"> ap/engaged GT 0.5 </test>
-      <output> fcs/elevator-cmd-norm </output>
-    </switch>
-    <switch name="ap/engage-aileron">
-      <default value="fcs/aileron-cmd-norm"/>
-      <test value="ap/aileron-cmd"> ap/engaged GT 0.5 </test>
-      <output> fcs/aileron-cmd-norm </output>
-    </switch>
-    <switch name="ap/engage-rudder">
-      <default value="fcs/rudder-cmd-norm"/>
-      <test value="ap/rudder-cmd"> ap/engaged GT 0.5 </test>
       <output> fcs/rudder-cmd-norm </output>
-    </switch>
+    </fcs_function>
   </channel>
 </system>
