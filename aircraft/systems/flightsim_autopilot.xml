@@ -157,7 +157,7 @@
           <or>
             <and> <ge> <property> ap/pitch-cmd-rad </property> <property> ap/limit/pitch-up-rad </property> </ge>
                   <gt> <property> ap/climb-error-fps </property> <value> 0 </value> </gt> </and>
-            <and> <le> <property> ap/pitch-cmd-rad </property> <product> <value> -1 </value> <property> ap/limit/pitch-down-rad </property> </product> </le>
+            <and> <le> <property> ap/pitch-cmd-rad </property> <property> -ap/limit/pitch-down-rad </property> </le>
                   <lt> <property> ap/climb-error-fps </property> <value> 0 </value> </lt> </and>
           </or>
         </ifthen>
@@ -315,7 +315,7 @@
       <function>
         <sum>
           <property> ap/trim/elevator </property>
-          <product> <value> -1 </value> <property> ap/pitch-pi </property> </product>
+          <property> -ap/pitch-pi </property>
           <product> <property> ap/gain/pitch-kq </property> <property> velocities/q-rad_sec </property> </product>
         </sum>
       </function>
@@ -342,7 +342,7 @@
         <sum>
           <property> ap/trim/rudder </property>
           <product> <property> ap/gain/yaw-kbeta </property> <property> aero/beta-rad </property> </product>
-          <product> <value> -1 </value> <property> ap/gain/yaw-kr </property> <property> ap/yaw-rate-washout </property> </product>
+          <product> <property> -ap/gain/yaw-kr </property> <property> ap/yaw-rate-washout </property> </product>
         </sum>
       </function>
       <clipto> <min> -1.0 </min> <max> 1.0 </max> </clipto>
