@@ -42,7 +42,10 @@ TCU_S = 2.0
 
 
 def bare_fdms(vehicles: list[Vehicle]) -> list[jsbsim.FGFDMExec]:
-    """Plain FDMs of the same airframe without the autopilot, at each vehicle's trim and FDM rate."""
+    """Plain FDMs of the same airframe without the autopilot, at each vehicle's trim and FDM rate.
+
+    The vehicles must be at their trim (just made or reset): the angle of attack and the controls
+    are read from their state now, the position and speed from their initial condition."""
     src = aircraft.resolve("uav")
     tmp = Path(tempfile.mkdtemp(prefix="flightsim-bench-"))
     (tmp / "uav").mkdir()
@@ -65,6 +68,16 @@ def bare_fdms(vehicles: list[Vehicle]) -> list[jsbsim.FGFDMExec]:
         f.run_ic()
         out.append(f)
     return out
+
+
+def check_airborne(fdms: list[jsbsim.FGFDMExec]) -> None:
+    """Refuse a bare baseline that did not fly: trimmed level, the airframe without its autopilot
+    stays airborne for minutes (its spiral mode diverges slowly); one that reached the ground or a
+    NaN state timed something else than a flight."""
+    for f in fdms:
+        agl = f["position/h-agl-ft"]
+        if not (math.isfinite(agl) and agl > 100.0):
+            raise SystemExit(f"bare baseline: an airframe ended at {agl:.0f} ft above ground, not in flight")
 
 
 def fly_autopilot(vehicles: list[Vehicle]) -> float:
@@ -98,8 +111,11 @@ def main() -> None:
     vehicles = [Vehicle("uav", [0.0, 200.0 * i, -400.0], 0.0, 22.0, seed=i + 1) for i in range(2)]
     flight, bare = [], []
     for _ in range(args.repeat):
+        for v in vehicles:  # at their trim again: the last flight left them in its end state
+            v.reset(1)
         fdms = bare_fdms(vehicles)
         bare.append(fly_bare(fdms))
+        check_airborne(fdms)
         flight.append(fly_autopilot(vehicles))
     fb, bb = min(flight), min(bare)
     print(f"2 UAVs, {T_S:g} s at {RATE_HZ:g} Hz, best of {args.repeat}")

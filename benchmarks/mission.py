@@ -26,7 +26,7 @@ from pathlib import Path
 # benchmarks/ is not a package: reuse the flight benchmark's bare baseline from beside this file.
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from flight import bare_fdms
+from flight import bare_fdms, check_airborne
 
 from flightsim.estimation.trackpool import TrackPool
 from flightsim.flight.vehicle import Vehicle
@@ -117,12 +117,16 @@ def main() -> None:
     mission_s, bare_s, sim_s = [], [], 0.0
     for _ in range(args.repeat):
         m = Mission(sc)
+        # The bare airframes start from the UAVs' own trims, before the mission moves them: made
+        # from the flown vehicles, they would start from the end state's controls and angle of
+        # attack with the initial position, a state out of trim that spirals into the ground and
+        # on to NaN, and the baseline would time a crash instead of a flight.
+        fdms = bare_fdms([a.vehicle for a in m.uavs])
         with tempfile.TemporaryDirectory() as d:
             t0 = time.perf_counter()
             summary = m.run(d, progress=False)
             mission_s.append(time.perf_counter() - t0)
         sim_s = summary["sim_time_s"]
-        fdms = bare_fdms([a.vehicle for a in m.uavs])
         n = round(sim_s * sc.fdm_rate_hz)
         t0 = time.perf_counter()
         for f in fdms:
@@ -130,6 +134,7 @@ def main() -> None:
             for _ in range(n):
                 run()
         bare_s.append(time.perf_counter() - t0)
+        check_airborne(fdms)
     mb, bb = min(mission_s), min(bare_s)
     print(f"paper-case-2: {summary['status']}, {sim_s:g} s simulated at {sc.fdm_rate_hz:g} Hz, "
           f"{len(sc.uavs)} UAVs, best of {args.repeat}")
