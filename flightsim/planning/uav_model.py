@@ -66,6 +66,16 @@ from flightsim.identification.model import ObjectModel
 _EYE5 = np.eye(5)
 _EYE5.flags.writeable = False
 
+try:  # the gufunc np.linalg.inv runs, without its checks and error-state wrapper (a few us a call)
+    from numpy.linalg import _umath_linalg
+
+    def _inv(a: np.ndarray) -> np.ndarray:
+        """``np.linalg.inv`` of a float64 matrix known to be invertible (the same LAPACK call, so the
+        same bits; a singular one would give a warning and infinities or NaN, not LinAlgError)."""
+        return _umath_linalg.inv(a, signature="d->d")
+except ImportError:  # pragma: no cover - a numpy without it
+    _inv = np.linalg.inv
+
 #: Position updates of the internal model and of the plan's prediction.
 POSITION_UPDATES = ("trapezoid", "euler")
 #: Disturbance models (module docstring).
@@ -168,12 +178,15 @@ class DisturbanceEstimate:
             return np.array([self.additive(t, ts_s) for t in range(1, h_p + 1)]).reshape(h_p, 3)
         # additive() for every tau at once, the same operations in the same order per element
         # ((steps ts) rate, then offset plus it): the same bits, without h_p calls per sample
-        return self.offset_m[None, :] + _drift_steps(self.decay, h_p, ts_s) * self.rate_mps[None, :]
+        return self.offset_m + _drift_steps(self.decay, h_p, ts_s) * self.rate_mps  # (3,) rows broadcast
 
     @property
     def has_wind(self) -> bool:
         # any non-zero (or NaN) coefficient; on Python floats, asked a dozen times a sample
-        return any(np.asarray(self.wind_mps).ravel().tolist())
+        w = self.wind_mps
+        if type(w) is np.ndarray and w.ndim == 1:
+            return any(w.tolist())
+        return any(np.asarray(w).ravel().tolist())
 
 
 @functools.lru_cache(maxsize=64)
@@ -256,6 +269,7 @@ class DisturbanceObserver:
         self.gain = (P @ C.T / (C @ P @ C.T + R)).reshape(2)  # (alpha, beta / ts)
         if model == "offset":
             self.gain[1] = 0.0
+        self._gain_col = self.gain[:, None].copy()  # (2, 1): the update's outer product by broadcasting
         self._A = A
         self.reset()
 
@@ -272,7 +286,7 @@ class DisturbanceObserver:
             self._started = True
         else:
             pred = self._A @ self._x
-            self._x = pred + self.gain[:, None] * (r - pred[0])[None, :]  # np.outer's own product
+            self._x = pred + self._gain_col * (r - pred[0])  # np.outer's own product, element-wise
         return DisturbanceEstimate(self._x[0].copy(), self._x[1].copy(), decay=self.decay)
 
 
@@ -346,12 +360,18 @@ class WindObserver:
             F[:2, 2:] = self.ts_s * H
             x = F @ self._x
             P = F @ self._P @ F.T + self.Q
-            S = P[:2, :2] + self.R
-            K = P[:, :2] @ np.linalg.inv(S)
+            S = P[:2, :2] + self.R  # symmetric positive definite (R is): invertible
+            K = P[:, :2] @ _inv(S)
             self._x = x + K @ (r[:2] - x[:2])
-            self._P = (_EYE5 - K[:, :2] @ _EYE5[:2]) @ P
+            # I - K [I_2 0]: the identity less K in its first two columns (the product's other terms
+            # are exact zeros and ones: the same numbers for a finite K)
+            IK = _EYE5.copy()
+            IK[:, :2] -= K
+            self._P = IK @ P
             self._P = 0.5 * (self._P + self._P.T)
-        off = np.array([self._x[0], self._x[1], z.offset_m[2]])
+        off = np.empty(3)
+        off[:2] = self._x[:2]
+        off[2] = z.offset_m[2]
         return DisturbanceEstimate(off, np.zeros(3), self._x[2:].copy())
 
 
@@ -521,24 +541,31 @@ class MixtureObserver:
         if headings_rad is not None and self._ages:
             U = track_regressor(*headings_rad, self.trapezoid)
             lam = self.memory
-            ages = [a + 1 for a in self._ages]
-            cols = [a - 1 for a in ages]
+            cols = self._ages  # each replay's row of its path: its age before this step
+            ages = [a + 1 for a in cols]
             r0, r1, r2 = r.tolist()
             for k in self.observers:
                 # each replay's additive part now, the row of its path, less the residual, squared and
                 # summed over the axes then over the replays oldest first: on Python floats (a dozen
                 # rows), the element-wise operations the arrays had, in their order
-                rows = [p[c] for p, c in zip(self._paths[k], cols)]
                 winds = self._winds[k]
-                if winds is not None:
-                    # U @ w one estimate at a time: the batched product rounds differently
-                    along = self._along[k] = [[a0 + ts * u0, a1 + ts * u1] for (a0, a1), (u0, u1) in
-                                              zip(self._along[k], ((U @ w).tolist() for w in winds))]
-                    rows = [[x + a0, y + a1, z] for (x, y, z), (a0, a1) in zip(rows, along)]
                 e2 = 0.0
-                for x, y, z in rows:
-                    dx, dy, dz = x - r0, y - r1, z - r2
-                    e2 += dx * dx + dy * dy + dz * dz
+                if winds is None:
+                    for p, c in zip(self._paths[k], cols):
+                        x, y, z = p[c]
+                        dx, dy, dz = x - r0, y - r1, z - r2
+                        e2 += dx * dx + dy * dy + dz * dz
+                else:
+                    # U @ w of every estimate, as one stacked matrix-vector product: numpy runs the same
+                    # BLAS matrix-vector product for each (the same bits; a matrix-matrix product of all
+                    # the estimates would round differently)
+                    uw = (U[None] @ np.array(winds)[:, :, None])[:, :, 0].tolist()
+                    along = self._along[k] = [[a0 + ts * u0, a1 + ts * u1] for (a0, a1), (u0, u1) in
+                                              zip(self._along[k], uw)]
+                    for p, c, (a0, a1) in zip(self._paths[k], cols, along):
+                        x, y, z = p[c]
+                        dx, dy, dz = (x + a0) - r0, (y + a1) - r1, z - r2
+                        e2 += dx * dx + dy * dy + dz * dz
                 self._J[k] = lam * self._J[k] + e2
             self._W = lam * self._W + 1.0
             expired = sum(1 for a in ages if a >= h)  # the oldest ones have reached the horizon
