@@ -47,6 +47,7 @@ target criterion (a distance).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import deque
 from dataclasses import dataclass, field
@@ -58,7 +59,7 @@ from flightsim.estimation.motion import MotionModel
 from flightsim.estimation.prediction import Prediction
 from flightsim.estimation.track import Track
 from flightsim.estimation.trackpool import TrackPool, make_key
-from flightsim.geometry.ellipsoid import Ellipsoid, minkowski_outer
+from flightsim.geometry.ellipsoid import Ellipsoid, minkowski_outer, rotation
 from flightsim.identification.model import ObjectModel
 from flightsim.planning import _kernels
 from flightsim.planning.mpc import Planner, PlannerConfig, PlanResult
@@ -72,6 +73,7 @@ from flightsim.planning.uav_model import (
     InternalModel,
     MixtureObserver,
     WindObserver,
+    _inv,
     motion_positions,
     track_regressor,
 )
@@ -239,6 +241,22 @@ _EYE3 = np.eye(3)
 _EYE3.flags.writeable = False
 
 
+@functools.lru_cache(maxsize=16)
+def _shift_index(n: int, h_c: int) -> np.ndarray:
+    """Rows ``1 .. n-1, n-1`` (at most ``h_c``): a plan of ``n`` setpoints one sample on, the last held."""
+    idx = np.array([*range(1, n), n - 1][:h_c], dtype=np.intp)
+    idx.flags.writeable = False
+    return idx
+
+
+@functools.lru_cache(maxsize=16)
+def _held_index(h_p: int, h_c: int) -> np.ndarray:
+    """``min(tau - 1, h_c - 1)`` for tau = 1..h_p: the plan's setpoint in force over each step."""
+    idx = np.minimum(np.arange(h_p), h_c - 1)
+    idx.flags.writeable = False
+    return idx
+
+
 def wrap(a: float) -> float:
     return math.atan2(math.sin(a), math.cos(a))
 
@@ -342,7 +360,8 @@ class TCU:
         self._prev_heading: float | None = None
         self._wind_now = None
         self._reach_now: tuple | None = None  # (d_pred, centre, radius) of :meth:`_reach`
-        #: Replay snapshots: [t_made_s, steps done, DisturbanceEstimate, along-track displacement (2,)].
+        #: Replay snapshots: [t_made_s, steps done, DisturbanceEstimate, along-track displacement (2,)
+        #: (None: no wind, zero), the estimate's additive path as lists (None: none given)].
         self._snapshots: deque = deque()
         #: The last h_p plans' predictions (t_made_s, uav_m (h_p, 3)), for the mismatch statistics.
         self._plans: deque = deque(maxlen=self.config.h_p)
@@ -451,13 +470,11 @@ class TCU:
         c = self.config
         if self.prev_plan is None:
             R = np.tile(self.internal.r_applied, c.h_c)
-        else:
-            p = np.vstack([self.prev_plan[1:], self.prev_plan[-1:]])
-            R = p[:c.h_c].reshape(-1)
+        else:  # rows 1.. then the last again (one fancy-indexing copy: the values of the stack)
+            R = self.prev_plan[_shift_index(len(self.prev_plan), c.h_c)].reshape(-1)
         y = y_free + phi @ R
-        xy = motion_positions(y, self.internal.position_m, self.ts_s, self.internal.trapezoid,
-                              dist.wind_mps if dist.has_wind else None)
-        P = np.column_stack([xy, y[1:, 2]]) + d_add
+        P = motion_positions(y, self.internal.position_m, self.ts_s, self.internal.trapezoid,
+                             dist.wind_mps if dist.has_wind else None, with_z=True) + d_add
         return P, y[1:, 1]
 
     def _term(self, centers_m, cov_m2, Q_other, Q_safe, nominal_m, k1_ref_E, d_pred, sweep=None):
@@ -591,6 +608,35 @@ class TCU:
             hit = self._bounds["own safety"] = (self.config.safety, Q)
         return hit[1]
 
+    def _safety_horizon(self, Q_ref: np.ndarray) -> np.ndarray:
+        """The unturned safety shape at every step of the horizon, (h_p, 3, 3), a read-only view (the
+        broadcast made once)."""
+        hit = self._bounds.get("own safety horizon")
+        if hit is None or hit[0] is not Q_ref:
+            hit = self._bounds["own safety horizon"] = (Q_ref, np.broadcast_to(Q_ref, (self.config.h_p, 3, 3)))
+        return hit[1]
+
+    def _sensor_Qinv(self, th) -> np.ndarray:
+        """``inv(sensor.shape(yaw_offset_rad=th))`` (eq. 34): :meth:`Ellipsoid.shape`'s own operations
+        (``R diag(q^2) R^T``, the Euler angles plus the yaw), its ``diag(q^2)`` and angles kept per
+        sensor ellipsoid; the inverse by the LAPACK call of ``np.linalg.inv`` (a shape matrix is
+        positive definite)."""
+        sensor = self.config.sensor
+        hit = self._bounds.get("sensor")
+        if hit is None or hit[0] is not sensor:
+            hit = self._bounds["sensor"] = (sensor, np.diag(np.square(sensor.semi_axes_m)),
+                                            np.asarray(sensor.euler_rad, dtype=float).tolist())
+        _, D, (e0, e1, e2) = hit
+        R = rotation([e0 + 0.0, e1 + 0.0, e2 + th])
+        return _inv(R @ D @ R.T)
+
+    def _dr_bounds(self) -> tuple[float, float, float]:
+        """:meth:`dr_max` as floats, kept per configuration."""
+        hit = self._bounds.get("dr")
+        if hit is None or hit[0] is not self.config:
+            hit = self._bounds["dr"] = (self.config, tuple(self.dr_max().tolist()))
+        return hit[1]
+
     def _stacked_safety(self, Q_safe: np.ndarray) -> np.ndarray:
         """``Q_safe`` (h_p, 3, 3) as the compiled :func:`enlarged` takes it, (1, h_p, 3, 3), or for a
         safety sphere (the same matrix at every step) its one matrix, (1, 1, 3, 3)."""
@@ -623,7 +669,7 @@ class TCU:
         c = self.config
         self.estimates = {}
         meas = np.asarray(uav_position_m, dtype=float)
-        th_now = float(self.internal.outputs[1])
+        th_now = float(self.internal._outputs()[1])
         heads = None if self._prev_heading is None else (self._prev_heading, th_now)
         dist = self.observer.step(meas - self.internal.position_m, heads)
         self._wind_now = dist.wind_mps if dist.has_wind else None
@@ -645,7 +691,7 @@ class TCU:
         d_pred = dist.predict(c.h_p, self.ts_s)
         nominal, headings = self._nominal(y_free, phi, d_pred, dist)
         Q_safe_ref = self._safety_shape()
-        Q_safe = (np.broadcast_to(Q_safe_ref, (c.h_p, 3, 3)) if c.safety.is_sphere
+        Q_safe = (self._safety_horizon(Q_safe_ref) if c.safety.is_sphere
                   else np.array([c.safety.shape(yaw_offset_rad=h) for h in headings]))
         preds, seen = {}, []
         for rep in obstacles:
@@ -658,20 +704,20 @@ class TCU:
         peer_terms, used = self._peer_terms(own, t_s, nominal, Q_safe, d_pred) if own else ([], [])
         terms.extend(peer_terms)
         self._used_peers = tuple(used)
-        th = self.internal.outputs[1]
+        th = self.internal._outputs()[1]
         r_prev = self.internal.r_applied.copy()
         r_prev[1] = th + wrap(r_prev[1] - th)
         sensor_center = sensor_Qinv = None
         if c.sensor is not None:
             sensor_center = np.array(uav_position_m, dtype=float)  # a copy: the caller moves on
-            sensor_Qinv = np.linalg.inv(c.sensor.shape(yaw_offset_rad=th))
-        dr = self.dr_max()
+            sensor_Qinv = self._sensor_Qinv(th)
+        dr = self._dr_bounds()
         problem = PlanningProblem(
             ts_s=self.ts_s, h_c=c.h_c, h_p=c.h_p, y_free=y_free, phi=phi, p0_m=self.internal.position_m.copy(),
             dist_m=d_pred, r_prev=r_prev,
             r_lo=np.array([c.speed_range_mps[0], th - c.heading_span_rad, c.z_range_m[0]]),
             r_hi=np.array([c.speed_range_mps[1], th + c.heading_span_rad, c.z_range_m[1]]),
-            dr_lo=-dr, dr_hi=dr, lam=np.asarray(c.lam),
+            dr_lo=np.array([-d for d in dr]), dr_hi=np.array(dr), lam=np.asarray(c.lam),
             target_m=target_m, obstacles=tuple(terms), k2=c.k2,
             sensor_center_m=sensor_center, sensor_Qinv=sensor_Qinv,
             speed_lo_mps=c.speed_range_mps[0], speed_hi_mps=c.speed_range_mps[1],
@@ -714,10 +760,12 @@ class TCU:
         if hit is not None and hit[0] is d_pred_m:
             return hit[1], hit[2]
         c = self.config
-        tau = np.arange(1, c.h_p + 1)
         v_w = float(np.sum(np.abs(self._wind_now))) if self._wind_now is not None else 0.0
-        v_max = 1.5 * max(c.speed_range_mps[1], abs(float(self.internal.outputs[0]))) + v_w
-        reach = tau * self.ts_s * v_max
+        v_max = 1.5 * max(c.speed_range_mps[1], abs(float(self.internal._outputs()[0]))) + v_w
+        hit = self._bounds.get("tau ts")
+        if hit is None or hit[0] != (c.h_p, self.ts_s):
+            hit = self._bounds["tau ts"] = ((c.h_p, self.ts_s), np.arange(1, c.h_p + 1) * self.ts_s)
+        reach = hit[1] * v_max
         origin = self.internal.position_m[:2] + d_pred_m[:, :2]
         self._reach_now = (d_pred_m, origin, reach)
         return origin, reach
@@ -749,38 +797,46 @@ class TCU:
         # the same branch as this sample's bounds.
         res = self.planner.solve(problem, self.prev_plan)
         y, P = problem.path(res.R.reshape(-1))
-        own = np.column_stack([motion_positions(y, problem.p0_m, self.ts_s, problem.trapezoid), y[1:, 2]])
+        own = motion_positions(y, problem.p0_m, self.ts_s, problem.trapezoid, with_z=True)
         r0 = res.R[0].copy()
-        th0 = float(self.internal.outputs[1])
+        th0 = float(self.internal._outputs()[1])
         # Replay snapshot of this sample, then every snapshot one step on with r0.
-        self._snapshots.append([float(t_s), 0, dist, np.zeros(2)])
+        self._snapshots.append([float(t_s), 0, dist, np.zeros(2) if dist.has_wind else None,
+                                None if dist.path_m is None else dist.path_m.tolist()])
         self.internal.advance(r0)
         self._reach_now = None
-        th1 = float(self.internal.outputs[1])
+        th1 = float(self.internal._outputs()[1])
         self._prev_heading = th0
         replay = self._advance_snapshots(th0, th1)
         self.prev_plan = res.R.copy()
         self._plans.append((float(t_s), P.copy()))
-        out = np.array([r0[0], wrap(r0[1]), r0[2]])
-        taus = np.minimum(np.arange(c.h_p), c.h_c - 1)
-        return PlanRecord(t_s, out, res, P.copy(), target_m, preds, dist, problem, P - own, res.R[taus],
+        s0, h0, z0 = r0.tolist()
+        out = np.array([s0, wrap(h0), z0])
+        return PlanRecord(t_s, out, res, P.copy(), target_m, preds, dist, problem, P - own,
+                          res.R[_held_index(c.h_p, c.h_c)],
                           replay, self._used_peers)
 
     def _advance_snapshots(self, th0: float, th1: float) -> tuple[ReplayPoint, ...]:
-        U = track_regressor(th0, th1, self.internal.trapezoid)
-        rows, accs = [], []
+        ts = self.ts_s
+        U = None
+        px, py, pz = self.internal.position_m.tolist()
+        rows = []
         for snap in self._snapshots:
-            _, k, est, acc = snap
+            _, k, est, acc, path = snap
             k += 1
-            if est.has_wind:
-                acc = acc + self.ts_s * (U @ est.wind_mps)
-            snap[1], snap[3] = k, acc
-            rows.append(est.additive(k, self.ts_s))
-            accs.append(acc)
-        # every snapshot's position + additive part, then + along-track displacement, at once
-        # (element-wise: the numbers of one at a time); the points' positions are rows of one array
-        pos = self.internal.position_m + np.array(rows)
-        pos[:, :2] += np.array(accs)
+            snap[1] = k
+            if acc is not None:  # an estimate with wind: its along-track displacement one period on
+                if U is None:
+                    U = track_regressor(th0, th1, self.internal.trapezoid)
+                acc = snap[3] = acc + ts * (U @ est.wind_mps)
+                a0, a1 = acc.tolist()
+            else:
+                a0 = a1 = 0.0
+            row = path[k - 1] if path is not None and k <= len(path) else est.additive(k, ts).tolist()
+            # the position + additive part, then + along-track displacement (zero without wind):
+            # element-wise on Python floats, the numbers of the arrays
+            rows.append([(px + row[0]) + a0, (py + row[1]) + a1, pz + row[2]])
+        pos = np.array(rows, dtype=float).reshape(-1, 3)  # the points' positions are rows of one array
         out = tuple(ReplayPoint(snap[0], snap[1], p) for snap, p in zip(self._snapshots, pos))
         while self._snapshots and self._snapshots[0][1] >= self.config.h_p:
             self._snapshots.popleft()

@@ -108,14 +108,17 @@ def _ground_velocities(rows: list, wind_mps=None) -> list[list[float]]:
     return out
 
 
-def motion_positions(y: np.ndarray, p0_m, ts_s: float, trapezoid: bool, wind_mps=None) -> np.ndarray:
+def motion_positions(y: np.ndarray, p0_m, ts_s: float, trapezoid: bool, wind_mps=None,
+                     with_z: bool = False) -> np.ndarray:
     """Planar positions of the motion equations from outputs ``y`` (n+1, 3) at k..k+n.
 
     Returns (n, 2): ``[x, y](k+tau)``, tau = 1..n, from ``p0_m[:2]`` at k (Euler, eq. 11:
     ``p += ts v(k+tau-1)``; trapezoid: ``p += ts (v(k+tau-1) + v(k+tau)) / 2``). The
-    reference of :func:`flightsim.planning._kernels.evaluate`.
+    reference of :func:`flightsim.planning._kernels.evaluate`. ``with_z``: (n, 3), the outputs'
+    ``z(k+tau)`` as third column (``np.column_stack([xy, y[1:, 2]])``, the same numbers).
     """
-    v = _ground_velocities(np.asarray(y)[:, :2].tolist(), wind_mps)
+    yl = np.asarray(y).tolist()
+    v = _ground_velocities([row[:2] for row in yl], wind_mps)
     # p0 + ts cumsum(step), on Python floats: numpy's operations in its order (cumsum from the
     # first step on), so the same bits, without its per-call cost on a dozen rows
     x0, y0 = np.asarray(p0_m, dtype=float)[:2].tolist()
@@ -127,8 +130,9 @@ def motion_positions(y: np.ndarray, p0_m, ts_s: float, trapezoid: bool, wind_mps
         else:
             sx, sy = v[i]
         ax, ay = (sx, sy) if i == 0 else (ax + sx, ay + sy)
-        out.append([x0 + ts_s * ax, y0 + ts_s * ay])
-    return np.array(out, dtype=float).reshape(-1, 2)
+        out.append([x0 + ts_s * ax, y0 + ts_s * ay, float(yl[i + 1][2])] if with_z
+                   else [x0 + ts_s * ax, y0 + ts_s * ay])
+    return np.array(out, dtype=float).reshape(-1, 3 if with_z else 2)
 
 
 @dataclass(frozen=True, slots=True)
@@ -406,17 +410,28 @@ class InternalModel:
         self.position_m = self._p0.copy()
         self.position_m[2] = self._y0[2]
         self.r_applied = self._y0 / dc
+        self._y_now: tuple | None = None  # (x, C x) of :meth:`_outputs`
 
     @property
     def outputs(self) -> np.ndarray:
-        """``[s, theta, z]`` of the model now (theta unwrapped)."""
-        return self.C @ self.x
+        """``[s, theta, z]`` of the model now (theta unwrapped); a fresh array."""
+        return self._outputs().copy()
+
+    def _outputs(self) -> np.ndarray:
+        """``C x``, kept for the state array it was computed from (every step assigns a new ``x``;
+        the TCU asks for it several times a sample): not to be changed."""
+        hit = self._y_now
+        if hit is not None and hit[0] is self.x:
+            return hit[1]
+        y = self.C @ self.x
+        self._y_now = (self.x, y)
+        return y
 
     def advance(self, r: np.ndarray) -> None:
         """Apply setpoints ``r`` (3,) over one period (eq. 11 or the trapezoidal rule for x, y)."""
-        y0 = self.outputs
+        y0 = self._outputs()
         self.x = self.A @ self.x + self.B @ np.asarray(r, dtype=float)
-        y1 = self.C @ self.x
+        y1 = self._outputs()
         v = ground_velocity(y0[0], y0[1])
         if self.trapezoid:
             v = 0.5 * (v + ground_velocity(y1[0], y1[1]))
