@@ -4,7 +4,7 @@ exact rounding the mission outputs depend on: these tests fail if a numpy or BLA
 import numpy as np
 import pytest
 
-from flightsim.planning import uav_model
+from flightsim.planning import _linalg
 
 RNG_SEED = 20240607
 
@@ -43,7 +43,9 @@ def test_inv_is_numpy_inv(n):
     for _ in range(2000):
         A = rng.normal(size=(n, n))
         A = A @ A.T + rng.uniform(0.01, 10.0) * np.eye(n)
-        assert _bits(uav_model._inv(A)) == _bits(np.linalg.inv(A))
+        assert _bits(_linalg.inv(A)) == _bits(np.linalg.inv(A))
+        assert _bits(_linalg.det(A)) == _bits(np.linalg.det(A))
     M = rng.normal(size=(4, 10, 3, 3))
     M = M @ np.swapaxes(M, -1, -2) + np.eye(3)
-    assert _bits(uav_model._inv(M)) == _bits(np.linalg.inv(M))
+    assert _bits(_linalg.inv(M)) == _bits(np.linalg.inv(M))
+    assert _bits(_linalg.det(M)) == _bits(np.linalg.det(M))

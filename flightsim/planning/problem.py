@@ -39,6 +39,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flightsim.planning import _kernels
+from flightsim.planning._linalg import det as _det
+from flightsim.planning._linalg import inv as _inv
 
 #: The increment matrices of :func:`_increment_matrix`, per size.
 _D_CACHE: dict[int, np.ndarray] = {}
@@ -150,9 +152,9 @@ class PlanningProblem:
         if self.obstacles:
             M = np.stack([ob.M_m2 for ob in self.obstacles])  # (o, h_p, 3, 3)
             pre["O"] = np.ascontiguousarray(np.stack([ob.position_m for ob in self.obstacles]), dtype=float)
-            pre["Minv"] = np.ascontiguousarray(np.linalg.inv(self.k2 * M))
+            pre["Minv"] = np.ascontiguousarray(_inv(self.k2 * M))  # positive definite
             pre["coef"] = np.ascontiguousarray(
-                np.array([ob.k1 for ob in self.obstacles])[:, None] / np.sqrt(np.linalg.det(M)))
+                np.array([ob.k1 for ob in self.obstacles])[:, None] / np.sqrt(_det(M)))
         self._cache["pre"] = pre
         return pre
 

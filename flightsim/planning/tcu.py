@@ -62,6 +62,8 @@ from flightsim.estimation.trackpool import TrackPool, make_key
 from flightsim.geometry.ellipsoid import Ellipsoid, minkowski_outer, rotation
 from flightsim.identification.model import ObjectModel
 from flightsim.planning import _kernels
+from flightsim.planning._linalg import det as _det
+from flightsim.planning._linalg import inv as _inv
 from flightsim.planning.mpc import Planner, PlannerConfig, PlanResult
 from flightsim.planning.peers import PeerPlan, quarter_square, swept
 from flightsim.planning.problem import ObstacleTerm, PlanningProblem
@@ -73,7 +75,6 @@ from flightsim.planning.uav_model import (
     InternalModel,
     MixtureObserver,
     WindObserver,
-    _inv,
     motion_positions,
     track_regressor,
 )
@@ -592,7 +593,7 @@ class TCU:
                                              2.0 * c.k2)
         ok = np.flatnonzero(low <= self.PRUNE_EXPONENT)
         terms, used = [], []
-        for j, k, de in zip(ok.tolist(), maybe[ok].tolist(), np.linalg.det(E[ok, 0]).tolist()):
+        for j, k, de in zip(ok.tolist(), maybe[ok].tolist(), _det(E[ok, 0]).tolist()):
             k1_i = c.k1 * de ** (1.0 / 6.0) * math.sqrt(de)
             terms.append(ObstacleTerm(pos[j], M[j], k1_i))
             used.append(peers[k].uav_id)

@@ -61,20 +61,11 @@ import numpy as np
 from scipy.linalg import solve_discrete_are
 
 from flightsim.identification.model import ObjectModel
+from flightsim.planning._linalg import inv as _inv
 
 #: The 5 x 5 identity of the wind filter's update, read only.
 _EYE5 = np.eye(5)
 _EYE5.flags.writeable = False
-
-try:  # the gufunc np.linalg.inv runs, without its checks and error-state wrapper (a few us a call)
-    from numpy.linalg import _umath_linalg
-
-    def _inv(a: np.ndarray) -> np.ndarray:
-        """``np.linalg.inv`` of a float64 matrix known to be invertible (the same LAPACK call, so the
-        same bits; a singular one would give a warning and infinities or NaN, not LinAlgError)."""
-        return _umath_linalg.inv(a, signature="d->d")
-except ImportError:  # pragma: no cover - a numpy without it
-    _inv = np.linalg.inv
 
 #: Position updates of the internal model and of the plan's prediction.
 POSITION_UPDATES = ("trapezoid", "euler")
