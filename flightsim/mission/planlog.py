@@ -17,7 +17,6 @@ reach are written at the end with the reached columns empty.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -48,14 +47,48 @@ def _key(t_s: float) -> int:
     return round(t_s * 1000.0)
 
 
-@dataclass
+#: A triple not known (yet): NaN cells, written empty. Shared, never changed (rows are replaced).
+_NAN3 = [math.nan] * 3
+#: The cells of a triple not known.
+_EMPTY3 = ",,"
+#: One row of plans.csv whose first 12 numbers are all finite, in one "%" (UP031): the text of
+#: :func:`_triple`'s first four calls at a fraction of the cost; the reached cells, the same in
+#: every plan reaching that sample, come formatted (once per sample).
+_ROW = "%s%d," + ",".join(["%.3f"] * 12) + ",%s\n"
+
+
+def _rows_of(a, h: int) -> list[list[float]]:
+    """``a`` (h, 3) as rows of Python floats (the float64 values: they format as numpy's do), NaN
+    rows for None."""
+    if a is None:
+        return [_NAN3] * h
+    return np.asarray(a, dtype=float).reshape(h, 3).tolist()
+
+
+_F64 = np.dtype(np.float64)
+
+
+def _floats3(v) -> list[float]:
+    """A position (3,) as Python floats (the float64 values)."""
+    if type(v) is np.ndarray and v.dtype == _F64 and v.ndim == 1:
+        return v.tolist()
+    return np.asarray(v, dtype=float).reshape(3).tolist()
+
+
 class _Pending:
-    t_s: float
-    pred_m: np.ndarray  # (h_p, 3)
-    dist_m: np.ndarray  # (h_p, 3)
-    setp: np.ndarray  # (h_p, 3)
-    replay_m: np.ndarray  # (h_p, 3), NaN until known
-    reached_m: np.ndarray = field(default=None)  # (h_p, 3), NaN until reached
+    """One sample's plan waiting for its positions: rows of Python floats per tau (NaN rows where
+    a triple is not known), so that the checks and rows run on floats, not on 3-element arrays."""
+
+    __slots__ = ("dist_m", "h", "pred_m", "reached_txt", "replay_m", "setp", "t_s")
+
+    def __init__(self, t_s: float, pred_m: list, dist_m: list, setp: list) -> None:
+        self.t_s = t_s
+        self.h = len(pred_m)
+        self.pred_m = pred_m  # h rows [x, y, z]
+        self.dist_m = dist_m  # h rows
+        self.setp = setp  # h rows
+        self.replay_m = [_NAN3] * self.h  # NaN until known
+        self.reached_txt = [_EMPTY3] * self.h  # the reached position's cells (_triple), empty until reached
 
 
 class PlanLog:
@@ -82,20 +115,17 @@ class PlanLog:
 
     def add(self, uav_id: str, t_s: float, rec) -> None:
         """This sample's plan of one UAV, and the replay points it completed."""
-        h = rec.uav_m.shape[0]
+        pred = np.asarray(rec.uav_m, dtype=float)
+        h = pred.shape[0]
         pend = self._pending.setdefault(uav_id, {})
         if uav_id not in self._err:
             self._err[uav_id] = {"as_planned": [[] for _ in range(h)], "replay": [[] for _ in range(h)]}
-        dist = getattr(rec, "disturbance_m", None)
-        setp = getattr(rec, "setpoints_plan", None)
-        pend[_key(t_s)] = _Pending(t_s, np.array(rec.uav_m, dtype=float),
-                                   np.full((h, 3), np.nan) if dist is None else np.array(dist, dtype=float),
-                                   np.full((h, 3), np.nan) if setp is None else np.array(setp, dtype=float),
-                                   np.full((h, 3), np.nan), np.full((h, 3), np.nan))
+        pend[_key(t_s)] = _Pending(t_s, pred.tolist(), _rows_of(getattr(rec, "disturbance_m", None), h),
+                                   _rows_of(getattr(rec, "setpoints_plan", None), h))
         for rp in getattr(rec, "replay", ()):
             p = pend.get(_key(rp.t_made_s))
             if p is not None and 1 <= rp.tau <= h:
-                p.replay_m[rp.tau - 1] = rp.position_m
+                p.replay_m[rp.tau - 1] = _floats3(rp.position_m)
 
     def reached(self, t_s: float, positions: dict[str, np.ndarray]) -> None:
         """The JSBSim positions at the sample ``t_s``: they complete the rows predicted for it."""
@@ -104,28 +134,32 @@ class PlanLog:
             pos = positions.get(uid)
             if pos is None:
                 continue
+            pos = _floats3(pos)
+            x, y, z = pos
+            txt = _triple(pos)  # the cells of every row reaching this sample
             e = self._err[uid]
             planned, replayed = e["as_planned"], e["replay"]
             for p in pend.values():
                 tau = round((t_s - p.t_s) / ts)
-                if 1 <= tau <= p.pred_m.shape[0] and abs(p.t_s + tau * ts - t_s) < 1e-6:
+                if 1 <= tau <= p.h and abs(p.t_s + tau * ts - t_s) < 1e-6:
                     i = tau - 1
-                    p.reached_m[i] = pos
-                    d = p.pred_m[i] - pos
-                    # float(np.linalg.norm(d)) to the last bit (its sqrt(d.dot(d))), without its overhead
-                    planned[i].append(sqrt(d.dot(d)))
-                    replay = p.replay_m[i]
-                    a, b, c = replay.tolist()
+                    p.reached_txt[i] = txt
+                    # float(np.linalg.norm(d)) to the last bit: its sqrt(d.dot(d)), and a 3-element dot
+                    # is the sum in index order (test_mission_fast_logs pins it)
+                    a, b, c = p.pred_m[i]
+                    a, b, c = a - x, b - y, c - z
+                    planned[i].append(sqrt(a * a + b * b + c * c))
+                    a, b, c = p.replay_m[i]
                     if isfinite(a) and isfinite(b) and isfinite(c):
-                        d = replay - pos
-                        replayed[i].append(sqrt(d.dot(d)))
+                        a, b, c = a - x, b - y, c - z
+                        replayed[i].append(sqrt(a * a + b * b + c * c))
         self._flush(t_s)
 
     def _flush(self, t_s: float | None) -> None:
         """Write every plan whose last position is reached (all of them when ``t_s`` is None)."""
         lines = []
         for uid, pend in self._pending.items():
-            done = [k for k, p in pend.items() if t_s is None or p.t_s + p.pred_m.shape[0] * self.ts_s <= t_s + 1e-6]
+            done = [k for k, p in pend.items() if t_s is None or p.t_s + p.h * self.ts_s <= t_s + 1e-6]
             for k in sorted(done):
                 p = pend.pop(k)
                 if self._out is not None:
@@ -144,13 +178,19 @@ class PlanLog:
     def _rows(uid_cell: str, p: _Pending, lines: list[str]) -> None:
         """Append the plan's rows to ``lines``: ``\\n``-terminated, as the CSV writer writes them (the
         numbers need no quoting; ``uid_cell`` is the id's cell and its comma, :func:`csv_cells`)."""
-        t = f"{p.t_s:.3f}"
-        # Python floats (tolist) format as numpy's do, at a fraction of the cost per value.
-        for i, (pred, dist, s, rep, rch) in enumerate(zip(p.pred_m.tolist(), p.dist_m.tolist(), p.setp.tolist(),
-                                                         p.replay_m.tolist(), p.reached_m.tolist())):
-            s = [s[0], _wrap_deg(s[1]) if math.isfinite(s[1]) else s[1], s[2]]
-            lines.append(f"{uid_cell}{t},{i + 1},{_triple(pred)},{_triple(dist)},{_triple(s)},{_triple(rep)},"
-                         f"{_triple(rch)}\n")
+        head = f"{uid_cell}{p.t_s:.3f},"
+        isfinite = math.isfinite
+        for i, (pred, dist, s, rep, rch) in enumerate(zip(p.pred_m, p.dist_m, p.setp, p.replay_m, p.reached_txt), 1):
+            hd = s[1]
+            if isfinite(hd):
+                hd = _wrap_deg(hd)
+            v = (*pred, *dist, s[0], hd, s[2], *rep)
+            # all 12 finite (a NaN or an infinity makes the sum so; an overflow only takes the slow path)
+            if isfinite(sum(v)):
+                lines.append(_ROW % (head, i, *v, rch))
+            else:
+                lines.append(f"{head}{i},{_triple(pred)},{_triple(dist)},{_triple([s[0], hd, s[2]])},"
+                             f"{_triple(rep)},{rch}\n")
 
     def errors(self) -> dict:
         """``summary.json`` ``plan_error_m``: per UAV and kind, ``rms``/``p95``/``max`` lists indexed by tau - 1."""
