@@ -295,6 +295,12 @@ class Mission:
         self.targets = [o for o in self.objects if o.kind == "target"]
         #: Per UAV then object, its id and kind cells of trajectories.csv (see _traj_text).
         self._traj_cells = [csv_cells(u.id, "uav") for u in sc.uavs] + [csv_cells(o.id, o.kind) for o in self.objects]
+        #: An instant's rows of trajectories.csv as one "%" format, its id and kind cells in it (see _traj_text).
+        self._traj_fmt = "".join(
+            [f"%s,{pre.replace('%', '%%')}%.3f,%.3f,%.3f,%.3f,%.3f,%s,%.3f,%.3f\n" for pre in self._traj_cells[:len(sc.uavs)]]
+            + [f"%s,{pre.replace('%', '%%')}%.3f,%.3f,%s,%s,%.3f,,,,,\n" for pre in self._traj_cells[len(sc.uavs):]])
+        #: Per object, its last altitude and speed and their cells (they often stay the same: formatted once).
+        self._traj_last = [[math.nan, "", math.nan, ""] for _ in self.objects]
         #: Per UAV, (its setpoints array, their cells of trajectories.csv): see _traj_text.
         self._sp_cells: list[tuple[np.ndarray, str] | None] = [None] * len(sc.uavs)
         #: The objects that step themselves (a fleet's members move with their fleet).
@@ -1124,23 +1130,29 @@ class Mission:
         """This instant's trajectory rows, one line per UAV and object, as the CSV writer would write
         them: the numbers need no quoting and the id and kind cells are made once (``_traj_cells``)."""
         t = f"{self.t_s:.3f}"
-        lines = []
         sp_cells = self._sp_cells
-        # One "%" per line (UP031): the text of one f"{v:.3f}" per cell at about two thirds of the cost.
-        for k, (a, s, pre) in enumerate(zip(self.uavs, ust, self._traj_cells)):
+        degrees = math.degrees
+        vals: list = []
+        # The values of the rows in order, formatted by one "%" (UP031) of the instant's format: the text
+        # of one f"{v:.3f}" per cell, joined, at about half the cost.
+        for k, (a, s) in enumerate(zip(self.uavs, ust)):
             # The setpoint cells change only when a sample gives the UAV a new setpoints array:
             # formatted once per array (held here, so its identity cannot be reused meanwhile).
             hit = sp_cells[k]
             if hit is None or hit[0] is not a.setpoints:
                 r0, r1, r2 = a.setpoints.tolist()  # Python floats: they format as numpy's do, faster
                 hit = sp_cells[k] = (a.setpoints, "%.3f,%.3f,%.3f" % (r0, _wrap_deg(r1), r2))  # noqa: UP031
-            lines.append("%s,%s%.3f,%.3f,%.3f,%.3f,%.3f,%s,%.3f,%.3f\n"  # noqa: UP031
-                         % (t, pre, s.x_m, s.y_m, s.z_m, s.speed_xy_mps, math.degrees(s.heading_rad), hit[1],
-                            s.airspeed_mps, math.degrees(s.roll_rad)))
-        for (pos, spd, hd), pre in zip(ost, self._traj_cells[len(ust):]):
+            vals += (t, s.x_m, s.y_m, s.z_m, s.speed_xy_mps, degrees(s.heading_rad), hit[1], s.airspeed_mps,
+                     degrees(s.roll_rad))
+        for (pos, spd, hd), last in zip(ost, self._traj_last):
             x, y, z = pos.tolist()
-            lines.append("%s,%s%.3f,%.3f,%.3f,%.3f,%.3f,,,,,\n" % (t, pre, x, y, z, spd, _wrap_deg(hd)))  # noqa: UP031
-        return "".join(lines)
+            # a cell is reused only for the same nonzero value (0.0 and -0.0 are equal, their text is not)
+            if z != last[0] or z == 0.0:
+                last[0], last[1] = z, "%.3f" % z  # noqa: UP031
+            if spd != last[2] or spd == 0.0:
+                last[2], last[3] = spd, "%.3f" % spd  # noqa: UP031
+            vals += (t, x, y, last[1], last[3], _wrap_deg(hd))
+        return self._traj_fmt % tuple(vals)
 
     def _reached(self) -> None:
         """The plans' predicted positions for this instant, reached (when it is a TCU sample)."""
