@@ -116,23 +116,32 @@ class Network:
         #: Per source, the UAVs its last packet reaches (now or later), sorted.
         self.reached: dict[str, list[str]] = {}
 
+    #: Up to this many UAVs, the links and hops are worked out on Python lists (a few pairs: numpy's
+    #: per-call overhead would be most of the cost); beyond, as boolean matrices. The same hops.
+    SMALL_N = 8
+
+    def _draws(self, links: set[tuple[str, str]]) -> tuple[list[tuple[str, str]], list[bool]]:
+        """The directed links sorted by id and whether each carries its packet this sample (one loss
+        draw each, in that order), counted in the stats."""
+        directed = sorted([(a, b) for a, b in links] + [(b, a) for a, b in links])
+        if self.config.loss > 0.0 and directed:
+            kept = (self.rng.random(len(directed)) >= self.config.loss).tolist()
+        else:
+            kept = [True] * len(directed)
+        self.stats.sent += len(directed)
+        self.stats.lost += kept.count(False)
+        return directed, kept
+
     def _up(self, ids: list[str], links: set[tuple[str, str]]) -> np.ndarray:
         """(N, N) directed links (in the order of ``ids``) that carry their packet this sample (one
         loss draw each, in a fixed order: the directed links sorted by id)."""
         idx = {u: k for k, u in enumerate(ids)}
         n = len(ids)
-        directed = sorted([(a, b) for a, b in links] + [(b, a) for a, b in links])
-        if self.config.loss > 0.0 and directed:
-            kept = self.rng.random(len(directed)) >= self.config.loss
-        else:
-            kept = np.ones(len(directed), dtype=bool)
-        self.stats.sent += len(directed)
-        self.stats.lost += int(np.count_nonzero(~kept))
+        directed, kept = self._draws(links)
         up = np.zeros((n, n), dtype=bool)
-        if directed:
-            src = np.array([idx[a] for a, _ in directed])
-            dst = np.array([idx[b] for _, b in directed])
-            up[src[kept], dst[kept]] = True
+        for (a, b), k in zip(directed, kept):
+            if k:
+                up[idx[a], idx[b]] = True
         return up
 
     @staticmethod
@@ -153,6 +162,56 @@ class Network:
             seen |= frontier
         return hops
 
+    @staticmethod
+    def _hops_lists(adj: list[list[int]]) -> list[list[int]]:
+        """:meth:`_hops` of adjacency lists (``adj[i]``: the UAVs ``i``'s packet goes to), as lists:
+        breadth first from each source in turn, the same hops."""
+        n = len(adj)
+        out = []
+        for s in range(n):
+            row = [-1] * n
+            row[s] = 0
+            frontier, h = [s], 0
+            while frontier:
+                h += 1
+                nxt = []
+                for u in frontier:
+                    for v in adj[u]:
+                        if row[v] < 0:
+                            row[v] = h
+                            nxt.append(v)
+                frontier = nxt
+            out.append(row)
+        return out
+
+    def _hops_now(self, ids: list[str], links: set[tuple[str, str]]) -> tuple[list[list[int]], list[list[int]]]:
+        """This sample's hops over the links that carry their packet (the loss draws) and over every
+        link (what a fault-free network would deliver), as lists (see :meth:`_hops`)."""
+        idx = {u: i for i, u in enumerate(ids)}
+        n = len(ids)
+        if n > self.SMALL_N:
+            got_a = self._hops(self._up(ids, links))
+            if self.config.loss > 0.0:
+                full = np.zeros((n, n), dtype=bool)
+                for a, b in links:
+                    full[idx[a], idx[b]] = full[idx[b], idx[a]] = True
+                return got_a.tolist(), self._hops(full).tolist()
+            got = got_a.tolist()
+            return got, got
+        directed, kept = self._draws(links)
+        adj: list[list[int]] = [[] for _ in ids]
+        for (a, b), k in zip(directed, kept):
+            if k:
+                adj[idx[a]].append(idx[b])
+        got = self._hops_lists(adj)
+        if self.config.loss > 0.0:
+            full_l: list[list[int]] = [[] for _ in ids]
+            for a, b in links:
+                full_l[idx[a]].append(idx[b])
+                full_l[idx[b]].append(idx[a])
+            return got, self._hops_lists(full_l)
+        return got, got
+
     def step(self, t_s: float, ids: list[str], links: set[tuple[str, str]],
              packets: dict[str, Packet]) -> dict[str, list[Delivery]]:
         """Send this sample's packets and return, per UAV, what arrives now (ordered by source id).
@@ -172,36 +231,28 @@ class Network:
         self._k += 1
         lat = self.config.latency_samples
         idx = {u: i for i, u in enumerate(ids)}
-        up = self._up(ids, links)
-        got = self._hops(up)
-        if self.config.loss > 0.0:
-            full = np.zeros_like(up)
-            for a, b in links:
-                full[idx[a], idx[b]] = full[idx[b], idx[a]] = True
-            ideal = self._hops(full)
-        else:
-            ideal = got
+        got, ideal = self._hops_now(ids, links)
         order = sorted(packets)
         out: dict[str, list[Delivery]] = {i: [] for i in ids}
-        by_id = np.array(sorted(range(len(ids)), key=ids.__getitem__), dtype=np.int64)  # receivers by id
+        by_id = sorted(range(len(ids)), key=ids.__getitem__)  # receivers by id
         for src in order:
             pk = packets[src]
             i = idx[src]
-            self.stats.ideal_deliveries += int(np.count_nonzero(ideal[i] > 0))
+            self.stats.ideal_deliveries += sum(1 for h in ideal[i] if h > 0)
             row = got[i]
-            recv = by_id[row[by_id] > 0]
+            recv = [r for r in by_id if row[r] > 0]
             self.reached[src] = [ids[r] for r in recv]
             if lat == 0:  # everything arrives now; one delivery per (packet, hops), shared by its receivers
                 cache: dict[int, Delivery] = {}
                 for r in recv:
-                    h = int(row[r])
+                    h = row[r]
                     d = cache.get(h)
                     if d is None:
                         d = cache[h] = Delivery(pk, h)
                     out[ids[r]].append(d)
             else:
                 for r in recv:
-                    self._queue.append((k + int(row[r]) * lat, ids[r], Delivery(pk, int(row[r]))))
+                    self._queue.append((k + row[r] * lat, ids[r], Delivery(pk, row[r])))
         if lat == 0:
             n_now = sum(len(v) for v in out.values())
             self.stats.delivered += n_now
