@@ -356,6 +356,10 @@ class Mission:
         #: (N, M) smallest clearance so far, UAV safety ellipsoid to obstacle [m] (inf for targets).
         self._min_clear = np.full((len(self.uavs), len(self.objects)), math.inf)
         self._index = {o.id: j for j, o in enumerate(self.objects)}
+        #: The obstacles' indices, their bodies, and the UAVs' sensors (what sensing reads every sample).
+        self._obs_l = np.nonzero(self._obstacle)[0].tolist()
+        self._obs_bodies = [self.objects[j].body for j in self._obs_l]
+        self._sensors = [a.spec.sensor for a in self.uavs]
         n = len(self.uavs)
         self._uu_pairs = np.triu(np.ones((n, n), dtype=bool), k=1)
         self._uu_ij = np.nonzero(self._uu_pairs)
@@ -490,18 +494,25 @@ class Mission:
     def _sample(self) -> None:
         sc, t = self.sc, self.t_s
         R = np.diag(np.square(self.sc.sigma_m))
-        ust, _ = self._states()
-        pu, po, dist = self._arrays()
-        obs = np.nonzero(self._obstacle)[0]
+        inst = self._instant()
+        ust = inst.ust
+        obs = self._obs_l
+        if inst.small is not None:  # a small mission: its Python floats (the arrays' numbers)
+            P, d_l, _ = inst.small
+            n = len(ust)
+            pu, po_obs, dist_obs = P[:n], [P[n + j] for j in obs], [[row[n + j] for j in obs] for row in d_l]
+        else:
+            pu, po, dist = self._arrays()
+            po_obs, dist_obs = po[obs], dist[:, obs]
         # Own detections and their measurements (Fig. 4), each sensor with its own bias.
-        seen_idx = sensing.detections(pu, [s.heading_rad for s in ust], [a.spec.sensor for a in self.uavs], po[obs],
-                                      [self.objects[j].body for j in obs], dist[:, obs])
+        seen_idx = sensing.detections(pu, [s.heading_rad for s in ust], self._sensors, po_obs,
+                                      self._obs_bodies, dist_obs)
         own: dict[str, dict[str, Measurement]] = {}
         for a, idx in zip(self.uavs, seen_idx):
             seen = {}
             for k in idx:
                 o = self.objects[obs[k]]
-                z = self._measure(po[obs[k]])
+                z = self._measure(po_obs[k])
                 if a.biased:
                     z = z + a.spec.sensor_bias_m
                 seen[o.id] = Measurement(t, z, R, a.spec.id)

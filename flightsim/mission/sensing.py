@@ -13,6 +13,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from flightsim.geometry.ellipsoid import Body, Ellipsoid, body_intersects, intersects
@@ -33,16 +35,24 @@ def detections(uav_pos_m: np.ndarray, headings_rad, sensors: list[Ellipsoid], ob
     sensors : N sensor ellipsoids
     obj_pos_m : ndarray, shape (M, 3)
     bodies : M object shapes
-    dist_m : ndarray, shape (N, M)
+    dist_m : ndarray, shape (N, M), or N lists of M floats
         Centre distances. Bounding spheres settle every pair farther apart than the sensor's
-        and the object's largest semi-axes; only the rest get the exact test.
+        and the object's largest semi-axes; only the rest get the exact test. As lists (a small
+        mission's floats, with the positions as sequences), the pairs are settled on Python floats:
+        the same sums and comparisons, without numpy's per-call overhead.
     """
-    r_sensor = np.array([e.radii[1] for e in sensors]).reshape(-1, 1)
-    r_obj = np.array([b.r_out for b in bodies]).reshape(1, -1)
-    cand = dist_m <= r_sensor + r_obj
+    if isinstance(dist_m, np.ndarray):
+        r_sensor = np.array([e.radii[1] for e in sensors]).reshape(-1, 1)
+        r_obj = np.array([b.r_out for b in bodies]).reshape(1, -1)
+        cand = zip(*np.nonzero(dist_m <= r_sensor + r_obj))
+    else:
+        r_s = [e.radii[1] for e in sensors]
+        r_o = [b.r_out for b in bodies]
+        cand = [(i, j) for i, (row, r) in enumerate(zip(dist_m, r_s)) for j, (d, q) in enumerate(zip(row, r_o))
+                if d <= r + q]
     out: list[list[int]] = [[] for _ in sensors]
     sensor_bodies: dict[int, Body] = {}
-    for i, j in zip(*np.nonzero(cand)):
+    for i, j in cand:
         sb = sensor_bodies.get(i)
         if sb is None:
             sb = sensor_bodies[i] = Body.of(sensors[i].shape(yaw_offset_rad=headings_rad[i]))
@@ -60,6 +70,8 @@ def links(ids: list[str], positions: list, headings: list[float], comms: list[El
     n = len(ids)
     if n < 2:
         return set()
+    if n <= SMALL_N:
+        return _links_small(ids, positions, headings, comms)
     p = np.asarray(positions, dtype=float).reshape(n, 3)
     dist = np.sqrt(np.sum((p[:, None, :] - p[None, :, :]) ** 2, axis=2))
     r_in = np.array([c.radii[0] for c in comms])
@@ -71,6 +83,32 @@ def links(ids: list[str], positions: list, headings: list[float], comms: list[El
         if (d <= r_in[i] or comms[i].contains(p[i], p[j], headings[i])) and (
                 d <= r_in[j] or comms[j].contains(p[j], p[i], headings[j])):
             out.add((ids[i], ids[j]))
+    return out
+
+
+#: Up to this many UAVs, :func:`links` works on Python floats (a few pairs: numpy's per-call overhead
+#: would be most of its cost). The same numbers: see :func:`_links_small`.
+SMALL_N = 8
+
+
+def _links_small(ids: list[str], positions: list, headings: list[float], comms: list[Ellipsoid]) -> set[tuple[str, str]]:
+    """:func:`links` pair by pair on Python floats: each distance is numpy's (differences, squared as
+    ``x * x``, summed in index order, one square root), so every test decides as there."""
+    p = [q.tolist() if isinstance(q, np.ndarray) else [float(v) for v in q] for q in positions]
+    radii = [c.radii for c in comms]
+    out = set()
+    n = len(ids)
+    for i in range(n):
+        xi, yi, zi = p[i]
+        r_in_i, r_out_i = radii[i]
+        for j in range(i + 1, n):
+            xj, yj, zj = p[j]
+            dx, dy, dz = xi - xj, yi - yj, zi - zj
+            d = math.sqrt(dx * dx + dy * dy + dz * dz)
+            r_in_j, r_out_j = radii[j]
+            if d <= r_out_i and d <= r_out_j and (d <= r_in_i or comms[i].contains(p[i], p[j], headings[i])) and (
+                    d <= r_in_j or comms[j].contains(p[j], p[i], headings[j])):
+                out.add((ids[i], ids[j]))
     return out
 
 
