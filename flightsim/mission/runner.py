@@ -1055,14 +1055,8 @@ class Mission:
         recs = [o.advance_recording(steps_log, per) for o in self.objects]
         ost_rec = [[r[k] for r in recs] for k in range(per)]  # per instant, every object's state
         ust_rec = [[self._flown_ahead[i][k] for i in range(n)] for k in range(per)]
-        # Every instant's distances and gaps at once: the float path's (and _arrays_of's) arithmetic.
-        P = np.array([[(s.x_m, s.y_m, s.z_m) for s in ust] + [st[0].tolist() for st in ost]
-                      for ust, ost in zip(ust_rec, ost_rec)], dtype=float)
-        d = np.sqrt(((P[:, :n, None, :] - P[:, None, :, :]) ** 2).sum(axis=3))
-        gap = d[:, :, n:] - self._r_uav_col - self._r_obj_row
-        ii, jj = self._uu_ij
-        apart = bool(np.all(gap > 0.0)) and bool(np.all(d[:, ii, jj] > self._r_uu[ii, jj]))
-        if not apart:
+        block = self._block_minima(ust_rec, ost_rec)
+        if block is None:
             self._objects_ahead = ost_rec
             for k in range(per):
                 self.t_s = times[k]
@@ -1072,8 +1066,16 @@ class Mission:
                     self._log_instant()
             self._objects_ahead = None
             return
-        np.fmin(self._min_clear, gap.min(axis=0), out=self._min_clear, where=self._sphere_pair)
-        np.fmin(self._min_sep, d[:, :, :n].min(axis=0), out=self._min_sep, where=self._uu_pairs)
+        # The running minima: the block's (a minimum whichever way it is taken), where lower. No
+        # minimum is NaN (fmin never makes one), so the comparison is np.fmin's.
+        g_min, s_min = block
+        mc, ms = self._min_clear, self._min_sep
+        for i, (row, sp) in enumerate(zip(g_min, self._sphere_pair_l)):
+            for j, g in enumerate(row):
+                if sp[j] and g < mc[i, j]:
+                    mc[i, j] = g
+        for (i, j, _), d in zip(self._uu_l, s_min):
+            ms[i, j] = min(ms[i, j], d)
         for a in self.uavs:  # no pair touching
             if a.contact:
                 a.contact = set()
@@ -1083,6 +1085,35 @@ class Mission:
             self._peak_banks(ust_rec[k])
             if k < per - 1:
                 self._log_instant(ust_rec[k], ost_rec[k])
+
+    def _block_minima(self, ust_rec: list, ost_rec: list) -> tuple[list, list] | None:
+        """A block's (:meth:`_fly_block`) smallest UAV-object gaps (N lists of M) and UAV-pair distances
+        (in ``_uu_l``'s order) over its instants, or None when a pair could touch at one of them (a gap
+        not positive, a UAV pair not beyond its contact distance, or a NaN). Each number is
+        :meth:`_instant`'s: the differences squared as ``x * x``, summed in index order, one square
+        root, the two radii subtracted in turn (numpy's arithmetic for the same arrays)."""
+        sqrt, inf = math.sqrt, math.inf
+        r_u, r_o, uu = self._r_uav_l, self._r_obj_l, self._uu_l
+        g_min = [[inf] * len(r_o) for _ in r_u]
+        s_min = [inf] * len(uu)
+        for ust, ost in zip(ust_rec, ost_rec):
+            pu = [(s.x_m, s.y_m, s.z_m) for s in ust]
+            po = [st[0].tolist() for st in ost]
+            for (x, y, z), r, row in zip(pu, r_u, g_min):
+                for j, ((a, b, c), q) in enumerate(zip(po, r_o)):
+                    dx, dy, dz = x - a, y - b, z - c
+                    g = (sqrt(dx * dx + dy * dy + dz * dz) - r) - q
+                    if not g > 0.0:
+                        return None
+                    row[j] = min(row[j], g)
+            for k, (i, j, r) in enumerate(uu):
+                (x, y, z), (a, b, c) = pu[i], pu[j]
+                dx, dy, dz = x - a, y - b, z - c
+                d = sqrt(dx * dx + dy * dy + dz * dz)
+                if not d > r:
+                    return None
+                s_min[k] = min(s_min[k], d)
+        return g_min, s_min
 
     def _busy(self, horizon_s: float) -> list[bool]:
         """Per UAV, whether another UAV or an object could come near it within ``horizon_s``.
