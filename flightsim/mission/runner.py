@@ -184,8 +184,11 @@ class MissionLog:
 
     def measurements(self, object_id: str, m: Measurement, received_by: list[str]) -> None:
         """One measurement, once, with the UAVs whose TCUs received it (space-separated ids)."""
-        sd = np.sqrt(np.diag(m.cov_m2))
-        self._meas.writerow([f"{m.t_s:.3f}", object_id, *(f"{v:.6f}" for v in m.position_m), *(f"{v:.6f}" for v in sd),
+        # Python floats (tolist) format as numpy's do; math.sqrt is np.sqrt (both correctly rounded; a
+        # negative variance, which np.sqrt makes NaN, is NaN here too).
+        x, y, z = np.asarray(m.position_m, dtype=float).tolist()
+        sd = [math.sqrt(v) if v >= 0.0 else math.nan for v in np.diagonal(m.cov_m2).tolist()]
+        self._meas.writerow([f"{m.t_s:.3f}", object_id, *("%.6f,%.6f,%.6f,%.6f,%.6f,%.6f" % (x, y, z, *sd)).split(","),  # noqa: UP031
                              m.source, " ".join(received_by)])
 
     def new_sample(self) -> None:
