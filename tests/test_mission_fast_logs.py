@@ -67,3 +67,24 @@ def test_detections_on_lists_are_the_arrays():
         want = sensing.detections(pu, heads, sensors, po, bodies, dist)
         assert sensing.detections([tuple(r) for r in pu.tolist()], heads, sensors, po.tolist(), bodies,
                                   dist.tolist()) == want
+
+
+def test_sphere_sensor_shortcut_decides_as_the_turned_shape():
+    """detections' sphere-sensor shortcut: each decision body_intersects' on the turned shape, near the
+    inscribed and bounding spheres too."""
+    from flightsim.geometry.ellipsoid import body_intersects
+
+    rng = np.random.default_rng(15)
+    for _ in range(400):
+        sensor = Ellipsoid(np.full(3, rng.uniform(100.0, 600.0)), np.array([0.0, 0.0, rng.uniform(-3, 3)]))
+        obj = _comm(rng)
+        body = Body.of(obj.shape())
+        u = rng.normal(0.0, 100.0, 3)
+        direction = rng.normal(size=3)
+        direction /= np.linalg.norm(direction)
+        r = sensor.radii[0] + rng.choice([body.r_in, body.r_out]) + rng.choice([-1.0, 1.0]) * 10.0 ** rng.uniform(-9, 1)
+        o = u + direction * r
+        dist = np.sqrt(((u[None, None] - o[None, None]) ** 2).sum(axis=2))
+        head = float(rng.uniform(-math.pi, math.pi))
+        want = [0] if body_intersects(u, Body.of(sensor.shape(yaw_offset_rad=head)), o, body) else []
+        assert sensing.detections(u[None], [head], [sensor], o[None], [body], dist) == [want]

@@ -24,6 +24,11 @@ def detects(uav_pos, uav_heading_rad: float, sensor: Ellipsoid, obj_pos, obj_Q: 
     return intersects(uav_pos, sensor.shape(yaw_offset_rad=uav_heading_rad), obj_pos, obj_Q)
 
 
+#: Relative margin of :func:`detections`' sphere-sensor shortcut (the turned shape's radii differ from
+#: the sphere's by ~1e-15 relative).
+_MARGIN = 1e-9
+
+
 def detections(uav_pos_m: np.ndarray, headings_rad, sensors: list[Ellipsoid], obj_pos_m: np.ndarray,
                bodies: list[Body], dist_m: np.ndarray) -> list[list[int]]:
     """Per UAV, the indices of the objects it detects (the rule of :func:`detects`, for a whole fleet).
@@ -52,7 +57,20 @@ def detections(uav_pos_m: np.ndarray, headings_rad, sensors: list[Ellipsoid], ob
                 if d <= r + q]
     out: list[list[int]] = [[] for _ in sensors]
     sensor_bodies: dict[int, Body] = {}
+    radii = [e.radii for e in sensors]
     for i, j in cand:
+        r_in, r_out = radii[i]
+        if r_in == r_out:  # a sphere sensor: its turned shape's radii are r_in to ~1e-15
+            # Well inside the inscribed spheres, or beyond the bounding ones, by a margin far wider than
+            # the turned shape's round-off: body_intersects decides so, without the shape (R Q R^T, eigh).
+            (x, y, z), (a, b, c) = uav_pos_m[i], obj_pos_m[j]
+            dx, dy, dz = a - x, b - y, c - z
+            dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+            if dist <= (r_in + bodies[j].r_in) * (1.0 - _MARGIN):
+                out[i].append(int(j))
+                continue
+            if dist > (r_out + bodies[j].r_out) * (1.0 + _MARGIN):
+                continue
         sb = sensor_bodies.get(i)
         if sb is None:
             sb = sensor_bodies[i] = Body.of(sensors[i].shape(yaw_offset_rad=headings_rad[i]))
