@@ -184,8 +184,11 @@ class MissionLog:
 
     def measurements(self, object_id: str, m: Measurement, received_by: list[str]) -> None:
         """One measurement, once, with the UAVs whose TCUs received it (space-separated ids)."""
-        sd = np.sqrt(np.diag(m.cov_m2))
-        self._meas.writerow([f"{m.t_s:.3f}", object_id, *(f"{v:.6f}" for v in m.position_m), *(f"{v:.6f}" for v in sd),
+        # Python floats (tolist) format as numpy's do; math.sqrt is np.sqrt (both correctly rounded; a
+        # negative variance, which np.sqrt makes NaN, is NaN here too).
+        x, y, z = np.asarray(m.position_m, dtype=float).tolist()
+        sd = [math.sqrt(v) if v >= 0.0 else math.nan for v in np.diagonal(m.cov_m2).tolist()]
+        self._meas.writerow([f"{m.t_s:.3f}", object_id, *("%.6f,%.6f,%.6f,%.6f,%.6f,%.6f" % (x, y, z, *sd)).split(","),  # noqa: UP031
                              m.source, " ".join(received_by)])
 
     def new_sample(self) -> None:
@@ -295,6 +298,12 @@ class Mission:
         self.targets = [o for o in self.objects if o.kind == "target"]
         #: Per UAV then object, its id and kind cells of trajectories.csv (see _traj_text).
         self._traj_cells = [csv_cells(u.id, "uav") for u in sc.uavs] + [csv_cells(o.id, o.kind) for o in self.objects]
+        #: An instant's rows of trajectories.csv as one "%" format, its id and kind cells in it (see _traj_text).
+        self._traj_fmt = "".join(
+            [f"%s,{pre.replace('%', '%%')}%.3f,%.3f,%.3f,%.3f,%.3f,%s,%.3f,%.3f\n" for pre in self._traj_cells[:len(sc.uavs)]]
+            + [f"%s,{pre.replace('%', '%%')}%.3f,%.3f,%s,%s,%.3f,,,,,\n" for pre in self._traj_cells[len(sc.uavs):]])
+        #: Per object, its last altitude and speed and their cells (they often stay the same: formatted once).
+        self._traj_last = [[math.nan, "", math.nan, ""] for _ in self.objects]
         #: Per UAV, (its setpoints array, their cells of trajectories.csv): see _traj_text.
         self._sp_cells: list[tuple[np.ndarray, str] | None] = [None] * len(sc.uavs)
         #: The objects that step themselves (a fleet's members move with their fleet).
@@ -350,6 +359,10 @@ class Mission:
         #: (N, M) smallest clearance so far, UAV safety ellipsoid to obstacle [m] (inf for targets).
         self._min_clear = np.full((len(self.uavs), len(self.objects)), math.inf)
         self._index = {o.id: j for j, o in enumerate(self.objects)}
+        #: The obstacles' indices, their bodies, and the UAVs' sensors (what sensing reads every sample).
+        self._obs_l = np.nonzero(self._obstacle)[0].tolist()
+        self._obs_bodies = [self.objects[j].body for j in self._obs_l]
+        self._sensors = [a.spec.sensor for a in self.uavs]
         n = len(self.uavs)
         self._uu_pairs = np.triu(np.ones((n, n), dtype=bool), k=1)
         self._uu_ij = np.nonzero(self._uu_pairs)
@@ -484,18 +497,25 @@ class Mission:
     def _sample(self) -> None:
         sc, t = self.sc, self.t_s
         R = np.diag(np.square(self.sc.sigma_m))
-        ust, _ = self._states()
-        pu, po, dist = self._arrays()
-        obs = np.nonzero(self._obstacle)[0]
+        inst = self._instant()
+        ust = inst.ust
+        obs = self._obs_l
+        if inst.small is not None:  # a small mission: its Python floats (the arrays' numbers)
+            P, d_l, _ = inst.small
+            n = len(ust)
+            pu, po_obs, dist_obs = P[:n], [P[n + j] for j in obs], [[row[n + j] for j in obs] for row in d_l]
+        else:
+            pu, po, dist = self._arrays()
+            po_obs, dist_obs = po[obs], dist[:, obs]
         # Own detections and their measurements (Fig. 4), each sensor with its own bias.
-        seen_idx = sensing.detections(pu, [s.heading_rad for s in ust], [a.spec.sensor for a in self.uavs], po[obs],
-                                      [self.objects[j].body for j in obs], dist[:, obs])
+        seen_idx = sensing.detections(pu, [s.heading_rad for s in ust], self._sensors, po_obs,
+                                      self._obs_bodies, dist_obs)
         own: dict[str, dict[str, Measurement]] = {}
         for a, idx in zip(self.uavs, seen_idx):
             seen = {}
             for k in idx:
                 o = self.objects[obs[k]]
-                z = self._measure(po[obs[k]])
+                z = self._measure(po_obs[k])
                 if a.biased:
                     z = z + a.spec.sensor_bias_m
                 seen[o.id] = Measurement(t, z, R, a.spec.id)
@@ -1038,14 +1058,8 @@ class Mission:
         recs = [o.advance_recording(steps_log, per) for o in self.objects]
         ost_rec = [[r[k] for r in recs] for k in range(per)]  # per instant, every object's state
         ust_rec = [[self._flown_ahead[i][k] for i in range(n)] for k in range(per)]
-        # Every instant's distances and gaps at once: the float path's (and _arrays_of's) arithmetic.
-        P = np.array([[(s.x_m, s.y_m, s.z_m) for s in ust] + [st[0].tolist() for st in ost]
-                      for ust, ost in zip(ust_rec, ost_rec)], dtype=float)
-        d = np.sqrt(((P[:, :n, None, :] - P[:, None, :, :]) ** 2).sum(axis=3))
-        gap = d[:, :, n:] - self._r_uav_col - self._r_obj_row
-        ii, jj = self._uu_ij
-        apart = bool(np.all(gap > 0.0)) and bool(np.all(d[:, ii, jj] > self._r_uu[ii, jj]))
-        if not apart:
+        block = self._block_minima(ust_rec, ost_rec)
+        if block is None:
             self._objects_ahead = ost_rec
             for k in range(per):
                 self.t_s = times[k]
@@ -1055,8 +1069,16 @@ class Mission:
                     self._log_instant()
             self._objects_ahead = None
             return
-        np.fmin(self._min_clear, gap.min(axis=0), out=self._min_clear, where=self._sphere_pair)
-        np.fmin(self._min_sep, d[:, :, :n].min(axis=0), out=self._min_sep, where=self._uu_pairs)
+        # The running minima: the block's (a minimum whichever way it is taken), where lower. No
+        # minimum is NaN (fmin never makes one), so the comparison is np.fmin's.
+        g_min, s_min = block
+        mc, ms = self._min_clear, self._min_sep
+        for i, (row, sp) in enumerate(zip(g_min, self._sphere_pair_l)):
+            for j, g in enumerate(row):
+                if sp[j] and g < mc[i, j]:
+                    mc[i, j] = g
+        for (i, j, _), d in zip(self._uu_l, s_min):
+            ms[i, j] = min(ms[i, j], d)
         for a in self.uavs:  # no pair touching
             if a.contact:
                 a.contact = set()
@@ -1066,6 +1088,35 @@ class Mission:
             self._peak_banks(ust_rec[k])
             if k < per - 1:
                 self._log_instant(ust_rec[k], ost_rec[k])
+
+    def _block_minima(self, ust_rec: list, ost_rec: list) -> tuple[list, list] | None:
+        """A block's (:meth:`_fly_block`) smallest UAV-object gaps (N lists of M) and UAV-pair distances
+        (in ``_uu_l``'s order) over its instants, or None when a pair could touch at one of them (a gap
+        not positive, a UAV pair not beyond its contact distance, or a NaN). Each number is
+        :meth:`_instant`'s: the differences squared as ``x * x``, summed in index order, one square
+        root, the two radii subtracted in turn (numpy's arithmetic for the same arrays)."""
+        sqrt, inf = math.sqrt, math.inf
+        r_u, r_o, uu = self._r_uav_l, self._r_obj_l, self._uu_l
+        g_min = [[inf] * len(r_o) for _ in r_u]
+        s_min = [inf] * len(uu)
+        for ust, ost in zip(ust_rec, ost_rec):
+            pu = [(s.x_m, s.y_m, s.z_m) for s in ust]
+            po = [st[0].tolist() for st in ost]
+            for (x, y, z), r, row in zip(pu, r_u, g_min):
+                for j, ((a, b, c), q) in enumerate(zip(po, r_o)):
+                    dx, dy, dz = x - a, y - b, z - c
+                    g = (sqrt(dx * dx + dy * dy + dz * dz) - r) - q
+                    if not g > 0.0:
+                        return None
+                    row[j] = min(row[j], g)
+            for k, (i, j, r) in enumerate(uu):
+                (x, y, z), (a, b, c) = pu[i], pu[j]
+                dx, dy, dz = x - a, y - b, z - c
+                d = sqrt(dx * dx + dy * dy + dz * dz)
+                if not d > r:
+                    return None
+                s_min[k] = min(s_min[k], d)
+        return g_min, s_min
 
     def _busy(self, horizon_s: float) -> list[bool]:
         """Per UAV, whether another UAV or an object could come near it within ``horizon_s``.
@@ -1124,23 +1175,29 @@ class Mission:
         """This instant's trajectory rows, one line per UAV and object, as the CSV writer would write
         them: the numbers need no quoting and the id and kind cells are made once (``_traj_cells``)."""
         t = f"{self.t_s:.3f}"
-        lines = []
         sp_cells = self._sp_cells
-        # One "%" per line (UP031): the text of one f"{v:.3f}" per cell at about two thirds of the cost.
-        for k, (a, s, pre) in enumerate(zip(self.uavs, ust, self._traj_cells)):
+        degrees = math.degrees
+        vals: list = []
+        # The values of the rows in order, formatted by one "%" (UP031) of the instant's format: the text
+        # of one f"{v:.3f}" per cell, joined, at about half the cost.
+        for k, (a, s) in enumerate(zip(self.uavs, ust)):
             # The setpoint cells change only when a sample gives the UAV a new setpoints array:
             # formatted once per array (held here, so its identity cannot be reused meanwhile).
             hit = sp_cells[k]
             if hit is None or hit[0] is not a.setpoints:
                 r0, r1, r2 = a.setpoints.tolist()  # Python floats: they format as numpy's do, faster
                 hit = sp_cells[k] = (a.setpoints, "%.3f,%.3f,%.3f" % (r0, _wrap_deg(r1), r2))  # noqa: UP031
-            lines.append("%s,%s%.3f,%.3f,%.3f,%.3f,%.3f,%s,%.3f,%.3f\n"  # noqa: UP031
-                         % (t, pre, s.x_m, s.y_m, s.z_m, s.speed_xy_mps, math.degrees(s.heading_rad), hit[1],
-                            s.airspeed_mps, math.degrees(s.roll_rad)))
-        for (pos, spd, hd), pre in zip(ost, self._traj_cells[len(ust):]):
+            vals += (t, s.x_m, s.y_m, s.z_m, s.speed_xy_mps, degrees(s.heading_rad), hit[1], s.airspeed_mps,
+                     degrees(s.roll_rad))
+        for (pos, spd, hd), last in zip(ost, self._traj_last):
             x, y, z = pos.tolist()
-            lines.append("%s,%s%.3f,%.3f,%.3f,%.3f,%.3f,,,,,\n" % (t, pre, x, y, z, spd, _wrap_deg(hd)))  # noqa: UP031
-        return "".join(lines)
+            # a cell is reused only for the same nonzero value (0.0 and -0.0 are equal, their text is not)
+            if z != last[0] or z == 0.0:
+                last[0], last[1] = z, "%.3f" % z  # noqa: UP031
+            if spd != last[2] or spd == 0.0:
+                last[2], last[3] = spd, "%.3f" % spd  # noqa: UP031
+            vals += (t, x, y, last[1], last[3], _wrap_deg(hd))
+        return self._traj_fmt % tuple(vals)
 
     def _reached(self) -> None:
         """The plans' predicted positions for this instant, reached (when it is a TCU sample)."""
