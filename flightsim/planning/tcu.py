@@ -59,7 +59,7 @@ from flightsim.estimation.motion import MotionModel
 from flightsim.estimation.prediction import Prediction
 from flightsim.estimation.track import Track
 from flightsim.estimation.trackpool import TrackPool, make_key
-from flightsim.geometry.ellipsoid import Ellipsoid, minkowski_outer, rotation
+from flightsim.geometry.ellipsoid import Ellipsoid, minkowski_outer
 from flightsim.identification.model import ObjectModel
 from flightsim.planning import _kernels
 from flightsim.planning._linalg import det as _det
@@ -617,20 +617,6 @@ class TCU:
             hit = self._bounds["own safety horizon"] = (Q_ref, np.broadcast_to(Q_ref, (self.config.h_p, 3, 3)))
         return hit[1]
 
-    def _sensor_Qinv(self, th) -> np.ndarray:
-        """``inv(sensor.shape(yaw_offset_rad=th))`` (eq. 34): :meth:`Ellipsoid.shape`'s own operations
-        (``R diag(q^2) R^T``, the Euler angles plus the yaw), its ``diag(q^2)`` and angles kept per
-        sensor ellipsoid; the inverse by the LAPACK call of ``np.linalg.inv`` (a shape matrix is
-        positive definite)."""
-        sensor = self.config.sensor
-        hit = self._bounds.get("sensor")
-        if hit is None or hit[0] is not sensor:
-            hit = self._bounds["sensor"] = (sensor, np.diag(np.square(sensor.semi_axes_m)),
-                                            np.asarray(sensor.euler_rad, dtype=float).tolist())
-        _, D, (e0, e1, e2) = hit
-        R = rotation([e0 + 0.0, e1 + 0.0, e2 + th])
-        return _inv(R @ D @ R.T)
-
     def _dr_bounds(self) -> tuple[float, float, float]:
         """:meth:`dr_max` as floats, kept per configuration."""
         hit = self._bounds.get("dr")
@@ -670,7 +656,7 @@ class TCU:
         c = self.config
         self.estimates = {}
         meas = np.asarray(uav_position_m, dtype=float)
-        th_now = float(self.internal._outputs()[1])
+        th_now = float(self.internal.outputs[1])
         heads = None if self._prev_heading is None else (self._prev_heading, th_now)
         dist = self.observer.step(meas - self.internal.position_m, heads)
         self._wind_now = dist.wind_mps if dist.has_wind else None
@@ -705,13 +691,13 @@ class TCU:
         peer_terms, used = self._peer_terms(own, t_s, nominal, Q_safe, d_pred) if own else ([], [])
         terms.extend(peer_terms)
         self._used_peers = tuple(used)
-        th = self.internal._outputs()[1]
+        th = self.internal.outputs[1]
         r_prev = self.internal.r_applied.copy()
         r_prev[1] = th + wrap(r_prev[1] - th)
         sensor_center = sensor_Qinv = None
         if c.sensor is not None:
             sensor_center = np.array(uav_position_m, dtype=float)  # a copy: the caller moves on
-            sensor_Qinv = self._sensor_Qinv(th)
+            sensor_Qinv = _inv(c.sensor.shape(yaw_offset_rad=th))  # positive definite
         dr = self._dr_bounds()
         problem = PlanningProblem(
             ts_s=self.ts_s, h_c=c.h_c, h_p=c.h_p, y_free=y_free, phi=phi, p0_m=self.internal.position_m.copy(),
@@ -762,7 +748,7 @@ class TCU:
             return hit[1], hit[2]
         c = self.config
         v_w = float(np.sum(np.abs(self._wind_now))) if self._wind_now is not None else 0.0
-        v_max = 1.5 * max(c.speed_range_mps[1], abs(float(self.internal._outputs()[0]))) + v_w
+        v_max = 1.5 * max(c.speed_range_mps[1], abs(float(self.internal.outputs[0]))) + v_w
         hit = self._bounds.get("tau ts")
         if hit is None or hit[0] != (c.h_p, self.ts_s):
             hit = self._bounds["tau ts"] = ((c.h_p, self.ts_s), np.arange(1, c.h_p + 1) * self.ts_s)
@@ -800,13 +786,13 @@ class TCU:
         y, P = problem.path(res.R.reshape(-1))
         own = motion_positions(y, problem.p0_m, self.ts_s, problem.trapezoid, with_z=True)
         r0 = res.R[0].copy()
-        th0 = float(self.internal._outputs()[1])
+        th0 = float(self.internal.outputs[1])
         # Replay snapshot of this sample, then every snapshot one step on with r0.
         self._snapshots.append([float(t_s), 0, dist, np.zeros(2) if dist.has_wind else None,
                                 None if dist.path_m is None else dist.path_m.tolist()])
         self.internal.advance(r0)
         self._reach_now = None
-        th1 = float(self.internal._outputs()[1])
+        th1 = float(self.internal.outputs[1])
         self._prev_heading = th0
         replay = self._advance_snapshots(th0, th1)
         self.prev_plan = res.R.copy()

@@ -401,28 +401,26 @@ class InternalModel:
         self.position_m = self._p0.copy()
         self.position_m[2] = self._y0[2]
         self.r_applied = self._y0 / dc
-        self._y_now: tuple | None = None  # (x, C x) of :meth:`_outputs`
+        self._y_now: tuple | None = None  # (x, C x) of :attr:`outputs`
 
     @property
     def outputs(self) -> np.ndarray:
-        """``[s, theta, z]`` of the model now (theta unwrapped); a fresh array."""
-        return self._outputs().copy()
-
-    def _outputs(self) -> np.ndarray:
-        """``C x``, kept for the state array it was computed from (every step assigns a new ``x``;
-        the TCU asks for it several times a sample): not to be changed."""
+        """``[s, theta, z] = C x`` of the model now (theta unwrapped), read-only: kept for the state
+        array it was computed from (every step assigns a new ``x``; the TCU reads it several times a
+        sample)."""
         hit = self._y_now
         if hit is not None and hit[0] is self.x:
             return hit[1]
         y = self.C @ self.x
+        y.flags.writeable = False
         self._y_now = (self.x, y)
         return y
 
     def advance(self, r: np.ndarray) -> None:
         """Apply setpoints ``r`` (3,) over one period (eq. 11 or the trapezoidal rule for x, y)."""
-        y0 = self._outputs()
+        y0 = self.outputs
         self.x = self.A @ self.x + self.B @ np.asarray(r, dtype=float)
-        y1 = self._outputs()
+        y1 = self.outputs
         v = ground_velocity(y0[0], y0[1])
         if self.trapezoid:
             v = 0.5 * (v + ground_velocity(y1[0], y1[1]))
