@@ -10,8 +10,13 @@ first loads the compiled kernels; a fleet flown in under 5 s is flown up to 5 ti
 quickest taken), collisions with obstacles, and planner fallbacks.
 
 Then the shape ratio: one fleet flown with its rotated ellipsoids and again with spheres of the
-same volumes, three such pairs in turn, the median ratio printed. Last line: ``scale ratio R collisions C`` with R the cost per UAV-sim-second at the largest
-(N, M) over that at the smallest, and C the total of obstacle collisions over every fleet.
+same volumes, three such pairs in turn, the median ratio printed. Then the scale ratio's two
+ends, the smallest and the largest (N, M), flown in turn twice more, so that each end has three
+timings (the grid's and these) and each pair of them shares the machine's state of the moment:
+R is the median of the three pairs' ratios (on this 2-core VM single pairs gave 1.28-1.61 on
+the same code). Last line: ``scale ratio R collisions C`` with R the cost per UAV-sim-second at
+the largest (N, M) over that at the smallest, and C the total of obstacle collisions over every
+flight (the same seed flies the same mission, so the repeats only confirm the grid's).
 
     python benchmarks/scale.py                       # N in 2 8 32 64, M in 1 16 64
     python benchmarks/scale.py --n 2 8 --m 1 16 --duration-s 60 --seed 3
@@ -143,6 +148,19 @@ def measure(n_uav: int, n_obs: int, seed: int, duration_s: float, spheres: bool 
             "wall_s": wall}
 
 
+def timed(n_uav: int, n_obs: int, seed: int, duration_s: float) -> dict:
+    """:func:`measure` of one fleet, the quickest of several flights where one flight is quick.
+
+    A fleet flown in under a second is timed at the whim of the machine: the quick ones are
+    flown again (until 5 s of flight or 5 runs) and the quickest taken. That can only lower the
+    small fleets' cost, the ratio's denominator: R errs on the high side.
+    """
+    runs = [measure(n_uav, n_obs, seed, duration_s)]
+    while len(runs) < 5 and sum(r["wall_s"] for r in runs) < 5.0:
+        runs.append(measure(n_uav, n_obs, seed, duration_s))
+    return min(runs, key=lambda r: r["ms"])
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, nargs="+", default=[2, 8, 32, 64])
@@ -160,13 +178,7 @@ def main() -> None:
     print(f"{'N':>3} {'M':>3}  {'ms/UAV-s':>9}  {'coll':>4}  {'uav-coll':>8}  {'fallbk':>6}  {'p95 ms':>7}  wall s")
     for n in args.n:
         for m in args.m:
-            # A fleet flown in under a second is timed at the whim of the machine: the quick ones are
-            # flown again (until 5 s of flight or 5 runs) and the quickest taken. That can only lower
-            # the small fleets' cost, the ratio's denominator: R errs on the high side.
-            runs = [measure(n, m, args.seed, args.duration_s)]
-            while len(runs) < 5 and sum(r["wall_s"] for r in runs) < 5.0:
-                runs.append(measure(n, m, args.seed, args.duration_s))
-            r = res[n, m] = min(runs, key=lambda r: r["ms"])
+            r = res[n, m] = timed(n, m, args.seed, args.duration_s)
             print(f"{n:3d} {m:3d}  {r['ms']:9.2f}  {r['collisions']:4d}  {r['uav_collisions']:8d}  {r['fallbacks']:6d}  "
                   f"{r['p95']:7.2f}  {r['wall_s']:.1f}", flush=True)
     # The same fleet with every obstacle an equal-volume sphere: what exact ellipsoid tests cost.
@@ -181,8 +193,15 @@ def main() -> None:
     print(f"shape ratio {ratio:.2f} (median of 3 pairs, {min(p[0] for p in pairs):.2f}-{max(p[0] for p in pairs):.2f}; "
           f"rotated ellipsoids {e_ms:.2f} ms vs equal-volume spheres {s_ms:.2f} ms per UAV-s at N = {n_s}, M = {m_s})")
     lo, hi = (min(args.n), min(args.m)), (max(args.n), max(args.m))
-    c = sum(r["collisions"] for r in res.values())
-    print(f"scale ratio {res[hi]['ms'] / res[lo]['ms']:.2f} collisions {c}")
+    ends = [(res[lo], res[hi])]
+    for _ in range(2):
+        ends.append((timed(*lo, args.seed, args.duration_s), timed(*hi, args.seed, args.duration_s)))
+    ratios = sorted(b["ms"] / a["ms"] for a, b in ends)
+    print(f"ends: {lo[0]}x{lo[1]} " + ", ".join(f"{a['ms']:.2f}" for a, _ in ends) + f" ms, {hi[0]}x{hi[1]} "
+          + ", ".join(f"{b['ms']:.2f}" for _, b in ends) + " ms per UAV-s; pair ratios "
+          + ", ".join(f"{x:.2f}" for x in ratios))
+    c = sum(r["collisions"] for r in res.values()) + sum(a["collisions"] + b["collisions"] for a, b in ends[1:])
+    print(f"scale ratio {ratios[1]:.2f} collisions {c}")
 
 
 if __name__ == "__main__":
