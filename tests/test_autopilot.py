@@ -97,6 +97,36 @@ def test_advance_recording_gives_the_states_of_advancing_in_bursts():
         assert rec == ref and len(rec) == 10
 
 
+def test_advance_over_a_stretch_flies_the_checked_steps():
+    # Out of the ground's reach advance() skips its per-step check: the same steps, the same
+    # numbers as stepping one at a time (always checked); within reach it checks every step.
+    from flightsim.flight.vehicle import Vehicle
+
+    for z in (-400.0, -30.0):
+        a, b = (Vehicle("uav", [0.0, 0.0, z], 0.0, 22.0, seed=1) for _ in range(2))
+        for v in (a, b):
+            v.set_setpoints(Setpoints(24.0, 0.6, z - 20.0))
+        assert a.advance(240) == "flying"
+        for _ in range(240):
+            b.advance(1)
+        assert a.state() == b.state()
+
+
+def test_advance_over_a_stretch_catches_a_non_finite_state_at_its_end():
+    from flightsim.flight.vehicle import Vehicle
+
+    a, b = (Vehicle("uav", [0.0, 0.0, -400.0], 0.0, 22.0, seed=1) for _ in range(2))
+    for v in (a, b):
+        v["ap/setpoint/h-sl-ft"] = math.nan  # the altitude loop's command goes NaN, then the state
+    assert a.ground_out_of_reach(1.0)
+    assert a.advance(120) == "non_finite" and a.t_s == pytest.approx(1.0)  # caught at the stretch's end
+    assert a.advance(120) == "non_finite" and a.t_s == pytest.approx(1.0)  # and nothing more is flown
+    steps = 0
+    while b.advance(1) == "flying":  # step by step: caught at its step
+        steps += 1
+    assert b.status == "non_finite" and steps < 120
+
+
 def test_ground_out_of_reach_needs_the_height_of_a_dive():
     from flightsim.flight.vehicle import Vehicle
 

@@ -543,6 +543,11 @@ class Vehicle:
     def advance(self, n_steps: int) -> str:
         """Integrate ``n_steps`` FDM steps; stop early on ground contact or NaN.
 
+        With the ground out of reach for the whole stretch (:meth:`ground_out_of_reach`) no
+        step can touch it, so the steps run without the per-step check, and a non-finite state
+        (which stays so) is caught at the end of the stretch rather than at its step, as in
+        :meth:`advance_recording`.
+
         Returns
         -------
         str
@@ -558,6 +563,18 @@ class Vehicle:
         w = self.weather
         # In weather, the wind follows the altitude and the gusts the time, step by step.
         update = None if w is None or not (w.varies_with_altitude or w.gusts) else self._update_weather
+        # The test costs two property reads: worth it over a stretch, not for a single step.
+        if n_steps > 1 and self.ground_out_of_reach(n_steps / self.rate_hz):
+            if update is None:
+                for _ in range(n_steps):
+                    run()
+            else:
+                for _ in range(n_steps):
+                    update()
+                    run()
+            if not math.isfinite(agl()):
+                self.status = NON_FINITE
+            return self.status
         # Every step: ground contact (a gear force) or the ground passed or NaN ("not >" catches
         # it). Above _clear_ft no contact point can touch the ground, so the gear force is zero
         # there: one property read a step instead of two, and the same step stops the run.
