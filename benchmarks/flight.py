@@ -4,8 +4,9 @@ Both sides run in this process on the same machine state, so the ratio is what t
 read (these machines are noisy; absolute times are not comparable across runs).
 
 * flight: two :class:`flightsim.flight.vehicle.Vehicle` objects fly 220 s at 120 Hz,
-  given new setpoints every 2 s (the TCU period of the paper), with the per-step
-  ground/NaN checks.
+  given new setpoints every 2 s (the TCU period of the paper), with the vehicle's ground/NaN
+  checks (per step where the ground is within reach, else once per stretch:
+  :meth:`~flightsim.flight.vehicle.Vehicle.advance`).
 * bare: the same airframe definition *without* the autopilot system, loaded into two
   plain ``FGFDMExec`` objects at the same trim, and ``run()`` called the same number
   of times.
