@@ -1,11 +1,16 @@
 """The Python-float paths of the mission's logs, sensing and checks give numpy's numbers, bit for bit."""
 
+import csv
+import io
 import math
+from types import SimpleNamespace
 
 import numpy as np
 
+from flightsim.estimation.ekf import Measurement
 from flightsim.geometry.ellipsoid import Body, Ellipsoid
-from flightsim.mission import sensing
+from flightsim.mission import runner, sensing
+from flightsim.mission.runfolder import csv_cells
 
 
 def test_three_element_dot_is_the_sum_in_index_order():
@@ -88,3 +93,74 @@ def test_sphere_sensor_shortcut_decides_as_the_turned_shape():
         head = float(rng.uniform(-math.pi, math.pi))
         want = [0] if body_intersects(u, Body.of(sensor.shape(yaw_offset_rad=head)), o, body) else []
         assert sensing.detections(u[None], [head], [sensor], o[None], [body], dist) == [want]
+
+
+class _Folder:
+    """A stand-in run folder keeping each file's text in memory."""
+
+    def __init__(self):
+        self.files = {}
+
+    def writer(self, name, columns):
+        f = self.files[name] = io.StringIO()
+        w = csv.writer(f, lineterminator="\n")
+        w.writerow(columns)
+        return w
+
+    def text(self, name, columns):
+        self.writer(name, columns)
+        return self.files[name]
+
+
+def test_measurement_rows_are_the_csv_writers():
+    """MissionLog.measurements formats by hand what csv.writer writes, quoting included."""
+    rng = np.random.default_rng(15)
+    folder = _Folder()
+    log = runner.MissionLog(folder)
+    want = io.StringIO()
+    w = csv.writer(want, lineterminator="\n")
+    w.writerow(runner.MEASUREMENT_COLUMNS)
+    ids = ["obs1", "o,2", 'o"3', "o 4", "o\n5", ""]
+    for _ in range(300):
+        src = str(rng.choice(["u1", "u,2", 'u"3', "mission manager"]))
+        items = []
+        for _ in range(int(rng.integers(1, 4))):
+            cov = rng.normal(0.0, 3.0, (3, 3))
+            cov = cov @ cov.T if rng.random() < 0.8 else cov  # a negative variance now and then: NaN
+            p = rng.normal(0.0, 10.0 ** rng.uniform(-3, 4), 3)
+            if rng.random() < 0.05:
+                p[int(rng.integers(3))] = rng.choice([np.inf, -np.inf, np.nan])
+            items.append((str(rng.choice(ids)), Measurement(float(rng.integers(0, 10**5)) / 7.0, p, cov, src)))
+        received = [str(rng.choice(["u1", "u,2", 'u"3', "u 9"])) for _ in range(int(rng.integers(0, 4)))]
+        log.measurements(items, received)
+        for oid, m in items:
+            with np.errstate(invalid="ignore"):
+                sd = np.sqrt(np.diagonal(m.cov_m2))
+            w.writerow([f"{m.t_s:.3f}", oid, *(f"{v:.6f}" for v in (*m.position_m, *sd)), m.source, " ".join(received)])
+    assert folder.files["measurements.csv"].getvalue() == want.getvalue()
+
+
+def test_prediction_rows_are_each_line_after_the_uavs_cells(monkeypatch):
+    """MissionLog.predictions: an estimate's joined lines with the UAV's cells put in by str.replace are
+    its lines each after those cells (as csv_cells makes them), for every UAV sharing the estimate."""
+    lines = {}
+    monkeypatch.setattr(runner, "estimate_lines", lambda tr, est: lines[id(est)])
+    rng = np.random.default_rng(16)
+    folder = _Folder()
+    log = runner.MissionLog(folder)
+    want = []
+    keep = []  # every estimate stays alive: its id is its key
+    for _ in range(30):
+        log.new_sample()
+        ests = {}
+        for oid in ["obs1", "o,2", 'o"3']:
+            est = SimpleNamespace()
+            keep.append(est)
+            lines[id(est)] = [f"{rng.normal():.6f},{k},{rng.normal():.6f},,\n" for k in range(int(rng.integers(0, 4)))]
+            ests[oid] = (SimpleNamespace(motion=object()), est)
+        for uid in ["u1", "u,2", 'u"3', "u\n4"]:
+            log.predictions(uid, ests)
+            for oid, (_, est) in sorted(ests.items()):
+                want += [csv_cells(uid, oid) + line for line in lines[id(est)]]
+    header = folder.files["predictions.csv"].getvalue().split("\n", 1)[0] + "\n"
+    assert folder.files["predictions.csv"].getvalue() == header + "".join(want)

@@ -186,18 +186,8 @@ class Network:
 
     def _hops_now(self, ids: list[str], links: set[tuple[str, str]]) -> tuple[list[list[int]], list[list[int]]]:
         """This sample's hops over the links that carry their packet (the loss draws) and over every
-        link (what a fault-free network would deliver), as lists (see :meth:`_hops`)."""
+        link (what a fault-free network would deliver), as lists (see :meth:`_hops`): the small path."""
         idx = {u: i for i, u in enumerate(ids)}
-        n = len(ids)
-        if n > self.SMALL_N:
-            got_a = self._hops(self._up(ids, links))
-            if self.config.loss > 0.0:
-                full = np.zeros((n, n), dtype=bool)
-                for a, b in links:
-                    full[idx[a], idx[b]] = full[idx[b], idx[a]] = True
-                return got_a.tolist(), self._hops(full).tolist()
-            got = got_a.tolist()
-            return got, got
         directed, kept = self._draws(links)
         adj: list[list[int]] = [[] for _ in ids]
         for (a, b), k in zip(directed, kept):
@@ -210,6 +200,18 @@ class Network:
                 full_l[idx[a]].append(idx[b])
                 full_l[idx[b]].append(idx[a])
             return got, self._hops_lists(full_l)
+        return got, got
+
+    def _hop_matrices(self, ids: list[str], links: set[tuple[str, str]]) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`_hops_now` as (N, N) arrays: the matrix path (the same loss draws, in the same order)."""
+        got = self._hops(self._up(ids, links))
+        if self.config.loss > 0.0:
+            idx = {u: i for i, u in enumerate(ids)}
+            n = len(ids)
+            full = np.zeros((n, n), dtype=bool)
+            for a, b in links:
+                full[idx[a], idx[b]] = full[idx[b], idx[a]] = True
+            return got, self._hops(full)
         return got, got
 
     def step(self, t_s: float, ids: list[str], links: set[tuple[str, str]],
@@ -229,33 +231,12 @@ class Network:
         """
         k = self._k
         self._k += 1
-        lat = self.config.latency_samples
-        idx = {u: i for i, u in enumerate(ids)}
-        got, ideal = self._hops_now(ids, links)
-        order = sorted(packets)
         out: dict[str, list[Delivery]] = {i: [] for i in ids}
-        by_id = sorted(range(len(ids)), key=ids.__getitem__)  # receivers by id
-        for src in order:
-            pk = packets[src]
-            i = idx[src]
-            self.stats.ideal_deliveries += sum(1 for h in ideal[i] if h > 0)
-            row = got[i]
-            recv = [r for r in by_id if row[r] > 0]
-            self.reached[src] = [ids[r] for r in recv]
-            if lat == 0:  # everything arrives now; one delivery per (packet, hops), shared by its receivers
-                cache: dict[int, Delivery] = {}
-                for r in recv:
-                    h = row[r]
-                    d = cache.get(h)
-                    if d is None:
-                        d = cache[h] = Delivery(pk, h)
-                    out[ids[r]].append(d)
-            else:
-                for r in recv:
-                    self._queue.append((k + row[r] * lat, ids[r], Delivery(pk, row[r])))
-        if lat == 0:
-            n_now = sum(len(v) for v in out.values())
-            self.stats.delivered += n_now
+        if len(ids) > self.SMALL_N:
+            self._send_matrices(k, ids, links, packets, out)
+        else:
+            self._send_lists(k, ids, links, packets, out)
+        if self.config.latency_samples == 0:
             # sources in id order, one packet each, all of this sample: already in the order below
             return out
         keep: deque = deque()
@@ -271,6 +252,75 @@ class Network:
         for v in out.values():
             v.sort(key=lambda d: (d.packet.source, d.packet.t_s))
         return out
+
+    def _send_lists(self, k: int, ids: list[str], links: set[tuple[str, str]], packets: dict[str, Packet],
+                    out: dict[str, list[Delivery]]) -> None:
+        """:meth:`step`'s sending on Python lists (a few UAVs): each packet to the UAVs it reaches, into
+        ``out`` when it arrives now (no latency), else into the queue."""
+        lat = self.config.latency_samples
+        idx = {u: i for i, u in enumerate(ids)}
+        got, ideal = self._hops_now(ids, links)
+        by_id = sorted(range(len(ids)), key=ids.__getitem__)  # receivers by id
+        for src in sorted(packets):
+            pk = packets[src]
+            i = idx[src]
+            self.stats.ideal_deliveries += sum(1 for h in ideal[i] if h > 0)
+            row = got[i]
+            recv = [r for r in by_id if row[r] > 0]
+            self.reached[src] = [ids[r] for r in recv]
+            if lat == 0:  # everything arrives now; one delivery per (packet, hops), shared by its receivers
+                cache: dict[int, Delivery] = {}
+                for r in recv:
+                    h = row[r]
+                    d = cache.get(h)
+                    if d is None:
+                        d = cache[h] = Delivery(pk, h)
+                    out[ids[r]].append(d)
+                self.stats.delivered += len(recv)
+            else:
+                for r in recv:
+                    self._queue.append((k + row[r] * lat, ids[r], Delivery(pk, row[r])))
+
+    def _send_matrices(self, k: int, ids: list[str], links: set[tuple[str, str]], packets: dict[str, Packet],
+                       out: dict[str, list[Delivery]]) -> None:
+        """:meth:`_send_lists` on the (N, N) hop matrices (a fleet): the same deliveries in the same
+        order, each receiver's list sliced from one gather of shared deliveries rather than
+        appended to pair by pair."""
+        lat = self.config.latency_samples
+        idx = {u: i for i, u in enumerate(ids)}
+        got_a, ideal_a = self._hop_matrices(ids, links)
+        order = sorted(packets)  # sources by id
+        rows = [idx[s] for s in order]
+        by_id = sorted(range(len(ids)), key=ids.__getitem__)  # receivers by id
+        self.stats.ideal_deliveries += int(np.count_nonzero(ideal_a[rows] > 0))
+        G = got_a[np.ix_(rows, by_id)]  # hops, sources by id (rows) to receivers by id (columns)
+        reach = G > 0
+        si, ri = np.nonzero(reach)  # by source, then receiver
+        recv_ids = [ids[r] for r in by_id]
+        names = [recv_ids[r] for r in ri.tolist()]
+        ends = np.cumsum(np.count_nonzero(reach, axis=1)).tolist()
+        start = 0
+        for src, end in zip(order, ends):
+            self.reached[src] = names[start:end]
+            start = end
+        if lat == 0:  # everything arrives now; one delivery per (packet, hops), shared by its receivers
+            hmax = int(G.max(initial=0))
+            shared = np.empty((len(order), hmax + 1), dtype=object)
+            code = np.unique(si * (hmax + 1) + G[si, ri]).tolist()
+            for c in code:
+                s, h = divmod(c, hmax + 1)
+                shared[s, h] = Delivery(packets[order[s]], h)
+            rj, sj = np.nonzero(reach.T)  # by receiver, then source
+            got = shared[sj, G[sj, rj]].tolist()
+            start = 0
+            for r, end in zip(recv_ids, np.cumsum(np.count_nonzero(reach, axis=0)).tolist()):
+                out[r] += got[start:end]
+                start = end
+            self.stats.delivered += len(got)
+        else:
+            pks = [packets[s] for s in order]
+            self._queue.extend((k + h * lat, names[n], Delivery(pks[s], h))
+                               for n, (s, h) in enumerate(zip(si.tolist(), G[si, ri].tolist())))
 
 
 def carry_forward(m: Measurement, t_s: float, velocity_mps: np.ndarray | None, velocity_cov: np.ndarray | None,

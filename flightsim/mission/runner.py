@@ -165,13 +165,18 @@ class MissionLog:
         self._events = folder.writer("events.csv", EVENT_COLUMNS)
         #: predictions.csv, its rows formatted by trackfile.estimate_lines (see predictions()).
         self._pred = folder.text("predictions.csv", PREDICTION_COLUMNS)
-        self._meas = folder.writer("measurements.csv", MEASUREMENT_COLUMNS)
+        #: measurements.csv, its rows formatted by hand (see measurements()).
+        self._meas = folder.text("measurements.csv", MEASUREMENT_COLUMNS)
+        #: object id -> its cell of measurements.csv with its comma (csv_cells).
+        self._meas_cells: dict = {}
         #: plans.csv, its rows formatted by the plan log (see PlanLog._rows).
         self.plans = folder.text("plans.csv", PLAN_COLUMNS)
         self._folder = folder
-        #: (id of an estimate, id of its motion model) -> (the estimate, its lines), this sample's.
+        #: (id of an estimate, id of its motion model) -> (the estimate, its lines joined without the
+        #: last newline), this sample's.
         self._rows_cache: dict = {}
-        #: (UAV id, object id) -> their cells of predictions.csv with their commas (csv_cells).
+        #: (UAV id, object id) -> their cells of predictions.csv with their commas (csv_cells), alone
+        #: and after a newline.
         self._pred_cells: dict = {}
 
     def event(self, t_s: float, event: str, oid: str, other: str) -> None:
@@ -182,14 +187,26 @@ class MissionLog:
         """Rows of ``trajectories.csv``, formatted (``\\n``-terminated lines)."""
         self._traj.write(text)
 
-    def measurements(self, object_id: str, m: Measurement, received_by: list[str]) -> None:
-        """One measurement, once, with the UAVs whose TCUs received it (space-separated ids)."""
-        # Python floats (tolist) format as numpy's do; math.sqrt is np.sqrt (both correctly rounded; a
-        # negative variance, which np.sqrt makes NaN, is NaN here too).
-        x, y, z = np.asarray(m.position_m, dtype=float).tolist()
-        sd = [math.sqrt(v) if v >= 0.0 else math.nan for v in np.diagonal(m.cov_m2).tolist()]
-        self._meas.writerow([f"{m.t_s:.3f}", object_id, *("%.6f,%.6f,%.6f,%.6f,%.6f,%.6f" % (x, y, z, *sd)).split(","),  # noqa: UP031
-                             m.source, " ".join(received_by)])
+    def measurements(self, items, received_by: list[str]) -> None:
+        """Measurements (object id, :class:`Measurement`), each once, with the UAVs whose TCUs received
+        them (``received_by``, written space-separated), as the CSV writer would write their rows (the
+        numbers need no quoting; the ids' cells are made by :func:`csv_cells`)."""
+        cells, tails = self._meas_cells, {}
+        rb = " ".join(received_by)
+        rows = []
+        for object_id, m in items:
+            # Python floats (tolist) format as numpy's do; math.sqrt is np.sqrt (both correctly rounded; a
+            # negative variance, which np.sqrt makes NaN, is NaN here too).
+            x, y, z = np.asarray(m.position_m, dtype=float).tolist()
+            sd = [math.sqrt(v) if v >= 0.0 else math.nan for v in np.diagonal(m.cov_m2).tolist()]
+            oc = cells.get(object_id)
+            if oc is None:
+                oc = cells[object_id] = csv_cells(object_id)
+            tail = tails.get(m.source)
+            if tail is None:
+                tail = tails[m.source] = csv_cells(m.source, rb)[:-1]
+            rows.append("%.3f,%s%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%s\n" % (m.t_s, oc, x, y, z, *sd, tail))  # noqa: UP031
+        self._meas.write("".join(rows))
 
     def new_sample(self) -> None:
         """A TCU sample begins: the rows of the last one's estimates are not needed again."""
@@ -199,7 +216,8 @@ class MissionLog:
         """One TCU's estimates and predictions of every object it tracks this sample.
 
         The TCUs of a group share their estimates (the track pool): each shared one is formatted
-        once per sample and its rows reused for every TCU holding it.
+        once per sample, its lines joined, and its text reused for every TCU holding it, the TCU's
+        cells put before each line by one ``str.replace`` (a line holds no newline but its last).
         """
         cache, cells = self._rows_cache, self._pred_cells
         parts = []
@@ -207,11 +225,12 @@ class MissionLog:
             key = (id(est), id(tr.motion))
             hit = cache.get(key)
             if hit is None or hit[0] is not est:
-                hit = cache[key] = (est, estimate_lines(tr, est))
-            pre = cells.get((uav_id, oid))
-            if pre is None:
-                pre = cells[uav_id, oid] = csv_cells(uav_id, oid)
-            parts.extend(pre + line for line in hit[1])
+                hit = cache[key] = (est, "".join(estimate_lines(tr, est))[:-1])
+            if hit[1]:
+                pre = cells.get((uav_id, oid))
+                if pre is None:
+                    pre = cells[uav_id, oid] = (csv_cells(uav_id, oid), "\n" + csv_cells(uav_id, oid))
+                parts += (pre[0], hit[1].replace("\n", pre[1]), "\n")
         if parts:
             self._pred.write("".join(parts))
 
@@ -546,31 +565,32 @@ class Mission:
         self._manage(t, ust, tgt_reports)
         if self.log is not None:  # a target's measurement reaches the TCUs chasing it
             for o in self.targets:
-                self.log.measurements(o.id, tgt_reports[o.id].measurements[0],
+                self.log.measurements([(o.id, tgt_reports[o.id].measurements[0])],
                                       [u for u in ids if self.manager.assigned[u] == o.id and not self.manager.done(u)])
         if self.log is not None:
             for a in self.uavs:  # each measurement once, with the UAVs it reaches (its own and its group)
-                reach = self.network.reached.get(a.spec.id, ())
-                for oid, m in own[a.spec.id].items():
-                    self.log.measurements(oid, m, [a.spec.id, *reach])
+                if own[a.spec.id]:
+                    self.log.measurements(own[a.spec.id].items(), [a.spec.id, *self.network.reached.get(a.spec.id, ())])
         avoid = sc.mission.avoid_uavs
         if self.log is not None:
             self.log.new_sample()
         #: The reports of one set of this sample's packets (own and received, by source): every UAV
         #: of a group receiving them all gets the same list, built once.
         same_reports: dict[tuple, list] = {}
+        mutual, rank = sc.mission.uav_priority == "mutual", self._rank
+        # Without latency every packet that arrives is of this sample.
+        all_now = self.network.config.latency_samples == 0
         for a, s in zip(self.uavs, ust):
             uid = a.spec.id
             got = arrived[uid]
-            if avoid:
-                for d in got:
-                    if d.hops == 1 and d.packet.plan is not None and (
-                            sc.mission.uav_priority == "mutual" or self._rank[d.packet.source] < self._rank[uid]):
-                        a.peer_plans[d.packet.source] = d.packet.plan
+            if avoid:  # the plans of direct neighbours (of higher priority unless mutual), the last one per source
+                r_u = rank[uid]
+                a.peer_plans.update([(d.packet.source, d.packet.plan) for d in got if d.hops == 1 and d.packet.plan
+                                     is not None and (mutual or rank[d.packet.source] < r_u)])
             # Packets of this sample only (no late one to carry forward): the reports depend on
             # which sources they come from, nothing else.
-            key = (tuple(sorted([uid, *(d.packet.source for d in got)]))
-                   if all(d.packet.t_s >= t for d in got) else None)
+            key = (tuple(sorted([uid, *[d.packet.source for d in got]]))
+                   if all_now or all(d.packet.t_s >= t for d in got) else None)
             reports = same_reports.get(key) if key is not None else None
             if reports is None:
                 known: dict[str, list] = {oid: [m] for oid, m in own[uid].items()}
