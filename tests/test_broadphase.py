@@ -408,3 +408,25 @@ def test_a_block_flown_ahead_with_its_objects_checks_its_instants_as_the_interva
     assert {"uav_collision", "collision", "intercept"} <= set(events.event)
     assert 10 < contacts[True] < contacts[False]  # some blocks checked at once, some instant by instant
     assert_same_run_files(outs[True], outs[False])
+
+
+def test_a_fleets_states_read_at_once_are_each_objects_own(tmp_path, monkeypatch):
+    """Mission._object_states: the members of a fleet read from its kinematics at once are their own
+    TruthObject.state, position bytes and all, at every instant of a run (fine steps included)."""
+    sc = load_scenario(data_root() / "scenarios" / "fleet-test.toml", fleet_scenario(3, 9, seed=4, duration_s=20.0))
+    m = Mission(sc)
+    assert m._fleet_members and sum(len(s) for _, s in m._fleet_members) >= 8
+    seen = [0]
+    orig = Mission._object_states
+
+    def checked(self):
+        got = orig(self)
+        want = [o.state() for o in self.objects]
+        assert [(p.tobytes(), p.flags.writeable, s, h) for p, s, h in got] == [
+            (p.tobytes(), p.flags.writeable, s, h) for p, s, h in want]
+        seen[0] += 1
+        return got
+
+    monkeypatch.setattr(Mission, "_object_states", checked)
+    m.run(tmp_path / "run", progress=False)
+    assert seen[0] > 100

@@ -1,6 +1,7 @@
 """The Python-float paths of the mission's logs, sensing and checks give numpy's numbers, bit for bit."""
 
 import csv
+import gc
 import io
 import math
 from types import SimpleNamespace
@@ -164,3 +165,18 @@ def test_prediction_rows_are_each_line_after_the_uavs_cells(monkeypatch):
                 want += [csv_cells(uid, oid) + line for line in lines[id(est)]]
     header = folder.files["predictions.csv"].getvalue().split("\n", 1)[0] + "\n"
     assert folder.files["predictions.csv"].getvalue() == header + "".join(want)
+
+
+def test_the_loop_freezes_the_heap_only_when_no_one_else_has():
+    assert gc.get_freeze_count() == 0
+    with runner._frozen_heap():
+        assert gc.get_freeze_count() > 0
+    assert gc.get_freeze_count() == 0
+    gc.freeze()
+    try:
+        n = gc.get_freeze_count()
+        with runner._frozen_heap():
+            assert gc.get_freeze_count() == n
+        assert gc.get_freeze_count() == n
+    finally:
+        gc.unfreeze()

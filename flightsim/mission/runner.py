@@ -31,6 +31,7 @@ Rows are written as the run goes; the summary is written however the run ends.
 from __future__ import annotations
 
 import functools
+import gc
 import math
 import signal
 import threading
@@ -257,6 +258,22 @@ def _signals_as_interrupt():
             signal.signal(sig, h)
 
 
+@contextmanager
+def _frozen_heap():
+    """The objects alive when the loop starts (the FDMs, models, tracks: most of a fleet's heap) kept
+    out of the garbage collector's passes until it ends (``gc.freeze``): each full pass would walk
+    them all again, for nothing (they stay alive through the run). Cyclic garbage made during the
+    run is collected as before. A heap someone else froze is left as it is."""
+    if gc.get_freeze_count():
+        yield
+        return
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+
+
 def _tcu_config(sc: Scenario, u: UAVSpec) -> TCUConfig:
     base = TCUConfig()
     p = sc.planner
@@ -356,6 +373,12 @@ class Mission:
         #: (UAV, object) -> the last sensor-bias estimate of that UAV's track of the object.
         self._bias: dict = {}
         self._drift = sc.weather is not None and getattr(sc.weather, "drift_objects", False)
+        #: Per fleet, its members' (object index, slot): their states are read from the fleet at once
+        #: (see _object_states). None when the objects drift (each object's state then says where it is).
+        self._fleet_members = None if self._drift else [
+            (f, [(k, o.slot) for k, o in enumerate(self.objects) if o.fleet is f]) for f in self._fleets.values()]
+        #: The objects whose states are read one by one (every object when they drift).
+        self._solo = [(k, o) for k, o in enumerate(self.objects) if o.fleet is None or self._fleet_members is None]
         self.plan_log = PlanLog(None, sc.ts_s)
         self.t_s = 0.0
         self.collisions = 0
@@ -446,9 +469,25 @@ class Mission:
         inst = self._instant()
         return inst.ust, inst.ost
 
+    def _object_states(self) -> list:
+        """Every object's :meth:`TruthObject.state` now, a fleet's members from its kinematics at once
+        (what their own calls return: the fleet's position rows, speeds and headings)."""
+        members = self._fleet_members
+        if members is None:
+            return [o.state() for o in self.objects]
+        ost: list = [None] * len(self.objects)
+        for k, o in self._solo:
+            ost[k] = o.state()
+        for f, slots in members:
+            P, speeds, headings = f.kinematics()
+            rows = list(zip(P, speeds, headings))  # P row by row: its read-only views, as P[slot]
+            for k, slot in slots:
+                ost[k] = rows[slot]
+        return ost
+
     def _read_states(self) -> tuple[list, list]:
         if not self._flown_ahead:
-            return [a.vehicle.state() for a in self.uavs], [o.state() for o in self.objects]
+            return [a.vehicle.state() for a in self.uavs], self._object_states()
         # The UAVs flown through the sample ahead (see _fly_sample) are read from their records: at
         # a log instant, the state there; between log instants (fine steps, where none of their
         # pairs is checked) the next log instant's.
@@ -456,7 +495,7 @@ class Mission:
         if k < 0:  # the sample's first instant is read before any UAV is flown ahead
             raise RuntimeError(f"states at t = {self.t_s:g} s read after UAVs were flown ahead")
         ahead = self._flown_ahead
-        ost = [o.state() for o in self.objects] if self._objects_ahead is None else self._objects_ahead[k]
+        ost = self._object_states() if self._objects_ahead is None else self._objects_ahead[k]
         return [a.vehicle.state() if i not in ahead else ahead[i][k] for i, a in enumerate(self.uavs)], ost
 
     def _instant(self) -> _Instant:
@@ -1270,7 +1309,7 @@ class Mission:
             try:
                 # Small matrices only: BLAS threads would cost more in hand-offs than they save, and
                 # with another process on the machine far more (issue 13).
-                with _signals_as_interrupt(), threadpool_limits(limits=1):
+                with _signals_as_interrupt(), threadpool_limits(limits=1), _frozen_heap():
                     self._contacts(0.0)
                     self._uav_contacts(0.0)
                     for _ in range(n_samples):
