@@ -49,8 +49,8 @@ def _comm(rng):
 
 def test_links_small_path_is_the_array_path(monkeypatch):
     rng = np.random.default_rng(13)
-    for _ in range(300):
-        n = int(rng.integers(2, 7))
+    for k in range(400):
+        n = int(rng.integers(2, 7)) if k < 300 else int(rng.integers(7, 9))  # up to SMALL_N UAVs
         ids = [f"u{k}" for k in range(n)]
         pos = list(rng.normal(0.0, 250.0, (n, 3)))
         heads = rng.uniform(-math.pi, math.pi, n).tolist()

@@ -137,8 +137,14 @@ class Network:
         loss draw each, in a fixed order: the directed links sorted by id)."""
         idx = {u: k for k, u in enumerate(ids)}
         n = len(ids)
-        directed, kept = self._draws(links)
         up = np.zeros((n, n), dtype=bool)
+        if self.config.loss == 0.0:  # no draws: every directed link carries (their order does not matter)
+            self.stats.sent += 2 * len(links)
+            if links:
+                ij = np.array([(idx[a], idx[b]) for a, b in links]).T
+                up[ij[0], ij[1]] = up[ij[1], ij[0]] = True
+            return up
+        directed, kept = self._draws(links)
         for (a, b), k in zip(directed, kept):
             if k:
                 up[idx[a], idx[b]] = True
@@ -147,17 +153,18 @@ class Network:
     @staticmethod
     def _hops(adj: np.ndarray) -> np.ndarray:
         """(N, N) hops from every UAV (rows) to every other its packet reaches, -1 where it does not
-        (breadth first from all sources at once: frontier by frontier, as boolean matrix products)."""
+        (breadth first from all sources at once: frontier by frontier, as matrix products of 0/1
+        floats, whose counts (at most N) are exact, by BLAS: several times integer products' speed)."""
         n = adj.shape[0]
         hops = np.full((n, n), -1, dtype=np.int64)
         np.fill_diagonal(hops, 0)
         seen = np.eye(n, dtype=bool)
         frontier = seen.copy()
-        a = adj.astype(np.int64)
+        a = adj.astype(np.float64)
         h = 0
         while frontier.any():
             h += 1
-            frontier = ((frontier.astype(np.int64) @ a) > 0) & ~seen
+            frontier = ((frontier.astype(np.float64) @ a) > 0.0) & ~seen
             hops[frontier] = h
             seen |= frontier
         return hops

@@ -46,10 +46,12 @@ def detections(uav_pos_m: np.ndarray, headings_rad, sensors: list[Ellipsoid], ob
         mission's floats, with the positions as sequences), the pairs are settled on Python floats:
         the same sums and comparisons, without numpy's per-call overhead.
     """
+    pu, po = uav_pos_m, obj_pos_m  # what the shortcut reads: Python floats (the same numbers) for arrays
     if isinstance(dist_m, np.ndarray):
         r_sensor = np.array([e.radii[1] for e in sensors]).reshape(-1, 1)
         r_obj = np.array([b.r_out for b in bodies]).reshape(1, -1)
-        cand = zip(*np.nonzero(dist_m <= r_sensor + r_obj))
+        cand = zip(*(k.tolist() for k in np.nonzero(dist_m <= r_sensor + r_obj)))
+        pu, po = np.asarray(uav_pos_m).tolist(), np.asarray(obj_pos_m).tolist()
     else:
         r_s = [e.radii[1] for e in sensors]
         r_o = [b.r_out for b in bodies]
@@ -63,11 +65,11 @@ def detections(uav_pos_m: np.ndarray, headings_rad, sensors: list[Ellipsoid], ob
         if r_in == r_out:  # a sphere sensor: its turned shape's radii are r_in to ~1e-15
             # Well inside the inscribed spheres, or beyond the bounding ones, by a margin far wider than
             # the turned shape's round-off: body_intersects decides so, without the shape (R Q R^T, eigh).
-            (x, y, z), (a, b, c) = uav_pos_m[i], obj_pos_m[j]
+            (x, y, z), (a, b, c) = pu[i], po[j]
             dx, dy, dz = a - x, b - y, c - z
             dist = math.sqrt(dx * dx + dy * dy + dz * dz)
             if dist <= (r_in + bodies[j].r_in) * (1.0 - _MARGIN):
-                out[i].append(int(j))
+                out[i].append(j)
                 continue
             if dist > (r_out + bodies[j].r_out) * (1.0 + _MARGIN):
                 continue
@@ -75,7 +77,7 @@ def detections(uav_pos_m: np.ndarray, headings_rad, sensors: list[Ellipsoid], ob
         if sb is None:
             sb = sensor_bodies[i] = Body.of(sensors[i].shape(yaw_offset_rad=headings_rad[i]))
         if body_intersects(uav_pos_m[i], sb, obj_pos_m[j], bodies[j]):
-            out[i].append(int(j))
+            out[i].append(j)
     return out
 
 
@@ -96,10 +98,11 @@ def links(ids: list[str], positions: list, headings: list[float], comms: list[El
     r_out = np.array([c.radii[1] for c in comms])
     out = set()
     ii, jj = np.nonzero(np.triu((dist <= r_out[:, None]) & (dist <= r_out[None, :]), k=1))
-    for i, j in zip(ii, jj):
-        d = dist[i, j]
-        if (d <= r_in[i] or comms[i].contains(p[i], p[j], headings[i])) and (
-                d <= r_in[j] or comms[j].contains(p[j], p[i], headings[j])):
+    d = dist[ii, jj]
+    # each pair's inscribed-sphere tests at once (the same comparisons), the exact test in Python
+    for i, j, in_i, in_j in zip(ii.tolist(), jj.tolist(), (d <= r_in[ii]).tolist(), (d <= r_in[jj]).tolist()):
+        if (in_i or comms[i].contains(p[i], p[j], headings[i])) and (
+                in_j or comms[j].contains(p[j], p[i], headings[j])):
             out.add((ids[i], ids[j]))
     return out
 
