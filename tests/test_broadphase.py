@@ -430,3 +430,91 @@ def test_a_fleets_states_read_at_once_are_each_objects_own(tmp_path, monkeypatch
     monkeypatch.setattr(Mission, "_object_states", checked)
     m.run(tmp_path / "run", progress=False)
     assert seen[0] > 100
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_held_clearances_settle_as_the_instant_by_instant_checks(seed):
+    """Mission._hold / _settle against computing every candidate pair's clearance at its instant: the
+    same minima and last closest points, bit for bit, over random walks of UAV spheres among rotated
+    ellipsoids that come close (bounds not positive: the warm-started exact test between holds) and
+    touch, settled every few instants."""
+    from types import SimpleNamespace
+
+    from flightsim.geometry import _kernels as gk
+    from flightsim.geometry.ellipsoid import Body, Ellipsoid, separation_bounds
+
+    rng = np.random.default_rng(seed)
+    n, m = 4, 5
+    r_u = rng.uniform(5.0, 15.0, n)
+    Q_u = np.array([np.eye(3) * r * r for r in r_u])
+    obs = [Ellipsoid(rng.uniform(20.0, 90.0, 3), rng.uniform(-3.0, 3.0, 3)).shape() for _ in range(m)]
+    Q_o = np.array(obs)
+    bo, bu = [Body.of(Q) for Q in obs], [Body.of(Q) for Q in Q_u]
+    w_o, U_o = np.array([b.w for b in bo]), np.ascontiguousarray([b.U for b in bo])
+    w_u, U_u = np.array([b.w for b in bu]), np.ascontiguousarray([b.U for b in bu])
+    ell = np.ones((n, m), dtype=bool)
+    ell[:, 0] = rng.random(n) < 0.5  # some pairs not checked at all
+
+    def state():
+        return SimpleNamespace(_min_clear=np.full((n, m), math.inf), _closest=np.full((n, m, 3), np.nan),
+                               _held=[], _q=0, _settled_q=np.zeros((n, m), dtype=np.int64),
+                               SETTLE_EVERY=int(rng.integers(1, 9)), _r_sphere_uav=r_u, _w_obj=w_o, _U_obj=U_o)
+
+    eager, lazy = state(), state()
+    lazy._settle = lambda ei=None, ej=None: Mission._settle(lazy, ei, ej)
+    po = rng.uniform(-300.0, 300.0, (m, 3))
+    pu = rng.uniform(-300.0, 300.0, (n, 3))
+    vu = rng.normal(0.0, 6.0, (n, 3))
+    for _ in range(400):
+        vu += rng.normal(0.0, 1.5, (n, 3)) - 0.01 * pu  # pulled to the middle: close passes, contacts
+        pu = pu + vu
+        po = po + rng.normal(0.0, 2.0, (m, 3))
+        bound = separation_bounds(pu, Q_u, po, Q_o)
+        for st in (eager, lazy):
+            ei, ej = np.nonzero(ell & (bound < st._min_clear))
+            if st is lazy and ei.size:
+                ei, ej = Mission._hold(lazy, ei, ej, bound, pu, po)
+            if ei.size:
+                c = gk.clearances_from(ei, ej, pu, Q_u, w_u, U_u, po, Q_o, w_o, U_o, st._closest,
+                                       bound[ei, ej] > 0.0, r_u)
+                st._min_clear[ei, ej] = np.minimum(st._min_clear[ei, ej], c)
+        if rng.random() < 0.05:  # a summary now and then settles every pair
+            Mission._settle(lazy)
+            assert lazy._min_clear.tobytes() == eager._min_clear.tobytes()
+    Mission._settle(lazy)
+    assert lazy._min_clear.tobytes() == eager._min_clear.tobytes()
+    assert lazy._closest.tobytes() == eager._closest.tobytes()
+
+
+def test_settling_with_a_bound_equal_to_the_minimum_replays_in_time_order():
+    """flightsim.mission._kernels.settle where a held bound equals its clearance (a tight bound, the
+    minimum): which instant the checks computed last is then only told by checking in time order."""
+    from flightsim.geometry import _kernels as gk
+    from flightsim.geometry.ellipsoid import Body, Ellipsoid
+    from flightsim.mission import _kernels as mk
+
+    rng = np.random.default_rng(3)
+    b = Body.of(Ellipsoid(np.array([60.0, 30.0, 20.0]), np.array([0.3, 0.2, 0.1])).shape())
+    w2, U2 = b.w[None], np.ascontiguousarray(b.U[None])
+    r1 = np.array([10.0])
+    for _ in range(200):
+        k = int(rng.integers(1, 12))
+        pu = rng.uniform(-400.0, 400.0, (k, 3))
+        po = np.zeros((k, 3))
+        c = np.array([gk.sphere_distance(pu[e], 10.0, po[e], b.w, b.U)[0] for e in range(k)])
+        bound = c - rng.uniform(0.0, 50.0, k) * (rng.random(k) < 0.6)  # some bounds tight
+        q = rng.permutation(k).astype(np.int64) + 1
+        m0 = float(rng.choice([math.inf, c.max(), c.min() + 1.0]))
+        keep = bound < m0  # what was held: bounds below the minimum then
+        pu, po, bound, q = pu[keep], po[keep], bound[keep], q[keep]
+        if not keep.any():
+            continue
+        zeros = np.zeros(len(q), dtype=np.int64)
+        m, start = np.full((1, 1), m0), np.full((1, 1, 3), np.nan)
+        mk.settle(np.lexsort((bound, zeros)), zeros, zeros, bound, q, pu, po, r1, w2, U2, m, start)
+        want_m, want_x = m0, np.full(3, np.nan)
+        for e in np.argsort(q):  # the checks, instant by instant
+            if bound[e] < want_m:
+                ce, x = gk.sphere_distance(pu[e], 10.0, po[e], b.w, b.U)
+                want_m, want_x = min(want_m, ce), x
+        assert m[0, 0] == want_m and start[0, 0].tobytes() == want_x.tobytes()

@@ -57,6 +57,7 @@ from flightsim.flight.vehicle import FLYING, Vehicle
 from flightsim.geometry import _kernels as _gk
 from flightsim.geometry.ellipsoid import Body, body_intersects, separation_bound, separation_bounds
 from flightsim.identification.model import load_model
+from flightsim.mission import _kernels as _mk
 from flightsim.mission import sensing
 from flightsim.mission.comm import Network, Packet, carry_forward, track_velocity
 from flightsim.mission.manager import MissionManager, TargetView, UAVView
@@ -452,6 +453,15 @@ class Mission:
                                        else a.safety_body.sphere for a in self.uavs], dtype=float)
         #: (N, M, 3) last closest point on each UAV's safety ellipsoid to each object (NaN: none yet).
         self._closest = np.full((len(self.uavs), len(self.objects), 3), np.nan)
+        #: Clearances held (see _settle): every UAV a sphere (of positive radius), some obstacle not.
+        self._lazy = (self.LAZY_CLEARANCES and self._any_ellipsoid_obstacle and self._uav_spheres_all
+                      and bool(np.all(self._r_sphere_uav > 0.0)))
+        #: The instants' held pairs since the last settling: (instant, UAV rows, object columns, their
+        #: separation bounds [m], the instant's UAV (N, 3) and object (M, 3) positions [m]).
+        self._held: list[tuple] = []
+        self._q = 0  # the checks' instants counted (the held entries' time order)
+        #: (N, M) the instant up to which each pair's held entries are settled.
+        self._settled_q = np.zeros((len(self.uavs), len(self.objects)), dtype=np.int64)
 
     def _vehicle_kw(self, k: int) -> dict:
         """Weather for the ``k``-th JSBSim vehicle, with a turbulence seed of its own (JSBSim's default
@@ -792,6 +802,8 @@ class Mission:
         bodies: dict[int, Body] = {}
         if self._any_ellipsoid_obstacle:
             ei, ej = np.nonzero(self._ellipsoid_obstacle & (bound < self._min_clear))
+            if self._lazy and ei.size:
+                ei, ej = self._hold(ei, ej, bound, pu, po)
             if ei.size:  # one compiled call for every pair that needs its exact clearance
                 Qu = self._uav_shapes(inst.ust) if Qu is None else Qu
                 wu, Uu = self._w_uav, self._U_uav
@@ -826,6 +838,67 @@ class Mission:
             if a.contact:
                 a.contact = {oid for oid in a.contact
                              if maybe[i, self._index[oid]] or not (live is None or live[i, self._index[oid]])}
+
+    #: Sphere-ellipsoid clearances held and settled later (see _settle); False: computed at once.
+    LAZY_CLEARANCES = True
+    #: Held instants are settled at least this often (bounds the memory they hold).
+    SETTLE_EVERY = 24
+
+    def _hold(self, ei: np.ndarray, ej: np.ndarray, bound: np.ndarray, pu: np.ndarray,
+              po: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Hold this instant's candidate pairs apart by their bound (see :meth:`_settle`); return the
+        others (a bound not positive: the exact test, warm started), their held instants settled, that
+        still need their clearance now."""
+        self._q += 1
+        b = bound[ei, ej]
+        apart = b > 0.0
+        if apart.any():
+            self._held.append((self._q, ei[apart], ej[apart], b[apart], pu, po))
+        ei, ej = ei[~apart], ej[~apart]
+        if ei.size:
+            self._settle(ei, ej)
+            self._settled_q[ei, ej] = self._q
+            still = bound[ei, ej] < self._min_clear[ei, ej]
+            ei, ej = ei[still], ej[still]
+        if len(self._held) >= self.SETTLE_EVERY:
+            self._settle()
+        return ei, ej
+
+    def _settle(self, ei: np.ndarray | None = None, ej: np.ndarray | None = None) -> None:
+        """Settle the held clearances of the pairs ``(ei, ej)`` (every pair: None): their minimum so far
+        and last closest point (``_min_clear``, ``_closest``) as the checks of every held instant in turn
+        would leave them.
+
+        A UAV's safety sphere and an ellipsoid apart by their separation bound have a clearance
+        (:func:`~flightsim.geometry._kernels.sphere_distance`) that no warm start changes, so it need
+        not be computed at the instant: the instants where it could set a new minimum are held, and
+        settled (:func:`flightsim.mission._kernels.settle`) before the pair's exact test needs its
+        warm start, every :attr:`SETTLE_EVERY` held instants and for the summary. An approaching pair,
+        whose minimum falls every instant, then has the clearance of its few closest instants computed
+        rather than of every one.
+        """
+        held = self._held
+        if not held:
+            return
+        q = np.concatenate([np.full(len(h[1]), h[0], dtype=np.int64) for h in held])
+        ii = np.concatenate([h[1] for h in held])
+        jj = np.concatenate([h[2] for h in held])
+        b = np.concatenate([h[3] for h in held])
+        keep = q > self._settled_q[ii, jj]
+        if ei is not None:
+            pick = np.zeros(self._min_clear.shape, dtype=bool)
+            pick[ei, ej] = True
+            keep &= pick[ii, jj]
+        else:
+            self._held = []
+        idx = np.nonzero(keep)[0]
+        if idx.size:
+            pu = np.concatenate([h[4][h[1]] for h in held])[idx]
+            po = np.concatenate([h[5][h[2]] for h in held])[idx]
+            ii, jj, b, q = ii[idx], jj[idx], b[idx], q[idx]
+            order = np.lexsort((b, ii * self._min_clear.shape[1] + jj))
+            _mk.settle(order, ii, jj, b, q, pu, po, self._r_sphere_uav, self._w_obj, self._U_obj,
+                       self._min_clear, self._closest)
 
     def _peak_banks(self, ust: list) -> None:
         """Each UAV's peak bank so far, with its state now (the loiter's apart)."""
@@ -1376,6 +1449,7 @@ class Mission:
         return out
 
     def _summary(self, status: str, mission_time: float | None, wall_s: float) -> dict:
+        self._settle()
         all_ms = np.concatenate([np.asarray(a.solve_ms) for a in self.uavs]) if self.uavs else np.zeros(0)
 
         def pct(q):
