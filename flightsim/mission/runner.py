@@ -231,7 +231,8 @@ class MissionLog:
             if hit[1]:
                 pre = cells.get((uav_id, oid))
                 if pre is None:
-                    pre = cells[uav_id, oid] = (csv_cells(uav_id, oid), "\n" + csv_cells(uav_id, oid))
+                    c = csv_cells(uav_id, oid)
+                    pre = cells[uav_id, oid] = (c, "\n" + c)
                 parts += (pre[0], hit[1].replace("\n", pre[1]), "\n")
         if parts:
             self._pred.write("".join(parts))
@@ -846,9 +847,9 @@ class Mission:
 
     def _hold(self, ei: np.ndarray, ej: np.ndarray, bound: np.ndarray, pu: np.ndarray,
               po: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Hold this instant's candidate pairs apart by their bound (see :meth:`_settle`); return the
-        others (a bound not positive: the exact test, warm started), their held instants settled, that
-        still need their clearance now."""
+        """Hold this instant's candidate pairs ``(ei, ej)`` that their ``bound`` puts apart (see
+        :meth:`_settle`) and return the others, whose exact test needs its warm start now: their held
+        instants settled first, those whose bound is still below their minimum."""
         self._q += 1
         b = bound[ei, ej]
         apart = b > 0.0
