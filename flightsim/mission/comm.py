@@ -134,7 +134,7 @@ class Network:
 
     def _up(self, ids: list[str], links: set[tuple[str, str]]) -> np.ndarray:
         """(N, N) directed links (in the order of ``ids``) that carry their packet this sample (one
-        loss draw each, in a fixed order: the directed links sorted by id)."""
+        loss draw each, in a fixed order: the directed links sorted by id; none without loss)."""
         idx = {u: k for k, u in enumerate(ids)}
         n = len(ids)
         up = np.zeros((n, n), dtype=bool)
