@@ -31,6 +31,7 @@ Rows are written as the run goes; the summary is written however the run ends.
 from __future__ import annotations
 
 import functools
+import gc
 import math
 import signal
 import threading
@@ -56,6 +57,7 @@ from flightsim.flight.vehicle import FLYING, Vehicle
 from flightsim.geometry import _kernels as _gk
 from flightsim.geometry.ellipsoid import Body, body_intersects, separation_bound, separation_bounds
 from flightsim.identification.model import load_model
+from flightsim.mission import _kernels as _mk
 from flightsim.mission import sensing
 from flightsim.mission.comm import Network, Packet, carry_forward, track_velocity
 from flightsim.mission.manager import MissionManager, TargetView, UAVView
@@ -165,13 +167,18 @@ class MissionLog:
         self._events = folder.writer("events.csv", EVENT_COLUMNS)
         #: predictions.csv, its rows formatted by trackfile.estimate_lines (see predictions()).
         self._pred = folder.text("predictions.csv", PREDICTION_COLUMNS)
-        self._meas = folder.writer("measurements.csv", MEASUREMENT_COLUMNS)
+        #: measurements.csv, its rows formatted by hand (see measurements()).
+        self._meas = folder.text("measurements.csv", MEASUREMENT_COLUMNS)
+        #: object id -> its cell of measurements.csv with its comma (csv_cells).
+        self._meas_cells: dict = {}
         #: plans.csv, its rows formatted by the plan log (see PlanLog._rows).
         self.plans = folder.text("plans.csv", PLAN_COLUMNS)
         self._folder = folder
-        #: (id of an estimate, id of its motion model) -> (the estimate, its lines), this sample's.
+        #: (id of an estimate, id of its motion model) -> (the estimate, its lines joined without the
+        #: last newline), this sample's.
         self._rows_cache: dict = {}
-        #: (UAV id, object id) -> their cells of predictions.csv with their commas (csv_cells).
+        #: (UAV id, object id) -> their cells of predictions.csv with their commas (csv_cells), alone
+        #: and after a newline.
         self._pred_cells: dict = {}
 
     def event(self, t_s: float, event: str, oid: str, other: str) -> None:
@@ -182,14 +189,26 @@ class MissionLog:
         """Rows of ``trajectories.csv``, formatted (``\\n``-terminated lines)."""
         self._traj.write(text)
 
-    def measurements(self, object_id: str, m: Measurement, received_by: list[str]) -> None:
-        """One measurement, once, with the UAVs whose TCUs received it (space-separated ids)."""
-        # Python floats (tolist) format as numpy's do; math.sqrt is np.sqrt (both correctly rounded; a
-        # negative variance, which np.sqrt makes NaN, is NaN here too).
-        x, y, z = np.asarray(m.position_m, dtype=float).tolist()
-        sd = [math.sqrt(v) if v >= 0.0 else math.nan for v in np.diagonal(m.cov_m2).tolist()]
-        self._meas.writerow([f"{m.t_s:.3f}", object_id, *("%.6f,%.6f,%.6f,%.6f,%.6f,%.6f" % (x, y, z, *sd)).split(","),  # noqa: UP031
-                             m.source, " ".join(received_by)])
+    def measurements(self, items, received_by: list[str]) -> None:
+        """Measurements (object id, :class:`Measurement`), each once, with the UAVs whose TCUs received
+        them (``received_by``, written space-separated), as the CSV writer would write their rows (the
+        numbers need no quoting; the ids' cells are made by :func:`csv_cells`)."""
+        cells, tails = self._meas_cells, {}
+        rb = " ".join(received_by)
+        rows = []
+        for object_id, m in items:
+            # Python floats (tolist) format as numpy's do; math.sqrt is np.sqrt (both correctly rounded; a
+            # negative variance, which np.sqrt makes NaN, is NaN here too).
+            x, y, z = np.asarray(m.position_m, dtype=float).tolist()
+            sd = [math.sqrt(v) if v >= 0.0 else math.nan for v in np.diagonal(m.cov_m2).tolist()]
+            oc = cells.get(object_id)
+            if oc is None:
+                oc = cells[object_id] = csv_cells(object_id)
+            tail = tails.get(m.source)
+            if tail is None:
+                tail = tails[m.source] = csv_cells(m.source, rb)[:-1]
+            rows.append("%.3f,%s%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%s\n" % (m.t_s, oc, x, y, z, *sd, tail))  # noqa: UP031
+        self._meas.write("".join(rows))
 
     def new_sample(self) -> None:
         """A TCU sample begins: the rows of the last one's estimates are not needed again."""
@@ -199,7 +218,8 @@ class MissionLog:
         """One TCU's estimates and predictions of every object it tracks this sample.
 
         The TCUs of a group share their estimates (the track pool): each shared one is formatted
-        once per sample and its rows reused for every TCU holding it.
+        once per sample, its lines joined, and its text reused for every TCU holding it, the TCU's
+        cells put before each line by one ``str.replace`` (a line holds no newline but its last).
         """
         cache, cells = self._rows_cache, self._pred_cells
         parts = []
@@ -207,11 +227,13 @@ class MissionLog:
             key = (id(est), id(tr.motion))
             hit = cache.get(key)
             if hit is None or hit[0] is not est:
-                hit = cache[key] = (est, estimate_lines(tr, est))
-            pre = cells.get((uav_id, oid))
-            if pre is None:
-                pre = cells[uav_id, oid] = csv_cells(uav_id, oid)
-            parts.extend(pre + line for line in hit[1])
+                hit = cache[key] = (est, "".join(estimate_lines(tr, est))[:-1])
+            if hit[1]:
+                pre = cells.get((uav_id, oid))
+                if pre is None:
+                    c = csv_cells(uav_id, oid)
+                    pre = cells[uav_id, oid] = (c, "\n" + c)
+                parts += (pre[0], hit[1].replace("\n", pre[1]), "\n")
         if parts:
             self._pred.write("".join(parts))
 
@@ -236,6 +258,22 @@ def _signals_as_interrupt():
     finally:
         for sig, h in old.items():
             signal.signal(sig, h)
+
+
+@contextmanager
+def _frozen_heap():
+    """The objects alive when the loop starts (the FDMs, models, tracks: most of a fleet's heap) kept
+    out of the garbage collector's passes until it ends (``gc.freeze``): each full pass would walk
+    them all again, for nothing (they stay alive through the run). Cyclic garbage made during the
+    run is collected as before. A heap someone else froze is left as it is."""
+    if gc.get_freeze_count():
+        yield
+        return
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
 
 
 def _tcu_config(sc: Scenario, u: UAVSpec) -> TCUConfig:
@@ -337,6 +375,12 @@ class Mission:
         #: (UAV, object) -> the last sensor-bias estimate of that UAV's track of the object.
         self._bias: dict = {}
         self._drift = sc.weather is not None and getattr(sc.weather, "drift_objects", False)
+        #: Per fleet, its members' (object index, slot): their states are read from the fleet at once
+        #: (see _object_states). None when the objects drift (each object's state then says where it is).
+        self._fleet_members = None if self._drift else [
+            (f, [(k, o.slot) for k, o in enumerate(self.objects) if o.fleet is f]) for f in self._fleets.values()]
+        #: The objects whose states are read one by one (every object when they drift).
+        self._solo = [(k, o) for k, o in enumerate(self.objects) if o.fleet is None or self._fleet_members is None]
         self.plan_log = PlanLog(None, sc.ts_s)
         self.t_s = 0.0
         self.collisions = 0
@@ -410,6 +454,15 @@ class Mission:
                                        else a.safety_body.sphere for a in self.uavs], dtype=float)
         #: (N, M, 3) last closest point on each UAV's safety ellipsoid to each object (NaN: none yet).
         self._closest = np.full((len(self.uavs), len(self.objects), 3), np.nan)
+        #: Clearances held (see _settle): every UAV a sphere (of positive radius), some obstacle not.
+        self._lazy = (self.LAZY_CLEARANCES and self._any_ellipsoid_obstacle and self._uav_spheres_all
+                      and bool(np.all(self._r_sphere_uav > 0.0)))
+        #: The instants' held pairs since the last settling: (instant, UAV rows, object columns, their
+        #: separation bounds [m], the instant's UAV (N, 3) and object (M, 3) positions [m]).
+        self._held: list[tuple] = []
+        self._q = 0  # the checks' instants counted (the held entries' time order)
+        #: (N, M) the instant up to which each pair's held entries are settled.
+        self._settled_q = np.zeros((len(self.uavs), len(self.objects)), dtype=np.int64)
 
     def _vehicle_kw(self, k: int) -> dict:
         """Weather for the ``k``-th JSBSim vehicle, with a turbulence seed of its own (JSBSim's default
@@ -427,9 +480,25 @@ class Mission:
         inst = self._instant()
         return inst.ust, inst.ost
 
+    def _object_states(self) -> list:
+        """Every object's :meth:`TruthObject.state` now, a fleet's members from its kinematics at once
+        (what their own calls return: the fleet's position rows, speeds and headings)."""
+        members = self._fleet_members
+        if members is None:
+            return [o.state() for o in self.objects]
+        ost: list = [None] * len(self.objects)
+        for k, o in self._solo:
+            ost[k] = o.state()
+        for f, slots in members:
+            P, speeds, headings = f.kinematics()
+            rows = list(zip(P, speeds, headings))  # P row by row: its read-only views, as P[slot]
+            for k, slot in slots:
+                ost[k] = rows[slot]
+        return ost
+
     def _read_states(self) -> tuple[list, list]:
         if not self._flown_ahead:
-            return [a.vehicle.state() for a in self.uavs], [o.state() for o in self.objects]
+            return [a.vehicle.state() for a in self.uavs], self._object_states()
         # The UAVs flown through the sample ahead (see _fly_sample) are read from their records: at
         # a log instant, the state there; between log instants (fine steps, where none of their
         # pairs is checked) the next log instant's.
@@ -437,7 +506,7 @@ class Mission:
         if k < 0:  # the sample's first instant is read before any UAV is flown ahead
             raise RuntimeError(f"states at t = {self.t_s:g} s read after UAVs were flown ahead")
         ahead = self._flown_ahead
-        ost = [o.state() for o in self.objects] if self._objects_ahead is None else self._objects_ahead[k]
+        ost = self._object_states() if self._objects_ahead is None else self._objects_ahead[k]
         return [a.vehicle.state() if i not in ahead else ahead[i][k] for i, a in enumerate(self.uavs)], ost
 
     def _instant(self) -> _Instant:
@@ -546,31 +615,32 @@ class Mission:
         self._manage(t, ust, tgt_reports)
         if self.log is not None:  # a target's measurement reaches the TCUs chasing it
             for o in self.targets:
-                self.log.measurements(o.id, tgt_reports[o.id].measurements[0],
+                self.log.measurements([(o.id, tgt_reports[o.id].measurements[0])],
                                       [u for u in ids if self.manager.assigned[u] == o.id and not self.manager.done(u)])
         if self.log is not None:
             for a in self.uavs:  # each measurement once, with the UAVs it reaches (its own and its group)
-                reach = self.network.reached.get(a.spec.id, ())
-                for oid, m in own[a.spec.id].items():
-                    self.log.measurements(oid, m, [a.spec.id, *reach])
+                if own[a.spec.id]:
+                    self.log.measurements(own[a.spec.id].items(), [a.spec.id, *self.network.reached.get(a.spec.id, ())])
         avoid = sc.mission.avoid_uavs
         if self.log is not None:
             self.log.new_sample()
         #: The reports of one set of this sample's packets (own and received, by source): every UAV
         #: of a group receiving them all gets the same list, built once.
         same_reports: dict[tuple, list] = {}
+        mutual, rank = sc.mission.uav_priority == "mutual", self._rank
+        # Without latency every packet that arrives is of this sample.
+        all_now = self.network.config.latency_samples == 0
         for a, s in zip(self.uavs, ust):
             uid = a.spec.id
             got = arrived[uid]
-            if avoid:
-                for d in got:
-                    if d.hops == 1 and d.packet.plan is not None and (
-                            sc.mission.uav_priority == "mutual" or self._rank[d.packet.source] < self._rank[uid]):
-                        a.peer_plans[d.packet.source] = d.packet.plan
+            if avoid:  # the plans of direct neighbours (of higher priority unless mutual), the last one per source
+                r_u = rank[uid]
+                a.peer_plans.update([(d.packet.source, d.packet.plan) for d in got if d.hops == 1 and d.packet.plan
+                                     is not None and (mutual or rank[d.packet.source] < r_u)])
             # Packets of this sample only (no late one to carry forward): the reports depend on
             # which sources they come from, nothing else.
-            key = (tuple(sorted([uid, *(d.packet.source for d in got)]))
-                   if all(d.packet.t_s >= t for d in got) else None)
+            key = (tuple(sorted([uid, *[d.packet.source for d in got]]))
+                   if all_now or all(d.packet.t_s >= t for d in got) else None)
             reports = same_reports.get(key) if key is not None else None
             if reports is None:
                 known: dict[str, list] = {oid: [m] for oid, m in own[uid].items()}
@@ -733,6 +803,8 @@ class Mission:
         bodies: dict[int, Body] = {}
         if self._any_ellipsoid_obstacle:
             ei, ej = np.nonzero(self._ellipsoid_obstacle & (bound < self._min_clear))
+            if self._lazy and ei.size:
+                ei, ej = self._hold(ei, ej, bound, pu, po)
             if ei.size:  # one compiled call for every pair that needs its exact clearance
                 Qu = self._uav_shapes(inst.ust) if Qu is None else Qu
                 wu, Uu = self._w_uav, self._U_uav
@@ -767,6 +839,67 @@ class Mission:
             if a.contact:
                 a.contact = {oid for oid in a.contact
                              if maybe[i, self._index[oid]] or not (live is None or live[i, self._index[oid]])}
+
+    #: Sphere-ellipsoid clearances held and settled later (see _settle); False: computed at once.
+    LAZY_CLEARANCES = True
+    #: Held instants are settled at least this often (bounds the memory they hold).
+    SETTLE_EVERY = 24
+
+    def _hold(self, ei: np.ndarray, ej: np.ndarray, bound: np.ndarray, pu: np.ndarray,
+              po: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Hold this instant's candidate pairs ``(ei, ej)`` that their ``bound`` puts apart (see
+        :meth:`_settle`) and return the others, whose exact test needs its warm start now: their held
+        instants settled first, those whose bound is still below their minimum."""
+        self._q += 1
+        b = bound[ei, ej]
+        apart = b > 0.0
+        if apart.any():
+            self._held.append((self._q, ei[apart], ej[apart], b[apart], pu, po))
+        ei, ej = ei[~apart], ej[~apart]
+        if ei.size:
+            self._settle(ei, ej)
+            self._settled_q[ei, ej] = self._q
+            still = bound[ei, ej] < self._min_clear[ei, ej]
+            ei, ej = ei[still], ej[still]
+        if len(self._held) >= self.SETTLE_EVERY:
+            self._settle()
+        return ei, ej
+
+    def _settle(self, ei: np.ndarray | None = None, ej: np.ndarray | None = None) -> None:
+        """Settle the held clearances of the pairs ``(ei, ej)`` (every pair: None): their minimum so far
+        and last closest point (``_min_clear``, ``_closest``) as the checks of every held instant in turn
+        would leave them.
+
+        A UAV's safety sphere and an ellipsoid apart by their separation bound have a clearance
+        (:func:`~flightsim.geometry._kernels.sphere_distance`) that no warm start changes, so it need
+        not be computed at the instant: the instants where it could set a new minimum are held, and
+        settled (:func:`flightsim.mission._kernels.settle`) before the pair's exact test needs its
+        warm start, every :attr:`SETTLE_EVERY` held instants and for the summary. An approaching pair,
+        whose minimum falls every instant, then has the clearance of its few closest instants computed
+        rather than of every one.
+        """
+        held = self._held
+        if not held:
+            return
+        q = np.concatenate([np.full(len(h[1]), h[0], dtype=np.int64) for h in held])
+        ii = np.concatenate([h[1] for h in held])
+        jj = np.concatenate([h[2] for h in held])
+        b = np.concatenate([h[3] for h in held])
+        keep = q > self._settled_q[ii, jj]
+        if ei is not None:
+            pick = np.zeros(self._min_clear.shape, dtype=bool)
+            pick[ei, ej] = True
+            keep &= pick[ii, jj]
+        else:
+            self._held = []
+        idx = np.nonzero(keep)[0]
+        if idx.size:
+            pu = np.concatenate([h[4][h[1]] for h in held])[idx]
+            po = np.concatenate([h[5][h[2]] for h in held])[idx]
+            ii, jj, b, q = ii[idx], jj[idx], b[idx], q[idx]
+            order = np.lexsort((b, ii * self._min_clear.shape[1] + jj))
+            _mk.settle(order, ii, jj, b, q, pu, po, self._r_sphere_uav, self._w_obj, self._U_obj,
+                       self._min_clear, self._closest)
 
     def _peak_banks(self, ust: list) -> None:
         """Each UAV's peak bank so far, with its state now (the loiter's apart)."""
@@ -1250,7 +1383,7 @@ class Mission:
             try:
                 # Small matrices only: BLAS threads would cost more in hand-offs than they save, and
                 # with another process on the machine far more (issue 13).
-                with _signals_as_interrupt(), threadpool_limits(limits=1):
+                with _signals_as_interrupt(), threadpool_limits(limits=1), _frozen_heap():
                     self._contacts(0.0)
                     self._uav_contacts(0.0)
                     for _ in range(n_samples):
@@ -1317,6 +1450,7 @@ class Mission:
         return out
 
     def _summary(self, status: str, mission_time: float | None, wall_s: float) -> dict:
+        self._settle()
         all_ms = np.concatenate([np.asarray(a.solve_ms) for a in self.uavs]) if self.uavs else np.zeros(0)
 
         def pct(q):
