@@ -202,6 +202,26 @@ def test_a_collision_is_caught_between_samples(tmp_path):
     assert [e["event"] for e in ev if e["event"] != "assign"][:1] == ["detect"]
 
 
+def test_the_mission_runs_its_blas_on_one_thread(tmp_path, monkeypatch):
+    # Small matrices: BLAS threads cost more than they save, far more with another process on the
+    # machine (issue 13). Inside the run every BLAS library the process loaded runs one thread,
+    # and after it the limits are as they were.
+    from threadpoolctl import threadpool_info
+
+    before = [(i["filepath"], i["num_threads"]) for i in threadpool_info()]
+    seen = []
+    sample = Mission._sample
+
+    def spy(self, *a, **k):
+        seen.append({i["filepath"]: i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"})
+        return sample(self, *a, **k)
+
+    monkeypatch.setattr(Mission, "_sample", spy)
+    Mission(load_scenario(scenario(tmp_path, duration=4.0))).run(tmp_path / "run", progress=False)
+    assert seen and all(d and set(d.values()) == {1} for d in seen)
+    assert [(i["filepath"], i["num_threads"]) for i in threadpool_info()] == before
+
+
 def test_same_seed_gives_byte_identical_files(tmp_path):
     p = scenario(tmp_path, target_x=900.0, obstacle=OBSTACLE.format(x=500.0), duration=16.0)
     for d in ("a", "b"):

@@ -43,7 +43,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 from tqdm import tqdm
 
 from flightsim.estimation.ekf import Measurement
@@ -276,6 +276,20 @@ def _frozen_heap():
         gc.unfreeze()
 
 
+@functools.cache
+def _blas() -> ThreadpoolController:
+    """The process's BLAS libraries (threadpoolctl), found at the first mission: finding them costs
+    about 1.5 ms, a limit on the found ones 20 us (numpy and SciPy, whose BLAS the compiled kernels
+    call too, are loaded by then)."""
+    return ThreadpoolController()
+
+
+def _one_blas_thread():
+    """A context in which BLAS runs on one thread: small matrices only, where threads would cost
+    more in hand-offs than they save, and with another process on the machine far more (issue 13)."""
+    return _blas().limit(limits=1)
+
+
 def _tcu_config(sc: Scenario, u: UAVSpec) -> TCUConfig:
     base = TCUConfig()
     p = sc.planner
@@ -305,7 +319,7 @@ class Mission:
     SMALL_PAIRS = 24
 
     def __init__(self, sc: Scenario) -> None:
-        with threadpool_limits(limits=1):  # small matrices: see run()
+        with _one_blas_thread():
             self._build(sc)
 
     def _build(self, sc: Scenario) -> None:
@@ -1381,9 +1395,7 @@ class Mission:
             bar = tqdm(total=round(sc.duration_s, 3), unit="s", desc=sc.name, disable=None if progress else True,
                        bar_format="{desc}: {percentage:3.0f}%|{bar}| t = {n:.0f}/{total:.0f} s [{elapsed}<{remaining}]")
             try:
-                # Small matrices only: BLAS threads would cost more in hand-offs than they save, and
-                # with another process on the machine far more (issue 13).
-                with _signals_as_interrupt(), threadpool_limits(limits=1), _frozen_heap():
+                with _signals_as_interrupt(), _one_blas_thread(), _frozen_heap():
                     self._contacts(0.0)
                     self._uav_contacts(0.0)
                     for _ in range(n_samples):
