@@ -344,6 +344,123 @@ def min_exponent(centers, trace, origin, reach, two_k2):
     return low
 
 
+@njit(cache=True, error_model="numpy")
+def cov_bound(centers, cov, extra, origin, reach, two_k2):
+    """:func:`min_exponent` with the traces ``tr cov + extra`` (``cov`` (K, h, 3, 3), ``extra`` (K,)), as
+    ``np.einsum("ktii->kt", cov) + extra[:, None]`` rounds them (``(C00 + C11) + C22``, then the extra)."""
+    K, h = centers.shape[0], centers.shape[1]
+    trace = np.empty((K, h))
+    for k in range(K):
+        for t in range(h):
+            trace[k, t] = (cov[k, t, 0, 0] + cov[k, t, 1, 1] + cov[k, t, 2, 2]) + extra[k]
+    return min_exponent(centers, trace, origin, reach, two_k2)
+
+
+@njit(cache=True, error_model="numpy")
+def enlarged_variances(Q1, Q2, nominal, centers, cov, d, q, sweep, origin, reach, two_k2):
+    """:func:`enlarged` of ``Q1`` and ``Q2`` in the directions ``nominal - centers`` (``nominal`` (h, 3),
+    ``centers`` (K, h, 3); the same subtraction as numpy's), then :func:`swept_variances`: the first
+    step's swept ``E`` (K, 3, 3), ``M`` (K, h, 3, 3) and the exact bound (K,). One call for the TCU's
+    obstacles (``sweep`` False, ``d`` and ``q`` unused) and peers."""
+    K, h = centers.shape[0], centers.shape[1]
+    dirs = np.empty((K, h, 3))
+    for k in range(K):
+        for t in range(h):
+            for i in range(3):
+                dirs[k, t, i] = nominal[t, i] - centers[k, t, i]
+    S, M, low = swept_variances(enlarged(Q1, Q2, dirs), cov, d, q, sweep, centers, origin, reach, two_k2)
+    return S[:, 0].copy(), M, low
+
+
+@njit(cache=True, error_model="numpy")
+def shifted_plan(P, C, lag, h_p, sigma_ts):
+    """:func:`flightsim.planning.peers.shift_plan` of positions ``P`` (h, 3) and variances ``C`` (h, 3, 3)
+    for a lag in ``[0, h)``, packed as :attr:`flightsim.planning.peers.Shifted.packed` (h_p, 15).
+
+    The numpy code's operations in its order, so the same bits: past the plan's end (and, when there
+    is such a step, at every step) ``p + k v`` with ``v = P[-1] - P[-2]`` (zero for h = 1) and
+    ``C + (sigma_ts k)^2 I`` (``sigma_ts`` the extrapolation's growth per step), the steps
+    ``p[t] - p[t - 1]`` with the first ``p[0] - (2 p[0] - p[1])`` (zero for h_p = 1).
+    """
+    h = P.shape[0]
+    out = np.empty((h_p, 15))
+    beyond = lag + h_p > h
+    v = np.zeros(3)
+    if beyond and h > 1:
+        for i in range(3):
+            v[i] = P[h - 1, i] - P[h - 2, i]
+    for t in range(h_p):
+        src = min(lag + t, h - 1)
+        k = float(max(lag + t - (h - 1), 0))
+        g = sigma_ts * k
+        grow = g * g
+        for i in range(3):
+            p = P[src, i]
+            out[t, i] = p + k * v[i] if beyond else p
+            for j in range(3):
+                c = C[src, i, j]
+                out[t, 6 + 3 * i + j] = c + grow * (1.0 if i == j else 0.0) if beyond else c
+    for t in range(h_p):
+        for i in range(3):
+            if h_p == 1:
+                prev = out[0, i]
+            elif t == 0:
+                prev = 2.0 * out[0, i] - out[1, i]
+            else:
+                prev = out[t - 1, i]
+            out[t, 3 + i] = out[t, i] - prev
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def peer_bound(packed, nominal, tr_e, origin, reach, two_k2):
+    """The cheap bound of :meth:`flightsim.planning.tcu.TCU._peer_terms` on stacked shifted plans
+    (:attr:`flightsim.planning.peers.Shifted.packed`, (K, h, 15)) for the receiver's nominal positions
+    ``nominal`` (h, 3) and upper bounds ``tr_e`` (K,) of ``tr E``: the relative displacements over
+    each step (K, h, 3) and the smallest bound of eq. 27's exponent over the horizon (K,; NaN where any
+    step's is).
+
+    The numpy code's element-wise arithmetic in its order, so the same bits: the own step
+    ``nominal[t] - nominal[t - 1]`` (the first ``nominal[0] - (2 nominal[0] - nominal[1])``, zero for
+    h = 1), ``q = 0.25 ((r0 r0 + r1 r1) + r2 r2)`` (``np.sum`` over the last axis),
+    ``tr M <= (C00 + C11) + C22 + (sqrt(tr_e) + sqrt(q))^2`` (``np.einsum("ktii->kt")``), then
+    :func:`_exponent`.
+    """
+    K, h = packed.shape[0], packed.shape[1]
+    own = np.empty((h, 3))
+    for t in range(h):
+        for i in range(3):
+            if h == 1:
+                prev = nominal[0, i]
+            elif t == 0:
+                prev = 2.0 * nominal[0, i] - nominal[1, i]
+            else:
+                prev = nominal[t - 1, i]
+            own[t, i] = nominal[t, i] - prev
+    rel = np.empty((K, h, 3))
+    low = np.empty(K)
+    for k in range(K):
+        se = np.sqrt(tr_e[k])
+        m = np.inf
+        nan = False
+        for t in range(h):
+            r0 = packed[k, t, 3] - own[t, 0]
+            r1 = packed[k, t, 4] - own[t, 1]
+            r2 = packed[k, t, 5] - own[t, 2]
+            rel[k, t, 0] = r0
+            rel[k, t, 1] = r1
+            rel[k, t, 2] = r2
+            s = se + np.sqrt(0.25 * (r0 * r0 + r1 * r1 + r2 * r2))
+            trace = (packed[k, t, 6] + packed[k, t, 10] + packed[k, t, 14]) + s * s
+            x = _exponent(packed[k, t], origin[t], reach[t], two_k2, trace)
+            if math.isnan(x):
+                nan = True
+            elif x < m:
+                m = x
+        low[k] = np.nan if nan else m
+    return rel, low
+
+
 _WARM = False
 
 
@@ -370,5 +487,16 @@ def warm_up() -> None:
     for sweep in (True, False):
         swept_variances(np.ones((1, 1, 3, 3)), np.ones((1, 1, 3, 3)), np.ones((1, 1, 3)), np.ones((1, 1)), sweep,
                         np.ones((1, 1, 3)), np.ones((1, 2)), np.ones(1), 2.0)
+    packed = np.ones((1, 1, 15))  # peers' plans, stacked (peers.Shifted.packed)
+    P_ro, C_ro = np.ones((2, 3)), np.ones((2, 3, 3))
+    P_ro.flags.writeable = C_ro.flags.writeable = False  # a PeerPlan's arrays are read only
+    shifted_plan(P_ro, C_ro, 1, 2, 1.0)
     min_exponent(np.ones((1, 1, 3)), np.ones((1, 1)), np.ones((1, 2)), np.ones(1), 2.0)
+    cov_bound(np.ones((1, 1, 3)), np.ones((1, 1, 3, 3)), np.ones(1), np.ones((1, 2)), np.ones(1), 2.0)
+    peer_bound(packed, np.ones((1, 3)), np.ones(1), np.ones((1, 2)), np.ones(1), 2.0)
+    for Q2 in (Q, Q_ro):  # obstacles (their own shapes), then peers (plans stacked: views)
+        enlarged_variances(Q, Q2, np.ones((1, 3)), np.ones((1, 1, 3)), np.ones((1, 1, 3, 3)), np.ones((1, 1, 3)),
+                           np.ones((1, 1)), False, np.ones((1, 2)), np.ones(1), 2.0)
+        enlarged_variances(Q, Q2, np.ones((1, 3)), packed[:, :, 0:3], packed[:, :, 6:15].reshape(1, 1, 3, 3),
+                           np.ones((1, 1, 3)), np.ones((1, 1)), True, np.ones((1, 2)), np.ones(1), 2.0)
     _WARM = True

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flightsim.geometry.ellipsoid import Ellipsoid
+from flightsim.planning import _kernels
 
 
 @dataclass(frozen=True, slots=True)
@@ -114,16 +115,17 @@ class Shifted:
         The displacement over each step, ``positions_m[t] - positions_m[t - 1]``, the first
         extrapolated back one step (zero for h_p = 1): the peer's part of the relative motion
         of :func:`swept`.
+    packed : ndarray, shape (h_p, 15)
+        Per step ``[position (3), step (3), variance (9, row by row)]``: the other arrays are views
+        of it (a receiver stacks one array per peer, not three).
     """
 
     positions_m: np.ndarray
     cov_m2: np.ndarray
     heading_rad: np.ndarray
     step_m: np.ndarray
+    packed: np.ndarray
 
-
-_EYE3 = np.eye(3)
-_EYE3.flags.writeable = False
 
 #: Growth of the standard deviation of a peer's position where its plan is extrapolated
 #: past its end (after latency) [m/s].
@@ -145,22 +147,15 @@ def shift_plan(peer: PeerPlan, t_s: float, ts_s: float, h_p: int
 
 
 def _shift(peer: PeerPlan, lag: int, ts_s: float, h_p: int) -> Shifted:
-    """:func:`shift_plan` for a lag in ``[0, h)``, with the steps of :class:`Shifted`."""
-    P, C, H = peer.positions_m, peer.cov_m2, peer.headings()
-    h = P.shape[0]
-    idx = np.arange(lag, lag + h_p)  # index into the peer's arrays of each of our taus
-    inside = np.minimum(idx, h - 1)
-    pos, cov, hd = P[inside], C[inside], H[inside]  # copies (fancy indexing)
-    if lag + h_p > h:  # steps past the plan's end
-        v = (P[-1] - P[-2]) if h > 1 else np.zeros(3)
-        k = np.maximum(idx - (h - 1), 0)
-        pos += k[:, None] * v
-        grow = (EXTRAPOLATION_SIGMA_MPS * ts_s * k) ** 2
-        cov += grow[:, None, None] * _EYE3
-    step = pos - (np.concatenate((2 * pos[:1] - pos[1:2], pos[:-1])) if h_p > 1 else pos)
-    for a in (pos, cov, hd, step):
+    """:func:`shift_plan` for a lag in ``[0, h)``, with the steps of :class:`Shifted` (compiled:
+    :func:`flightsim.planning._kernels.shifted_plan`, the numbers of its numpy form in ``tests/test_tcu_fast.py``)."""
+    H = peer.headings()
+    inside = np.minimum(np.arange(lag, lag + h_p), H.shape[0] - 1)  # index into the peer's arrays of each tau
+    hd = H[inside]  # a copy (fancy indexing)
+    packed = _kernels.shifted_plan(peer.positions_m, peer.cov_m2, lag, h_p, EXTRAPOLATION_SIGMA_MPS * ts_s)
+    for a in (packed, hd):
         a.flags.writeable = False
-    return Shifted(pos, cov, hd, step)
+    return Shifted(packed[:, 0:3], packed[:, 6:15].reshape(h_p, 3, 3), hd, packed[:, 3:6], packed)
 
 
 def shift_plans(peers, t_s: float, ts_s: float, h_p: int

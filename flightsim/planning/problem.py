@@ -34,6 +34,7 @@ speed of the internal model, ``sqrt(s^2 + zdot^2)``, inside its bounds at every 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -83,6 +84,37 @@ class ObstacleTerm:
     k1: float
 
 
+class ObstacleStack(Sequence):
+    """Many obstacles' eq. 27 terms as stacked arrays (what the TCU builds each sample), read as a
+    sequence of :class:`ObstacleTerm` (each made when asked for).
+
+    A fleet's UAV has dozens of terms each sample (obstacles and peers' plans); the planner needs
+    them stacked, so they are kept stacked rather than made into objects and stacked again.
+
+    Parameters
+    ----------
+    positions_m : ndarray, shape (o, h_p, 3)
+    M_m2 : ndarray, shape (o, h_p, 3, 3)
+    k1 : ndarray, shape (o,)
+        Contiguous float arrays (taken as they are, not copied).
+    """
+
+    __slots__ = ("M_m2", "k1", "positions_m")
+
+    def __init__(self, positions_m: np.ndarray, M_m2: np.ndarray, k1: np.ndarray) -> None:
+        if not (positions_m.shape[0] == M_m2.shape[0] == k1.shape[0]):
+            raise ValueError(f"{positions_m.shape[0]} positions, {M_m2.shape[0]} variances, {k1.shape[0]} weights")
+        self.positions_m, self.M_m2, self.k1 = positions_m, M_m2, k1
+
+    def __len__(self) -> int:
+        return self.k1.shape[0]
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return [self[j] for j in range(len(self))[i]]
+        return ObstacleTerm(self.positions_m[i], self.M_m2[i], float(self.k1[i]))
+
+
 @dataclass(frozen=True, slots=True)
 class PlanningProblem:
     """Everything one solve needs; built by the TCU each sample (SI units, radians)."""
@@ -101,7 +133,7 @@ class PlanningProblem:
     dr_hi: np.ndarray
     lam: np.ndarray  # (3,) Lambda per channel, eq. 26 [cost / unit^2]
     target_m: np.ndarray | None = None  # (h_p, 3) n_tgt(k+tau|k)
-    obstacles: tuple[ObstacleTerm, ...] = ()
+    obstacles: tuple[ObstacleTerm, ...] | ObstacleStack = ()
     k2: float = 1.0
     sensor_center_m: np.ndarray | None = None  # (3,) eq. 34
     sensor_Qinv: np.ndarray | None = None  # (3, 3)
@@ -150,11 +182,16 @@ class PlanningProblem:
             "rng": _tile(np.maximum(np.asarray(self.dr_hi, float) - np.asarray(self.dr_lo, float), 1e-9), hc),
         }
         if self.obstacles:
-            M = np.stack([ob.M_m2 for ob in self.obstacles])  # (o, h_p, 3, 3)
-            pre["O"] = np.ascontiguousarray(np.stack([ob.position_m for ob in self.obstacles]), dtype=float)
+            obs = self.obstacles
+            if isinstance(obs, ObstacleStack):  # stacked already (the same values)
+                M, O, k1 = obs.M_m2, obs.positions_m, obs.k1
+            else:
+                M = np.stack([ob.M_m2 for ob in obs])  # (o, h_p, 3, 3)
+                O = np.stack([ob.position_m for ob in obs])
+                k1 = np.array([ob.k1 for ob in obs])
+            pre["O"] = np.ascontiguousarray(O, dtype=float)
             pre["Minv"] = np.ascontiguousarray(_inv(self.k2 * M))  # positive definite
-            pre["coef"] = np.ascontiguousarray(
-                np.array([ob.k1 for ob in self.obstacles])[:, None] / np.sqrt(_det(M)))
+            pre["coef"] = np.ascontiguousarray(k1[:, None] / np.sqrt(_det(M)))
         self._cache["pre"] = pre
         return pre
 

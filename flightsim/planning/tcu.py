@@ -66,7 +66,7 @@ from flightsim.planning._linalg import det as _det
 from flightsim.planning._linalg import inv as _inv
 from flightsim.planning.mpc import Planner, PlannerConfig, PlanResult
 from flightsim.planning.peers import PeerPlan, quarter_square, swept
-from flightsim.planning.problem import ObstacleTerm, PlanningProblem
+from flightsim.planning.problem import ObstacleStack, ObstacleTerm, PlanningProblem
 from flightsim.planning.uav_model import (
     DISTURBANCES,
     POSITION_UPDATES,
@@ -234,7 +234,7 @@ class PlanRecord:
     peers: tuple[str, ...] = ()
 
 
-#: The displacements and their quarter squares of no sweep (obstacles: :func:`_kernels.swept_variances`).
+#: The displacements and their quarter squares of no sweep (obstacles: :func:`_kernels.enlarged_variances`).
 _NO_SWEEP = (np.zeros((0, 0, 3)), np.zeros((0, 0)))
 
 #: The 3 x 3 identity, read only.
@@ -493,35 +493,41 @@ class TCU:
         return ObstacleTerm(np.ascontiguousarray(centers_m, dtype=float), M, k1_i)
 
     def _obstacle_terms(self, seen, nominal_m: np.ndarray, Q_safe: np.ndarray, Q_safe_ref: np.ndarray,
-                        d_pred: np.ndarray) -> list[ObstacleTerm]:
-        """The eq. 27 terms of the tracked obstacles ``seen`` ((report, prediction) pairs) at once:
-        :meth:`_term` on stacked arrays (the same numbers), those that cannot matter dropped first
-        by the bound of :meth:`_may_matter` with :meth:`_trace_bound` for ``tr E``."""
+                        d_pred: np.ndarray) -> ObstacleStack | None:
+        """The eq. 27 terms of the tracked obstacles ``seen`` ((report, prediction) pairs) at once, stacked
+        (None if none can matter): :meth:`_term` on stacked arrays (the same numbers), those that cannot
+        matter dropped first by the bound of :meth:`_may_matter` with :meth:`_trace_bound` for ``tr E``."""
         c = self.config
         centers = np.stack([pr.position_m for _, pr in seen])
         cov = np.stack([pr.cov_m2 for _, pr in seen])
-        tr_m = np.einsum("ktii->kt", cov) + np.array([self._trace_bound(rep.shape) for rep, _ in seen])[:, None]
-        low = _kernels.min_exponent(centers, tr_m, *self._reach(d_pred), 2.0 * c.k2)  # _min_exponent, compiled
+        origin, reach = self._reach(d_pred)
+        low = _kernels.cov_bound(centers, cov, np.array([self._trace_bound(rep.shape) for rep, _ in seen]), origin,
+                                 reach, 2.0 * c.k2)  # _min_exponent with tr M <= tr C + the bound of tr E
         maybe = np.flatnonzero(low <= self.PRUNE_EXPONENT * (1.0 + 1e-6))
         if maybe.size == 0:
-            return []
+            return None
         shapes = [self._object_shape(seen[k][0].shape) for k in maybe]
         Q_obj = np.stack([Q for Q, _ in shapes])
-        centers, cov = centers[maybe], cov[maybe]
-        E = _kernels.enlarged(Q_obj[:, None], self._stacked_safety(Q_safe), nominal_m - centers)
-        _, M, low = _kernels.swept_variances(E, cov, _NO_SWEEP[0], _NO_SWEEP[1], False, centers, *self._reach(d_pred),
-                                             2.0 * c.k2)  # M = C + E and the exact bound of _min_exponent
-        ok = low <= self.PRUNE_EXPONENT
-        terms = []
-        for j in np.flatnonzero(ok).tolist():
+        if maybe.size < len(seen):
+            centers, cov = centers[maybe], cov[maybe]
+        # enlarged, M = C + E and the exact bound of _min_exponent in one compiled pass
+        _, M, low = _kernels.enlarged_variances(Q_obj[:, None], self._stacked_safety(Q_safe), nominal_m, centers, cov,
+                                                *_NO_SWEEP, False, origin, reach, 2.0 * c.k2)
+        ok = np.flatnonzero(low <= self.PRUNE_EXPONENT)
+        if ok.size == 0:
+            return None
+        k1 = []
+        for j in ok.tolist():
             k1_i = shapes[j][1]
             if k1_i is None:  # the weight depends on the two shapes alone: once per obstacle shape
                 det_e = float(np.linalg.det(minkowski_outer(Q_obj[j], Q_safe_ref)))
                 k1_i = c.k1 * det_e ** (1.0 / 6.0) * math.sqrt(det_e)
                 shape = seen[maybe[j]][0].shape
                 self._bounds[id(shape), "k1"] = (shape, k1_i)
-            terms.append(ObstacleTerm(np.ascontiguousarray(centers[j]), M[j], k1_i))
-        return terms
+            k1.append(k1_i)
+        if ok.size < M.shape[0]:
+            centers, M = centers[ok], M[ok]
+        return ObstacleStack(np.ascontiguousarray(centers), M, np.array(k1))
 
     def _object_shape(self, shape: Ellipsoid) -> tuple[np.ndarray, float | None]:
         """An obstacle's shape matrix unturned and its eq. 27 weight if known (``_obstacle_terms``),
@@ -533,71 +539,73 @@ class TCU:
         return hit[1], (k1[1] if k1 is not None and k1[0] is shape else None)
 
     def _peer_terms(self, peers, t_s: float, nominal_m: np.ndarray, Q_safe: np.ndarray, d_pred: np.ndarray
-                    ) -> tuple[list[ObstacleTerm], list[str]]:
-        """The eq. 27 terms of all peers' plans at once (:meth:`_term` on stacked arrays, the same numbers).
+                    ) -> tuple[ObstacleStack | None, list[str]]:
+        """The eq. 27 terms of all peers' plans at once (:meth:`_term` on stacked arrays, the same numbers),
+        stacked, with the ids of the peers they come from (None and none if no plan can matter).
 
         Every plan is shifted onto this horizon (:meth:`~flightsim.planning.peers.PeerPlan.shifted`);
         those whose potential cannot be felt are dropped before any enlargement by the bound of
         :meth:`_may_matter` with an upper bound of ``tr M`` that needs no direction
-        (:meth:`_trace_bound`); the rest are enlarged (eq. 29), swept
-        (:func:`~flightsim.planning.peers.swept`) and tested exactly as one object is.
+        (:meth:`_trace_bound`; compiled: :func:`_kernels.peer_bound`); the rest are enlarged (eq. 29),
+        swept (:func:`~flightsim.planning.peers.swept`) and tested exactly as one object is.
         """
         c = self.config
-        kept, shifts = [], []
+        kept, shifts, tr_e, spheres = [], [], [], []
         for peer in peers:
             sh = peer.shifted(t_s, self.ts_s, c.h_p)  # kept in the plan: once for all its receivers
             if sh is not None:
                 kept.append(peer)
                 shifts.append(sh)
+                tb, sphere = self._peer_safety(peer.safety)
+                tr_e.append(tb)
+                spheres.append(sphere)
         if not kept:
-            return [], []
+            return None, []
         peers = kept
-        pos = np.stack([sh.positions_m for sh in shifts])
-        cov = np.stack([sh.cov_m2 for sh in shifts])
-        # Relative displacements over each step (the first extrapolated back one step, for both).
-        own_step = nominal_m - (np.vstack([2 * nominal_m[:1] - nominal_m[1:2], nominal_m[:-1]]) if c.h_p > 1
-                                else nominal_m)
-        rel = np.stack([sh.step_m for sh in shifts]) - own_step
-        # The cheap bound first: tr M <= tr C + (sqrt(tr E_ub) + |rel| / 2)^2 (the sweep's trace).
-        tr_e = np.array([self._trace_bound(p.safety) for p in peers])[:, None]
-        q = 0.25 * np.sum(rel * rel, axis=-1)
-        tr_m = np.einsum("ktii->kt", cov) + (np.sqrt(tr_e) + np.sqrt(q)) ** 2
-        low = _kernels.min_exponent(pos, tr_m, *self._reach(d_pred), 2.0 * c.k2)  # _min_exponent, compiled
+        packed = np.stack([sh.packed for sh in shifts])  # (K, h_p, 15): positions, steps, variances
+        # The cheap bound first: tr M <= tr C + (sqrt(tr E_ub) + |rel| / 2)^2 (the sweep's trace), with
+        # the relative displacements over each step (the first extrapolated back one step, for both).
+        origin, reach = self._reach(d_pred)
+        rel, low = _kernels.peer_bound(packed, nominal_m, np.array(tr_e), origin, reach, 2.0 * c.k2)
         maybe = np.flatnonzero(low <= self.PRUNE_EXPONENT * (1.0 + 1e-6))
         if maybe.size == 0:
-            return [], []
-        shapes = self._bounds
-        safeties = [peers[k].safety for k in maybe]
-        sf = safeties[0]
-        if sf.is_sphere and all(o is sf for o in safeties):  # the usual fleet: one safety sphere
-            hit = shapes.get((id(sf), "shape"))
-            if hit is None or hit[0] is not sf:
-                hit = shapes[id(sf), "shape"] = (sf, sf.shape())
-            Q_peer = hit[1][None, None]
+            return None, []
+        first = spheres[maybe[0]]
+        if first is not None and all(spheres[k] is not None and spheres[k][0] == first[0] for k in maybe.tolist()):
+            Q_peer = first[1][None, None]  # the usual fleet: one safety sphere
         else:
             Q_peer = np.empty((maybe.size, c.h_p, 3, 3))
-            for j, k in enumerate(maybe):
-                sf = safeties[j]
-                if sf.is_sphere:
-                    hit = shapes.get((id(sf), "shape"))
-                    if hit is None or hit[0] is not sf:
-                        hit = shapes[id(sf), "shape"] = (sf, sf.shape())
-                    Q_peer[j] = hit[1]
-                else:
-                    Q_peer[j] = [sf.shape(yaw_offset_rad=h) for h in shifts[k].heading_rad]
+            for j, k in enumerate(maybe.tolist()):
+                sf = peers[k].safety
+                Q_peer[j] = (spheres[k][1] if spheres[k] is not None
+                             else [sf.shape(yaw_offset_rad=h) for h in shifts[k].heading_rad])
         if maybe.size < len(peers):  # (a dense fleet keeps most: no copies then)
-            pos, cov, rel = pos[maybe], cov[maybe], rel[maybe]
-        # enlarged, swept (peers.swept), M = C + E and the exact bound of _min_exponent in two compiled passes
-        E = _kernels.enlarged(Q_peer, self._stacked_safety(Q_safe), nominal_m - pos)
-        E, M, low = _kernels.swept_variances(E, cov, rel, quarter_square(rel), True, pos, *self._reach(d_pred),
-                                             2.0 * c.k2)
+            packed, rel = packed[maybe], rel[maybe]
+        pos = packed[:, :, 0:3]
+        # enlarged, swept (peers.swept), M = C + E and the exact bound of _min_exponent in one compiled pass
+        E0, M, low = _kernels.enlarged_variances(Q_peer, self._stacked_safety(Q_safe), nominal_m, pos,
+                                                 packed[:, :, 6:15].reshape(-1, c.h_p, 3, 3), rel, quarter_square(rel),
+                                                 True, origin, reach, 2.0 * c.k2)
         ok = np.flatnonzero(low <= self.PRUNE_EXPONENT)
-        terms, used = [], []
-        for j, k, de in zip(ok.tolist(), maybe[ok].tolist(), _det(E[ok, 0]).tolist()):
-            k1_i = c.k1 * de ** (1.0 / 6.0) * math.sqrt(de)
-            terms.append(ObstacleTerm(pos[j], M[j], k1_i))
-            used.append(peers[k].uav_id)
-        return terms, used
+        if ok.size == 0:
+            return None, []
+        k1 = [c.k1 * de ** (1.0 / 6.0) * math.sqrt(de) for de in _det(E0[ok] if ok.size < len(E0) else E0).tolist()]
+        used = [peers[k].uav_id for k in maybe[ok].tolist()]
+        if ok.size < M.shape[0]:
+            M = M[ok]
+        return ObstacleStack(pos[ok], M, np.array(k1)), used
+
+    def _peer_safety(self, sf: Ellipsoid) -> tuple[float, tuple | None]:
+        """A peer's safety ellipsoid: :meth:`_trace_bound`, and for a sphere ``(key, shape matrix)`` with
+        ``key`` its semi-axes and angles (None otherwise: it turns with the peer). Spheres of equal keys
+        have the same shape matrix to the bit (the same computation on the same numbers), so that the
+        ellipsoids of a fleet, each its UAV's own object, are one matrix for :func:`_kernels.enlarged`."""
+        hit = self._bounds.get((id(sf), "peer"))
+        if hit is None or hit[0] is not sf:
+            sphere = ((tuple(sf.semi_axes_m.tolist()) + tuple(np.asarray(sf.euler_rad, float).tolist()), sf.shape())
+                      if sf.is_sphere else None)
+            hit = self._bounds[id(sf), "peer"] = (sf, self._trace_bound(sf), sphere)
+        return hit[1], hit[2]
 
     def _safety_shape(self) -> np.ndarray:
         """This UAV's safety ellipsoid's shape matrix unturned (read only): the configuration's, so
@@ -686,10 +694,15 @@ class TCU:
             if pred is not None:
                 preds[rep.object_id] = pred
                 seen.append((rep, pred))
-        terms = self._obstacle_terms(seen, nominal, Q_safe, Q_safe_ref, d_pred) if seen else []
+        terms = self._obstacle_terms(seen, nominal, Q_safe, Q_safe_ref, d_pred) if seen else None
         own = [p for p in peers if not (p.uav_id == self.uav_id and self.uav_id)]
-        peer_terms, used = self._peer_terms(own, t_s, nominal, Q_safe, d_pred) if own else ([], [])
-        terms.extend(peer_terms)
+        peer_terms, used = self._peer_terms(own, t_s, nominal, Q_safe, d_pred) if own else (None, [])
+        if terms is None or peer_terms is None:
+            terms = terms or peer_terms or ()
+        else:  # the obstacles' terms, then the peers'
+            terms = ObstacleStack(*(np.concatenate((a, b)) for a, b in
+                                    zip((terms.positions_m, terms.M_m2, terms.k1),
+                                        (peer_terms.positions_m, peer_terms.M_m2, peer_terms.k1))))
         self._used_peers = tuple(used)
         th = self.internal.outputs[1]
         r_prev = self.internal.r_applied.copy()
@@ -705,7 +718,7 @@ class TCU:
             r_lo=np.array([c.speed_range_mps[0], th - c.heading_span_rad, c.z_range_m[0]]),
             r_hi=np.array([c.speed_range_mps[1], th + c.heading_span_rad, c.z_range_m[1]]),
             dr_lo=np.array([-d for d in dr]), dr_hi=np.array(dr), lam=np.asarray(c.lam),
-            target_m=target_m, obstacles=tuple(terms), k2=c.k2,
+            target_m=target_m, obstacles=terms, k2=c.k2,
             sensor_center_m=sensor_center, sensor_Qinv=sensor_Qinv,
             speed_lo_mps=c.speed_range_mps[0], speed_hi_mps=c.speed_range_mps[1],
             trapezoid=self.internal.trapezoid, wind_mps=dist.wind_mps.copy() if dist.has_wind else None)
