@@ -217,3 +217,32 @@ def test_stacked_terms_give_the_problem_of_the_terms():
         assert _bits(a._pre()[key]) == _bits(b._pre()[key])
     ra, rb = tcu.planner.solve(a), tcu.planner.solve(b)
     assert _bits(ra.R) == _bits(rb.R) and ra.cost == rb.cost
+
+
+def test_compiled_mismatch_statistics_are_the_numpy_ones():
+    """``TCU._mismatch_update`` and ``TCU.mismatch_cov`` as numpy computed them: the outer products folded
+    per tau (in order when a tau repeats), ``(S + prior) / (w + n0)`` floored per axis with ``np.maximum``."""
+    from flightsim.planning import _kernels
+
+    rng = np.random.default_rng(RNG_SEED + 50)
+    h, lam, n0, floor2 = 10, 0.98, 3.0, 9.0
+    for trial in range(2000):
+        S = rng.normal(size=(h, 3, 3)) * rng.uniform(0.1, 1e3)
+        w = rng.uniform(0.0, 50.0, size=h)
+        k = int(rng.integers(1, 12))
+        idx = rng.integers(0, h, size=k) if trial % 2 else rng.permutation(h)[:k]
+        rows = rng.normal(size=(k, 3)) * rng.uniform(1.0, 3000.0)
+        measured = rng.normal(size=3) * 1000.0
+        S_want, w_want = S.copy(), w.copy()
+        for i, row in zip(idx, rows):
+            e = row - measured
+            S_want[i] = lam * S_want[i] + np.outer(e, e)
+            w_want[i] = lam * w_want[i] + 1.0
+        _kernels.mismatch_fold(S, w, idx.astype(np.intp), rows, measured, lam)
+        assert _bits(S) == _bits(S_want) and _bits(w) == _bits(w_want)
+        prior = np.abs(rng.normal(size=(h, 3, 3))) * rng.uniform(1.0, 100.0)
+        S[rng.random(size=(h, 3, 3)) < 0.02] = np.nan
+        cov = (S + prior) / (w + n0)[:, None, None]
+        add = np.maximum(floor2 - np.einsum("tii->ti", cov), 0.0)
+        want = cov + add[:, :, None] * np.eye(3)[None]
+        assert _bits(_kernels.mismatch_cov(S, w, prior, n0, floor2)) == _bits(want)

@@ -461,6 +461,43 @@ def peer_bound(packed, nominal, tr_e, origin, reach, two_k2):
     return rel, low
 
 
+@njit(cache=True, error_model="numpy")
+def mismatch_fold(S, w, idx, rows, measured, lam):
+    """Fold prediction errors into the TCU's mismatch statistics in place, one at a time in order:
+    ``S[i] = lam S[i] + e e^T``, ``w[i] = lam w[i] + 1`` with ``e = rows[j] - measured``, ``i = idx[j]``
+    (numpy's element-wise operations: ``np.outer``'s products, then the sum)."""
+    for j in range(idx.shape[0]):
+        i = idx[j]
+        e0 = rows[j, 0] - measured[0]
+        e1 = rows[j, 1] - measured[1]
+        e2 = rows[j, 2] - measured[2]
+        e = (e0, e1, e2)
+        for a in range(3):
+            for b in range(3):
+                S[i, a, b] = lam * S[i, a, b] + e[a] * e[b]
+        w[i] = lam * w[i] + 1.0
+
+
+@njit(cache=True, error_model="numpy")
+def mismatch_cov(S, w, prior, n0, floor2):
+    """:meth:`flightsim.planning.tcu.TCU.mismatch_cov` from its statistics: ``C = (S + prior) / (w + n0)``,
+    then ``C + max(floor2 - C_ii, 0) I`` row by row (``np.maximum``: a NaN kept; the difference is never
+    -0), added to every element of the row as numpy's broadcast product with the identity does."""
+    h = S.shape[0]
+    out = np.empty((h, 3, 3))
+    for t in range(h):
+        den = w[t] + n0
+        for a in range(3):
+            for b in range(3):
+                out[t, a, b] = (S[t, a, b] + prior[t, a, b]) / den
+        for a in range(3):
+            x = floor2 - out[t, a, a]
+            add = x if (x > 0.0 or math.isnan(x)) else 0.0
+            for b in range(3):
+                out[t, a, b] = out[t, a, b] + add * (1.0 if a == b else 0.0)
+    return out
+
+
 _WARM = False
 
 
@@ -491,6 +528,8 @@ def warm_up() -> None:
     P_ro, C_ro = np.ones((2, 3)), np.ones((2, 3, 3))
     P_ro.flags.writeable = C_ro.flags.writeable = False  # a PeerPlan's arrays are read only
     shifted_plan(P_ro, C_ro, 1, 2, 1.0)
+    mismatch_fold(z((1, 3, 3)), z(1), np.zeros(1, dtype=np.intp), z((1, 3)), z(3), 0.5)
+    mismatch_cov(z((1, 3, 3)), z(1), z((1, 3, 3)), 3.0, 9.0)
     min_exponent(np.ones((1, 1, 3)), np.ones((1, 1)), np.ones((1, 2)), np.ones(1), 2.0)
     cov_bound(np.ones((1, 1, 3)), np.ones((1, 1, 3, 3)), np.ones(1), np.ones((1, 2)), np.ones(1), 2.0)
     peer_bound(packed, np.ones((1, 3)), np.ones(1), np.ones((1, 2)), np.ones(1), 2.0)

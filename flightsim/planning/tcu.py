@@ -237,10 +237,6 @@ class PlanRecord:
 #: The displacements and their quarter squares of no sweep (obstacles: :func:`_kernels.enlarged_variances`).
 _NO_SWEEP = (np.zeros((0, 0, 3)), np.zeros((0, 0)))
 
-#: The 3 x 3 identity, read only.
-_EYE3 = np.eye(3)
-_EYE3.flags.writeable = False
-
 
 @functools.lru_cache(maxsize=16)
 def _shift_index(n: int, h_c: int) -> np.ndarray:
@@ -421,19 +417,9 @@ class TCU:
             if 1 <= tau <= uav_m.shape[0]:
                 idx.append(tau - 1)
                 rows.append(uav_m[tau - 1])
-        if not idx:
-            return
-        if len(set(idx)) < len(idx):  # two plans of one sample (not in a mission): one at a time, in order
-            for i, row in zip(idx, rows):
-                e = row - measured_m
-                self._mm_sum[i] = lam * self._mm_sum[i] + np.outer(e, e)
-                self._mm_w[i] = lam * self._mm_w[i] + 1.0
-            return
-        # every tau once: the same element-wise operations as one plan at a time, in one go
-        e = np.array(rows) - measured_m
-        idx = np.array(idx)
-        self._mm_sum[idx] = lam * self._mm_sum[idx] + e[:, :, None] * e[:, None, :]
-        self._mm_w[idx] = lam * self._mm_w[idx] + 1.0
+        if idx:  # one at a time, in order (two plans of one sample, not in a mission, fold in turn); compiled
+            _kernels.mismatch_fold(self._mm_sum, self._mm_w, np.array(idx, dtype=np.intp), np.array(rows),
+                                   np.asarray(measured_m, dtype=float), lam)
 
     def mismatch_cov(self) -> np.ndarray:
         """Variance of this UAV's own prediction at each tau, (h_p, 3, 3) [m^2].
@@ -449,10 +435,8 @@ class TCU:
             tau = np.arange(1, c.h_p + 1)
             prior = ((c.position_noise_m + tau * self.ts_s * 1.0) ** 2)[:, None, None] * np.eye(3)[None]
             self._mm_prior = n0 * prior
-        cov = (self._mm_sum + self._mm_prior) / (self._mm_w + n0)[:, None, None]
-        d = np.einsum("tii->ti", cov)
-        add = np.maximum(c.mismatch_floor_m**2 - d, 0.0)
-        return cov + add[:, :, None] * _EYE3[None]
+        # (S + prior) / (w + n0), each axis floored: compiled (the numbers of its numpy form, tests/test_tcu_fast.py)
+        return _kernels.mismatch_cov(self._mm_sum, self._mm_w, self._mm_prior, n0, c.mismatch_floor_m**2)
 
     # --- the planning problem --------------------------------------------------------
 
