@@ -246,3 +246,60 @@ def test_compiled_mismatch_statistics_are_the_numpy_ones():
         add = np.maximum(floor2 - np.einsum("tii->ti", cov), 0.0)
         want = cov + add[:, :, None] * np.eye(3)[None]
         assert _bits(_kernels.mismatch_cov(S, w, prior, n0, floor2)) == _bits(want)
+
+
+def _starts_before(planner, problem, warm):
+    """``Planner.starts`` as it was, one start at a time in Python (the reference of its compiled pass)."""
+    import math
+
+    from flightsim.planning import _kernels
+    from flightsim.planning.mpc import _SAME_START, clip_plan
+    from flightsim.planning.problem import _tile
+
+    held = _tile(problem.r_prev, problem.h_c)
+    out = [clip_plan(problem, warm), clip_plan(problem, held)]
+    e = problem._eval(out[0])
+    if planner.config.extra_starts and e["j_obt"] > planner.config.near_share * e["f"]:
+        d = math.radians(planner.config.turn_deg)
+        for sign in (1.0, -1.0):
+            r = held.reshape(problem.h_c, 3).copy()
+            r[:, 1] += sign * d * np.minimum(1.0, np.arange(1, problem.h_c + 1) / 2.0)
+            out.append(clip_plan(problem, r.reshape(-1)))
+        if problem.target_m is not None:
+            mid = problem.target_m[problem.h_p // 2]
+            bearing = math.atan2(mid[1] - problem.p0_m[1], mid[0] - problem.p0_m[0])
+            th = problem.r_prev[1]
+            bearing = th + math.atan2(math.sin(bearing - th), math.cos(bearing - th))
+            r = held.reshape(problem.h_c, 3).copy()
+            r[:, 1] = bearing
+            out.append(clip_plan(problem, r.reshape(-1)))
+    keep = _kernels.distinct_starts(np.array(out), _SAME_START)
+    return [R for R, k in zip(out, keep) if k]
+
+
+@pytest.mark.parametrize("turn_deg", [45.0, 2.0, -30.0])
+def test_compiled_starts_are_the_python_starts(turn_deg):
+    from dataclasses import replace
+
+    from flightsim.planning.mpc import PlannerConfig
+    from flightsim.planning.problem import ObstacleStack
+
+    rng = np.random.default_rng(RNG_SEED + 60)
+    tcu = _tcu(planner=PlannerConfig(turn_deg=turn_deg))
+    h = tcu.config.h_p
+    extra = 0
+    for trial in range(60):
+        th = float(rng.uniform(-3.0, 3.0))
+        target = np.tile([float(rng.uniform(-5e3, 5e3)), float(rng.uniform(-5e3, 5e3)), -400.0], (h, 1))
+        problem, *_ = tcu.problem(2.0 * trial, [0.0, 0.0, -400.0], None, [], target_path_m=target)
+        r_prev = problem.r_prev.copy()
+        r_prev[1] = th
+        pos = np.tile([float(rng.uniform(50.0, 800.0)), float(rng.uniform(-300.0, 300.0)), -400.0], (1, h, 1))
+        stack = ObstacleStack(pos, np.broadcast_to(np.eye(3) * 1e4, (1, h, 3, 3)).copy(), np.array([1e9]))
+        p = replace(problem, r_prev=r_prev, obstacles=stack if trial % 4 else (),
+                    target_m=None if trial % 5 == 0 else problem.target_m)
+        warm = rng.normal(size=p.n) * np.tile([6.0, 3.0, 30.0], p.h_c) + np.tile(r_prev, p.h_c)
+        got, want = tcu.planner.starts(p, warm), _starts_before(tcu.planner, p, warm)
+        extra += len(want) > 2
+        assert len(got) == len(want) and all(_bits(a) == _bits(b) for a, b in zip(got, want))
+    assert extra > 0

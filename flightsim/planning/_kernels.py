@@ -210,6 +210,34 @@ def clip_plan(R, r_prev, dr_lo, dr_hi, r_lo, r_hi):
 
 
 @njit(cache=True)
+def plan_starts(warm, held, with_turns, turn, with_bearing, bearing, r_prev, dr_lo, dr_hi, r_lo, r_hi, tol):
+    """The starts of :meth:`flightsim.planning.mpc.Planner.starts` after the warm start ``warm`` (clipped
+    already), each clipped (:func:`clip_plan`), those near an earlier one dropped (:func:`distinct_starts`):
+    the setpoints ``held``; with ``with_turns`` their headings turned by ``+-turn min(1, (i + 1) / 2)`` at
+    setpoint ``i``; with ``with_bearing`` the headings all ``bearing``. Returns the kept starts (k, n)."""
+    n = warm.shape[0]
+    S = np.empty((5, n))
+    S[0] = warm
+    S[1] = clip_plan(held, r_prev, dr_lo, dr_hi, r_lo, r_hi)
+    k = 2
+    if with_turns:
+        for sign in (1.0, -1.0):
+            r = held.copy()
+            for i in range(n // 3):
+                r[3 * i + 1] += sign * turn * min(1.0, (i + 1) / 2.0)
+            S[k] = clip_plan(r, r_prev, dr_lo, dr_hi, r_lo, r_hi)
+            k += 1
+    if with_bearing:
+        r = held.copy()
+        for i in range(n // 3):
+            r[3 * i + 1] = bearing
+        S[k] = clip_plan(r, r_prev, dr_lo, dr_hi, r_lo, r_hi)
+        k += 1
+    keep = distinct_starts(S[:k], tol)
+    return S[:k][keep]
+
+
+@njit(cache=True)
 def distinct_starts(S, tol):
     """Which of the starts ``S`` (k, n) to keep: each that is not within ``tol`` (3,) per channel,
     at every setpoint, of an earlier kept one (``max |R - U| < tol`` per channel; a NaN is never
@@ -521,6 +549,7 @@ def warm_up() -> None:
     for Q2 in (Q, Q_ro):
         enlarged(Q, Q2, np.ones((1, 1, 3)))
     distinct_starts(np.zeros((2, n)), Q_ro[0, 0, 0])
+    plan_starts(z(n), z(n), True, 1.0, True, 0.0, z(3), -np.ones(3), np.ones(3), -np.ones(3), np.ones(3), Q_ro[0, 0, 0])
     for sweep in (True, False):
         swept_variances(np.ones((1, 1, 3, 3)), np.ones((1, 1, 3, 3)), np.ones((1, 1, 3)), np.ones((1, 1)), sweep,
                         np.ones((1, 1, 3)), np.ones((1, 2)), np.ones(1), 2.0)

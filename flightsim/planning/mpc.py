@@ -152,32 +152,28 @@ class Planner:
             sqp.warm_up()
 
     def starts(self, problem: PlanningProblem, warm: np.ndarray) -> list[np.ndarray]:
-        held = _tile(problem.r_prev, problem.h_c)  # the current setpoints held (clip_plan copies it)
-        out = [clip_plan(problem, warm), clip_plan(problem, held)]
+        warm = clip_plan(problem, warm)
         # Far from every obstacle along the warm path the potential is flat there: the problem is
         # locally the smooth no-obstacle one and the extra starts would all end where warm does.
         if problem.obstacles:
-            e = problem._eval(out[0])
+            e = problem._eval(warm)
             near = e["j_obt"] > self.config.near_share * e["f"]
         else:
             near = False
-        if self.config.extra_starts and near:
-            d = math.radians(self.config.turn_deg)
-            for sign in (1.0, -1.0):
-                r = held.reshape(problem.h_c, 3).copy()
-                r[:, 1] += sign * d * np.minimum(1.0, np.arange(1, problem.h_c + 1) / 2.0)
-                out.append(clip_plan(problem, r.reshape(-1)))
-            if problem.target_m is not None:
-                mid = problem.target_m[problem.h_p // 2]
-                bearing = math.atan2(mid[1] - problem.p0_m[1], mid[0] - problem.p0_m[0])
-                th = problem.r_prev[1]
-                bearing = th + math.atan2(math.sin(bearing - th), math.cos(bearing - th))
-                r = held.reshape(problem.h_c, 3).copy()
-                r[:, 1] = bearing
-                out.append(clip_plan(problem, r.reshape(-1)))
-        # Starts within a few degrees and metres of an earlier one end in the same minimum.
-        keep = _kernels.distinct_starts(np.array(out), _SAME_START)
-        return [R for R, k in zip(out, keep) if k]
+        extra = bool(self.config.extra_starts and near)
+        bearing = 0.0
+        if extra and problem.target_m is not None:
+            mid = problem.target_m[problem.h_p // 2]
+            bearing = math.atan2(mid[1] - problem.p0_m[1], mid[0] - problem.p0_m[0])
+            th = problem.r_prev[1]
+            bearing = th + math.atan2(math.sin(bearing - th), math.cos(bearing - th))
+        # The current setpoints held, turned left and right, pointed at the target; each clipped, and
+        # those within a few degrees and metres of an earlier one dropped (they end in the same minimum).
+        pre = problem._pre()
+        S = _kernels.plan_starts(warm, _tile(problem.r_prev, problem.h_c), extra, math.radians(self.config.turn_deg),
+                                 extra and problem.target_m is not None, bearing, pre["r_prev"], pre["dr_lo"],
+                                 pre["dr_hi"], pre["r_lo"], pre["r_hi"], _SAME_START)
+        return list(S)
 
     @staticmethod
     def _preconditioner(problem: PlanningProblem, R: np.ndarray) -> tuple[np.ndarray, float]:
