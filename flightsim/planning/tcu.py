@@ -396,9 +396,11 @@ class TCU:
         if oid not in self.tracks and cls not in self.classes:
             raise KeyError(f"no model for object class {cls!r}")
         opts = self.config.track_options
-        key, est = self.pool.step(self._keys.get(oid), t_s, list(rep.measurements), self.config.h_p,
+        held = self._keys.get(oid)
+        # what identifies a new track matters only when there is none yet (TrackPool.step)
+        key, est = self.pool.step(held, t_s, list(rep.measurements), self.config.h_p,
                                   lambda: Track(self.classes[cls], oid, **opts),
-                                  make_key(oid, cls, self.classes[cls], opts))
+                                  make_key(oid, cls, self.classes[cls], opts) if held is None else ())
         tr = self.pool.track(key)
         self._keys[oid] = key
         self.tracks[oid] = tr
