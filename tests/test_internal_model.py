@@ -407,19 +407,21 @@ def test_motion_positions_reference_matches_the_internal_model():
     assert replace(TCUConfig(), position_update="euler").position_update == "euler"
 
 
-def test_motion_positions_on_floats_are_the_numpy_expression_to_the_bit():
-    from flightsim.planning.uav_model import _ground_velocities
+def test_compiled_motion_positions_are_the_numpy_expression_to_the_bit():
+    from flightsim.planning.uav_model import ground_velocity
     rng = np.random.default_rng(8)
     for trap in (False, True):
         for wind in (None, [0.4, -3.0, 2.5]):
-            for n in (1, 2, 11):
+            for n in (1, 2, 11) * 200:
                 y = np.column_stack([rng.uniform(17, 32, n), rng.uniform(-7, 7, n), rng.uniform(-500, -300, n)])
                 p0 = rng.normal(size=3) * 1e4
-                v = np.array(_ground_velocities(y[:, :2].tolist(), wind)).reshape(-1, 2)
+                v = np.array([ground_velocity(s, th, wind) for s, th in y[:, :2].tolist()]).reshape(-1, 2)
                 step = 0.5 * (v[:-1] + v[1:]) if trap else v[:-1]
                 want = p0[:2] + TS * np.cumsum(step, axis=0)
                 got = motion_positions(y, p0, TS, trap, wind)
-                assert got.shape == (n - 1, 2) and np.array_equal(got, want)
+                assert got.shape == (n - 1, 2) and got.tobytes() == want.tobytes()
+                with_z = motion_positions(y, p0, TS, trap, wind, with_z=True)
+                assert with_z.tobytes() == np.column_stack([want, y[1:, 2]]).tobytes()
 
 
 def test_track_regressor_is_the_regressors_mean_and_keeps_the_sign_of_a_zero_heading():

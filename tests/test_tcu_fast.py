@@ -303,3 +303,29 @@ def test_compiled_starts_are_the_python_starts(turn_deg):
         extra += len(want) > 2
         assert len(got) == len(want) and all(_bits(a) == _bits(b) for a, b in zip(got, want))
     assert extra > 0
+
+
+@pytest.mark.parametrize("update", ["trapezoid", "euler"])
+def test_internal_model_advance_on_floats_is_the_numpy_update(update):
+    """``InternalModel.advance``: the position update as numpy computed it (``ground_velocity`` arrays)."""
+    from pathlib import Path
+
+    from flightsim.identification.model import load_model
+    from flightsim.planning.uav_model import InternalModel, ground_velocity
+
+    uav = load_model(Path(__file__).resolve().parents[1] / "identification/uav.json")
+    rng = np.random.default_rng(RNG_SEED + 70)
+    a = InternalModel(uav, [0.0, 0.0, -400.0], [22.0, 0.3, -400.0], update)
+    ref = InternalModel(uav, [0.0, 0.0, -400.0], [22.0, 0.3, -400.0], update)
+    for _ in range(300):
+        r = np.array([rng.uniform(17.0, 32.0), rng.uniform(-6.0, 6.0), rng.uniform(-600.0, -200.0)])
+        a.advance(r)
+        y0 = ref.outputs
+        ref.x = ref.A @ ref.x + ref.B @ r
+        y1 = ref.outputs
+        v = ground_velocity(y0[0], y0[1])
+        if ref.trapezoid:
+            v = 0.5 * (v + ground_velocity(y1[0], y1[1]))
+        ref.position_m[:2] += ref.ts_s * v
+        ref.position_m[2] = y1[2]
+        assert _bits(a.position_m) == _bits(ref.position_m) and _bits(a.x) == _bits(ref.x)

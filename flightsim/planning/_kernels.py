@@ -489,6 +489,40 @@ def peer_bound(packed, nominal, tr_e, origin, reach, two_k2):
     return rel, low
 
 
+@njit(cache=True)
+def motion_positions(y, p0, ts, trap, has_wind, wind, with_z):
+    """:func:`flightsim.planning.uav_model.motion_positions`: the ground velocities of ``y`` (n+1, 3)
+    (:func:`~flightsim.planning.uav_model.ground_velocity` of each row, ``wind`` (3,) with ``has_wind``),
+    their running sum from the first step on (``np.cumsum``), ``p0 + ts sum`` per axis, and with
+    ``with_z`` the outputs' ``z``. Returns (n, 2) or (n, 3). The same operations in the same order on
+    the same doubles as the Python floats (``math.cos`` and ``math.sin`` are libm's either way)."""
+    n = max(y.shape[0] - 1, 0)
+    vx = np.empty(n + 1)
+    vy = np.empty(n + 1)
+    for j in range(y.shape[0]):
+        s, th = y[j, 0], y[j, 1]
+        c, sn = math.cos(th), math.sin(th)
+        g = s + (wind[0] + wind[1] * c + wind[2] * sn) if has_wind else s
+        vx[j] = g * c
+        vy[j] = g * sn
+    out = np.empty((n, 3 if with_z else 2))
+    ax = ay = 0.0
+    for i in range(n):
+        if trap:
+            sx, sy = 0.5 * (vx[i] + vx[i + 1]), 0.5 * (vy[i] + vy[i + 1])
+        else:
+            sx, sy = vx[i], vy[i]
+        if i == 0:
+            ax, ay = sx, sy
+        else:
+            ax, ay = ax + sx, ay + sy
+        out[i, 0] = p0[0] + ts * ax
+        out[i, 1] = p0[1] + ts * ay
+        if with_z:
+            out[i, 2] = y[i + 1, 2]
+    return out
+
+
 @njit(cache=True, error_model="numpy")
 def mismatch_fold(S, w, idx, rows, measured, lam):
     """Fold prediction errors into the TCU's mismatch statistics in place, one at a time in order:
@@ -559,6 +593,9 @@ def warm_up() -> None:
     shifted_plan(P_ro, C_ro, 1, 2, 1.0)
     mismatch_fold(z((1, 3, 3)), z(1), np.zeros(1, dtype=np.intp), z((1, 3)), z(3), 0.5)
     mismatch_cov(z((1, 3, 3)), z(1), z((1, 3, 3)), 3.0, 9.0)
+    for trap in (True, False):
+        for with_z in (True, False):
+            motion_positions(z((2, 3)), z(3), 1.0, trap, True, z(3), with_z)
     min_exponent(np.ones((1, 1, 3)), np.ones((1, 1)), np.ones((1, 2)), np.ones(1), 2.0)
     cov_bound(np.ones((1, 1, 3)), np.ones((1, 1, 3, 3)), np.ones(1), np.ones((1, 2)), np.ones(1), 2.0)
     peer_bound(packed, np.ones((1, 3)), np.ones(1), np.ones((1, 2)), np.ones(1), 2.0)

@@ -61,6 +61,7 @@ import numpy as np
 from scipy.linalg import solve_discrete_are
 
 from flightsim.identification.model import ObjectModel
+from flightsim.planning import _kernels
 from flightsim.planning._linalg import inv as _inv
 
 #: The 5 x 5 identity of the wind filter's update, read only.
@@ -85,20 +86,6 @@ def ground_velocity(s: float, theta: float, wind_mps=None) -> np.ndarray:
     return np.array([g * c, g * sn])
 
 
-def _ground_velocities(rows: list, wind_mps=None) -> list[list[float]]:
-    """:func:`ground_velocity` of every ``[s, theta]`` row, on Python floats: the same operations in
-    the same order (IEEE doubles either way, so the same bits) without an array per row."""
-    if wind_mps is None:
-        return [[s * c, s * sn] for s, th in rows for c, sn in ((math.cos(th), math.sin(th)),)]
-    b, wn, we = (float(w) for w in wind_mps)
-    out = []
-    for s, th in rows:
-        c, sn = math.cos(th), math.sin(th)
-        g = s + (b + wn * c + we * sn)
-        out.append([g * c, g * sn])
-    return out
-
-
 def motion_positions(y: np.ndarray, p0_m, ts_s: float, trapezoid: bool, wind_mps=None,
                      with_z: bool = False) -> np.ndarray:
     """Planar positions of the motion equations from outputs ``y`` (n+1, 3) at k..k+n.
@@ -108,22 +95,12 @@ def motion_positions(y: np.ndarray, p0_m, ts_s: float, trapezoid: bool, wind_mps
     reference of :func:`flightsim.planning._kernels.evaluate`. ``with_z``: (n, 3), the outputs'
     ``z(k+tau)`` as third column (``np.column_stack([xy, y[1:, 2]])``, the same numbers).
     """
-    yl = np.asarray(y).tolist()
-    v = _ground_velocities([row[:2] for row in yl], wind_mps)
-    # p0 + ts cumsum(step), on Python floats: numpy's operations in its order (cumsum from the
-    # first step on), so the same bits, without its per-call cost on a dozen rows
-    x0, y0 = np.asarray(p0_m, dtype=float)[:2].tolist()
-    out = []
-    ax = ay = 0.0
-    for i in range(len(v) - 1):
-        if trapezoid:
-            sx, sy = 0.5 * (v[i][0] + v[i + 1][0]), 0.5 * (v[i][1] + v[i + 1][1])
-        else:
-            sx, sy = v[i]
-        ax, ay = (sx, sy) if i == 0 else (ax + sx, ay + sy)
-        out.append([x0 + ts_s * ax, y0 + ts_s * ay, float(yl[i + 1][2])] if with_z
-                   else [x0 + ts_s * ax, y0 + ts_s * ay])
-    return np.array(out, dtype=float).reshape(-1, 3 if with_z else 2)
+    # compiled: the Python floats' operations in their order (p0 + ts cumsum(step) per axis, from the
+    # first step on), so the same bits, without numpy's per-call cost on a dozen rows
+    return _kernels.motion_positions(np.ascontiguousarray(y, dtype=float), np.asarray(p0_m, dtype=float)[:2],
+                                     float(ts_s), bool(trapezoid), wind_mps is not None,
+                                     np.zeros(3) if wind_mps is None else np.asarray(wind_mps, dtype=float),
+                                     bool(with_z))
 
 
 @dataclass(frozen=True, slots=True)
@@ -418,13 +395,18 @@ class InternalModel:
 
     def advance(self, r: np.ndarray) -> None:
         """Apply setpoints ``r`` (3,) over one period (eq. 11 or the trapezoidal rule for x, y)."""
-        y0 = self.outputs
+        s0, th0, _ = self.outputs.tolist()
         self.x = self.A @ self.x + self.B @ np.asarray(r, dtype=float)
         y1 = self.outputs
-        v = ground_velocity(y0[0], y0[1])
+        # ground_velocity at both ends (or the start), mean, times ts, added: on Python floats, the
+        # element-wise operations of the arrays in their order (the same bits, no array per step)
+        vx, vy = s0 * math.cos(th0), s0 * math.sin(th0)
         if self.trapezoid:
-            v = 0.5 * (v + ground_velocity(y1[0], y1[1]))
-        self.position_m[:2] += self.ts_s * v
+            s1, th1, _ = y1.tolist()
+            vx, vy = 0.5 * (vx + s1 * math.cos(th1)), 0.5 * (vy + s1 * math.sin(th1))
+        px, py = self.position_m[:2].tolist()
+        self.position_m[0] = px + self.ts_s * vx
+        self.position_m[1] = py + self.ts_s * vy
         self.position_m[2] = y1[2]
         self.r_applied = np.asarray(r, dtype=float).copy()
 
