@@ -588,8 +588,10 @@ class TCU:
         ellipsoids of a fleet, each its UAV's own object, are one matrix for :func:`_kernels.enlarged`."""
         hit = self._bounds.get((id(sf), "peer"))
         if hit is None or hit[0] is not sf:
-            sphere = ((tuple(sf.semi_axes_m.tolist()) + tuple(np.asarray(sf.euler_rad, float).tolist()), sf.shape())
-                      if sf.is_sphere else None)
+            sphere = None
+            if sf.is_sphere:
+                key = (*np.asarray(sf.semi_axes_m, float).tolist(), *np.asarray(sf.euler_rad, float).tolist())
+                sphere = (key, sf.shape())
             hit = self._bounds[id(sf), "peer"] = (sf, self._trace_bound(sf), sphere)
         return hit[1], hit[2]
 
