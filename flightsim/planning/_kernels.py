@@ -210,6 +210,34 @@ def clip_plan(R, r_prev, dr_lo, dr_hi, r_lo, r_hi):
 
 
 @njit(cache=True)
+def plan_starts(warm, held, with_turns, turn, with_bearing, bearing, r_prev, dr_lo, dr_hi, r_lo, r_hi, tol):
+    """The starts of :meth:`flightsim.planning.mpc.Planner.starts` after the warm start ``warm`` (clipped
+    already), each clipped (:func:`clip_plan`), those near an earlier one dropped (:func:`distinct_starts`):
+    the setpoints ``held``; with ``with_turns`` their headings turned by ``+-turn min(1, (i + 1) / 2)`` at
+    setpoint ``i``; with ``with_bearing`` the headings all ``bearing``. Returns the kept starts (k, n)."""
+    n = warm.shape[0]
+    S = np.empty((5, n))
+    S[0] = warm
+    S[1] = clip_plan(held, r_prev, dr_lo, dr_hi, r_lo, r_hi)
+    k = 2
+    if with_turns:
+        for sign in (1.0, -1.0):
+            r = held.copy()
+            for i in range(n // 3):
+                r[3 * i + 1] += sign * turn * min(1.0, (i + 1) / 2.0)
+            S[k] = clip_plan(r, r_prev, dr_lo, dr_hi, r_lo, r_hi)
+            k += 1
+    if with_bearing:
+        r = held.copy()
+        for i in range(n // 3):
+            r[3 * i + 1] = bearing
+        S[k] = clip_plan(r, r_prev, dr_lo, dr_hi, r_lo, r_hi)
+        k += 1
+    keep = distinct_starts(S[:k], tol)
+    return S[:k][keep]
+
+
+@njit(cache=True)
 def distinct_starts(S, tol):
     """Which of the starts ``S`` (k, n) to keep: each that is not within ``tol`` (3,) per channel,
     at every setpoint, of an earlier kept one (``max |R - U| < tol`` per channel; a NaN is never
@@ -344,6 +372,194 @@ def min_exponent(centers, trace, origin, reach, two_k2):
     return low
 
 
+@njit(cache=True, error_model="numpy")
+def cov_bound(centers, cov, extra, origin, reach, two_k2):
+    """:func:`min_exponent` with the traces ``tr cov + extra`` (``cov`` (K, h, 3, 3), ``extra`` (K,)), as
+    ``np.einsum("ktii->kt", cov) + extra[:, None]`` rounds them (``(C00 + C11) + C22``, then the extra)."""
+    K, h = centers.shape[0], centers.shape[1]
+    trace = np.empty((K, h))
+    for k in range(K):
+        for t in range(h):
+            trace[k, t] = (cov[k, t, 0, 0] + cov[k, t, 1, 1] + cov[k, t, 2, 2]) + extra[k]
+    return min_exponent(centers, trace, origin, reach, two_k2)
+
+
+@njit(cache=True, error_model="numpy")
+def enlarged_variances(Q1, Q2, nominal, centers, cov, d, q, sweep, origin, reach, two_k2):
+    """:func:`enlarged` of ``Q1`` and ``Q2`` in the directions ``nominal - centers`` (``nominal`` (h, 3),
+    ``centers`` (K, h, 3); the same subtraction as numpy's), then :func:`swept_variances`: the first
+    step's swept ``E`` (K, 3, 3), ``M`` (K, h, 3, 3) and the exact bound (K,). One call for the TCU's
+    obstacles (``sweep`` False, ``d`` and ``q`` unused) and peers."""
+    K, h = centers.shape[0], centers.shape[1]
+    dirs = np.empty((K, h, 3))
+    for k in range(K):
+        for t in range(h):
+            for i in range(3):
+                dirs[k, t, i] = nominal[t, i] - centers[k, t, i]
+    S, M, low = swept_variances(enlarged(Q1, Q2, dirs), cov, d, q, sweep, centers, origin, reach, two_k2)
+    return S[:, 0].copy(), M, low
+
+
+@njit(cache=True, error_model="numpy")
+def shifted_plan(P, C, lag, h_p, sigma_ts):
+    """:func:`flightsim.planning.peers.shift_plan` of positions ``P`` (h, 3) and variances ``C`` (h, 3, 3)
+    for a lag in ``[0, h)``, packed as :attr:`flightsim.planning.peers.Shifted.packed` (h_p, 15).
+
+    The numpy code's operations in its order, so the same bits: past the plan's end (and, when there
+    is such a step, at every step) ``p + k v`` with ``v = P[-1] - P[-2]`` (zero for h = 1) and
+    ``C + (sigma_ts k)^2 I`` (``sigma_ts`` the extrapolation's growth per step), the steps
+    ``p[t] - p[t - 1]`` with the first ``p[0] - (2 p[0] - p[1])`` (zero for h_p = 1).
+    """
+    h = P.shape[0]
+    out = np.empty((h_p, 15))
+    beyond = lag + h_p > h
+    v = np.zeros(3)
+    if beyond and h > 1:
+        for i in range(3):
+            v[i] = P[h - 1, i] - P[h - 2, i]
+    for t in range(h_p):
+        src = min(lag + t, h - 1)
+        k = float(max(lag + t - (h - 1), 0))
+        g = sigma_ts * k
+        grow = g * g
+        for i in range(3):
+            p = P[src, i]
+            out[t, i] = p + k * v[i] if beyond else p
+            for j in range(3):
+                c = C[src, i, j]
+                out[t, 6 + 3 * i + j] = c + grow * (1.0 if i == j else 0.0) if beyond else c
+    for t in range(h_p):
+        for i in range(3):
+            if h_p == 1:
+                prev = out[0, i]
+            elif t == 0:
+                prev = 2.0 * out[0, i] - out[1, i]
+            else:
+                prev = out[t - 1, i]
+            out[t, 3 + i] = out[t, i] - prev
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def peer_bound(packed, nominal, tr_e, origin, reach, two_k2):
+    """The cheap bound of :meth:`flightsim.planning.tcu.TCU._peer_terms` on stacked shifted plans
+    (:attr:`flightsim.planning.peers.Shifted.packed`, (K, h, 15)) for the receiver's nominal positions
+    ``nominal`` (h, 3) and upper bounds ``tr_e`` (K,) of ``tr E``: the relative displacements over
+    each step (K, h, 3) and the smallest bound of eq. 27's exponent over the horizon (K,; NaN where any
+    step's is).
+
+    The numpy code's element-wise arithmetic in its order, so the same bits: the own step
+    ``nominal[t] - nominal[t - 1]`` (the first ``nominal[0] - (2 nominal[0] - nominal[1])``, zero for
+    h = 1), ``q = 0.25 ((r0 r0 + r1 r1) + r2 r2)`` (``np.sum`` over the last axis),
+    ``tr M <= (C00 + C11) + C22 + (sqrt(tr_e) + sqrt(q))^2`` (``np.einsum("ktii->kt")``), then
+    :func:`_exponent`.
+    """
+    K, h = packed.shape[0], packed.shape[1]
+    own = np.empty((h, 3))
+    for t in range(h):
+        for i in range(3):
+            if h == 1:
+                prev = nominal[0, i]
+            elif t == 0:
+                prev = 2.0 * nominal[0, i] - nominal[1, i]
+            else:
+                prev = nominal[t - 1, i]
+            own[t, i] = nominal[t, i] - prev
+    rel = np.empty((K, h, 3))
+    low = np.empty(K)
+    for k in range(K):
+        se = np.sqrt(tr_e[k])
+        m = np.inf
+        nan = False
+        for t in range(h):
+            r0 = packed[k, t, 3] - own[t, 0]
+            r1 = packed[k, t, 4] - own[t, 1]
+            r2 = packed[k, t, 5] - own[t, 2]
+            rel[k, t, 0] = r0
+            rel[k, t, 1] = r1
+            rel[k, t, 2] = r2
+            s = se + np.sqrt(0.25 * (r0 * r0 + r1 * r1 + r2 * r2))
+            trace = (packed[k, t, 6] + packed[k, t, 10] + packed[k, t, 14]) + s * s
+            x = _exponent(packed[k, t], origin[t], reach[t], two_k2, trace)
+            if math.isnan(x):
+                nan = True
+            elif x < m:
+                m = x
+        low[k] = np.nan if nan else m
+    return rel, low
+
+
+@njit(cache=True)
+def motion_positions(y, p0, ts, trap, has_wind, wind, with_z):
+    """:func:`flightsim.planning.uav_model.motion_positions`: the ground velocities of ``y`` (n+1, 3)
+    (:func:`~flightsim.planning.uav_model.ground_velocity` of each row, ``wind`` (3,) with ``has_wind``),
+    their running sum from the first step on (``np.cumsum``), ``p0 + ts sum`` per axis, and with
+    ``with_z`` the outputs' ``z``. Returns (n, 2) or (n, 3). The same operations in the same order on
+    the same doubles as the Python floats (``math.cos`` and ``math.sin`` are libm's either way)."""
+    n = max(y.shape[0] - 1, 0)
+    vx = np.empty(n + 1)
+    vy = np.empty(n + 1)
+    for j in range(y.shape[0]):
+        s, th = y[j, 0], y[j, 1]
+        c, sn = math.cos(th), math.sin(th)
+        g = s + (wind[0] + wind[1] * c + wind[2] * sn) if has_wind else s
+        vx[j] = g * c
+        vy[j] = g * sn
+    out = np.empty((n, 3 if with_z else 2))
+    ax = ay = 0.0
+    for i in range(n):
+        if trap:
+            sx, sy = 0.5 * (vx[i] + vx[i + 1]), 0.5 * (vy[i] + vy[i + 1])
+        else:
+            sx, sy = vx[i], vy[i]
+        if i == 0:
+            ax, ay = sx, sy
+        else:
+            ax, ay = ax + sx, ay + sy
+        out[i, 0] = p0[0] + ts * ax
+        out[i, 1] = p0[1] + ts * ay
+        if with_z:
+            out[i, 2] = y[i + 1, 2]
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def mismatch_fold(S, w, idx, rows, measured, lam):
+    """Fold prediction errors into the TCU's mismatch statistics in place, one at a time in order:
+    ``S[i] = lam S[i] + e e^T``, ``w[i] = lam w[i] + 1`` with ``e = rows[j] - measured``, ``i = idx[j]``
+    (numpy's element-wise operations: ``np.outer``'s products, then the sum)."""
+    for j in range(idx.shape[0]):
+        i = idx[j]
+        e0 = rows[j, 0] - measured[0]
+        e1 = rows[j, 1] - measured[1]
+        e2 = rows[j, 2] - measured[2]
+        e = (e0, e1, e2)
+        for a in range(3):
+            for b in range(3):
+                S[i, a, b] = lam * S[i, a, b] + e[a] * e[b]
+        w[i] = lam * w[i] + 1.0
+
+
+@njit(cache=True, error_model="numpy")
+def mismatch_cov(S, w, prior, n0, floor2):
+    """:meth:`flightsim.planning.tcu.TCU.mismatch_cov` from its statistics: ``C = (S + prior) / (w + n0)``,
+    then ``C + max(floor2 - C_ii, 0) I`` row by row (``np.maximum``: a NaN kept; the difference is never
+    -0), added to every element of the row as numpy's broadcast product with the identity does."""
+    h = S.shape[0]
+    out = np.empty((h, 3, 3))
+    for t in range(h):
+        den = w[t] + n0
+        for a in range(3):
+            for b in range(3):
+                out[t, a, b] = (S[t, a, b] + prior[t, a, b]) / den
+        for a in range(3):
+            x = floor2 - out[t, a, a]
+            add = x if (x > 0.0 or math.isnan(x)) else 0.0
+            for b in range(3):
+                out[t, a, b] = out[t, a, b] + add * (1.0 if a == b else 0.0)
+    return out
+
+
 _WARM = False
 
 
@@ -367,8 +583,25 @@ def warm_up() -> None:
     for Q2 in (Q, Q_ro):
         enlarged(Q, Q2, np.ones((1, 1, 3)))
     distinct_starts(np.zeros((2, n)), Q_ro[0, 0, 0])
+    plan_starts(z(n), z(n), True, 1.0, True, 0.0, z(3), -np.ones(3), np.ones(3), -np.ones(3), np.ones(3), Q_ro[0, 0, 0])
     for sweep in (True, False):
         swept_variances(np.ones((1, 1, 3, 3)), np.ones((1, 1, 3, 3)), np.ones((1, 1, 3)), np.ones((1, 1)), sweep,
                         np.ones((1, 1, 3)), np.ones((1, 2)), np.ones(1), 2.0)
+    packed = np.ones((1, 1, 15))  # peers' plans, stacked (peers.Shifted.packed)
+    P_ro, C_ro = np.ones((2, 3)), np.ones((2, 3, 3))
+    P_ro.flags.writeable = C_ro.flags.writeable = False  # a PeerPlan's arrays are read only
+    shifted_plan(P_ro, C_ro, 1, 2, 1.0)
+    mismatch_fold(z((1, 3, 3)), z(1), np.zeros(1, dtype=np.intp), z((1, 3)), z(3), 0.5)
+    mismatch_cov(z((1, 3, 3)), z(1), z((1, 3, 3)), 3.0, 9.0)
+    for trap in (True, False):
+        for with_z in (True, False):
+            motion_positions(z((2, 3)), z(3), 1.0, trap, True, z(3), with_z)
     min_exponent(np.ones((1, 1, 3)), np.ones((1, 1)), np.ones((1, 2)), np.ones(1), 2.0)
+    cov_bound(np.ones((1, 1, 3)), np.ones((1, 1, 3, 3)), np.ones(1), np.ones((1, 2)), np.ones(1), 2.0)
+    peer_bound(packed, np.ones((1, 3)), np.ones(1), np.ones((1, 2)), np.ones(1), 2.0)
+    for Q2 in (Q, Q_ro):  # obstacles (their own shapes), then peers (plans stacked: views)
+        enlarged_variances(Q, Q2, np.ones((1, 3)), np.ones((1, 1, 3)), np.ones((1, 1, 3, 3)), np.ones((1, 1, 3)),
+                           np.ones((1, 1)), False, np.ones((1, 2)), np.ones(1), 2.0)
+        enlarged_variances(Q, Q2, np.ones((1, 3)), packed[:, :, 0:3], packed[:, :, 6:15].reshape(1, 1, 3, 3),
+                           np.ones((1, 1, 3)), np.ones((1, 1)), True, np.ones((1, 2)), np.ones(1), 2.0)
     _WARM = True
