@@ -560,18 +560,10 @@ class Vehicle:
         gear = self._node["forces/fbz-gear-lbs"].get_double_value
         agl = self._node["position/h-agl-ft"].get_double_value
         clear = self._clear_ft
-        w = self.weather
-        # In weather, the wind follows the altitude and the gusts the time, step by step.
-        update = None if w is None or not (w.varies_with_altitude or w.gusts) else self._update_weather
+        update = self._step_update()
         # The test costs two property reads: worth it over a stretch, not for a single step.
         if n_steps > 1 and self.ground_out_of_reach(n_steps / self.rate_hz):
-            if update is None:
-                for _ in range(n_steps):
-                    run()
-            else:
-                for _ in range(n_steps):
-                    update()
-                    run()
+            self._run_unchecked(n_steps, update)
             if not math.isfinite(agl()):
                 self.status = NON_FINITE
             return self.status
@@ -620,23 +612,33 @@ class Vehicle:
         # The ground out of reach all the way: no contact point can touch it, so no step needs
         # :meth:`advance`'s ground check; a non-finite state (which stays so) is caught at the end
         # of its burst.
-        run = self._fdm.run
         agl = self._node["position/h-agl-ft"].get_double_value
-        w = self.weather
-        update = None if w is None or not (w.varies_with_altitude or w.gusts) else self._update_weather
+        update = self._step_update()
         for _ in range(n_steps // every):
-            if update is None:
-                for _ in range(every):
-                    run()
-            else:
-                for _ in range(every):
-                    update()
-                    run()
+            self._run_unchecked(every, update)
             if not math.isfinite(agl()):
                 self.status = NON_FINITE
                 break
             out.append(self.state())
         return out
+
+    def _step_update(self):
+        """What must run before every FDM step, or None: in weather, the wind follows the altitude
+        and the gusts the time, step by step (:meth:`_update_weather`)."""
+        w = self.weather
+        return None if w is None or not (w.varies_with_altitude or w.gusts) else self._update_weather
+
+    def _run_unchecked(self, n_steps: int, update) -> None:
+        """``n_steps`` FDM steps without any check (``update`` before each, if not None): where the
+        ground is out of reach (:meth:`ground_out_of_reach`)."""
+        run = self._fdm.run
+        if update is None:  # JSBSim's own inner loop
+            for _ in range(n_steps):
+                run()
+        else:
+            for _ in range(n_steps):
+                update()
+                run()
 
     def ground_out_of_reach(self, duration_s: float) -> bool:
         """Whether no contact point can reach the ground within ``duration_s``, whatever the autopilot does.

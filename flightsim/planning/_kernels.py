@@ -430,14 +430,21 @@ def shifted_plan(P, C, lag, h_p, sigma_ts):
                 out[t, 6 + 3 * i + j] = c + grow * (1.0 if i == j else 0.0) if beyond else c
     for t in range(h_p):
         for i in range(3):
-            if h_p == 1:
-                prev = out[0, i]
-            elif t == 0:
-                prev = 2.0 * out[0, i] - out[1, i]
-            else:
-                prev = out[t - 1, i]
-            out[t, 3 + i] = out[t, i] - prev
+            out[t, 3 + i] = _step(out, t, i, h_p)
     return out
+
+
+@njit(cache=True, error_model="numpy")
+def _step(X, t, i, h):
+    """``X[t, i] - X[t - 1, i]`` of positions ``X`` (h, >= 3), the first step extrapolated back one
+    step (``X[0, i] - (2 X[0, i] - X[1, i])``), zero for h = 1: the numpy code's arithmetic."""
+    if h == 1:
+        prev = X[0, i]
+    elif t == 0:
+        prev = 2.0 * X[0, i] - X[1, i]
+    else:
+        prev = X[t - 1, i]
+    return X[t, i] - prev
 
 
 @njit(cache=True, error_model="numpy")
@@ -458,13 +465,7 @@ def peer_bound(packed, nominal, tr_e, origin, reach, two_k2):
     own = np.empty((h, 3))
     for t in range(h):
         for i in range(3):
-            if h == 1:
-                prev = nominal[0, i]
-            elif t == 0:
-                prev = 2.0 * nominal[0, i] - nominal[1, i]
-            else:
-                prev = nominal[t - 1, i]
-            own[t, i] = nominal[t, i] - prev
+            own[t, i] = _step(nominal, t, i, h)
     rel = np.empty((K, h, 3))
     low = np.empty(K)
     for k in range(K):
