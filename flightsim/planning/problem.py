@@ -114,6 +114,11 @@ class ObstacleStack(Sequence):
             return [self[j] for j in range(len(self))[i]]
         return ObstacleTerm(self.positions_m[i], self.M_m2[i], float(self.k1[i]))
 
+    def joined(self, other: ObstacleStack) -> ObstacleStack:
+        """This stack's terms, then ``other``'s, in one stack."""
+        return ObstacleStack(np.concatenate((self.positions_m, other.positions_m)),
+                             np.concatenate((self.M_m2, other.M_m2)), np.concatenate((self.k1, other.k1)))
+
 
 @dataclass(frozen=True, slots=True)
 class PlanningProblem:

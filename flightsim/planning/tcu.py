@@ -688,9 +688,7 @@ class TCU:
         if terms is None or peer_terms is None:
             terms = terms or peer_terms or ()
         else:  # the obstacles' terms, then the peers'
-            terms = ObstacleStack(*(np.concatenate((a, b)) for a, b in
-                                    zip((terms.positions_m, terms.M_m2, terms.k1),
-                                        (peer_terms.positions_m, peer_terms.M_m2, peer_terms.k1))))
+            terms = terms.joined(peer_terms)
         self._used_peers = tuple(used)
         th = self.internal.outputs[1]
         r_prev = self.internal.r_applied.copy()
